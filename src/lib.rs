@@ -1,0 +1,8 @@
+#![doc = include_str!("../README.md")]
+#![warn(missing_docs)]
+
+pub mod error;
+pub mod kinematics;
+pub mod math;
+
+pub use error::{Error, Result};

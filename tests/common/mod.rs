@@ -1,0 +1,35 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+
+/// The vendor robot folder `../shared/robots` beside the checkout (or `$PFG_SHARED_ROBOTS`),
+/// when present. Prints why a test is skipped when it is not.
+pub fn vendor_file(rel: &str, test: &str) -> Option<PathBuf> {
+    let dir = std::env::var_os("PFG_SHARED_ROBOTS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/robots"));
+    let p = dir.join(rel);
+    if p.is_file() {
+        Some(p)
+    } else {
+        eprintln!(
+            "SKIPPED {test}: vendor file {} not found (set PFG_SHARED_ROBOTS or place ../shared/robots beside the checkout)",
+            p.display()
+        );
+        None
+    }
+}
+
+/// Maximum absolute difference between two poses' homogeneous matrices.
+pub fn pose_diff(a: &pfg::math::Pose, b: &pfg::math::Pose) -> f64 {
+    (a.to_homogeneous() - b.to_homogeneous()).amax()
+}
+
+/// Value at the `p`-th percentile (0..=100) by nearest rank.
+pub fn percentile(values: &[f64], p: f64) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let k = ((p / 100.0) * v.len() as f64).ceil() as usize;
+    v[k.saturating_sub(1).min(v.len() - 1)]
+}
