@@ -10,28 +10,13 @@
 //! Per-solve groups time a pass over 512 different problems and report it per element.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use pfg::kinematics::{IkOptions, ik, robots};
+use pfg::kinematics::{FkTargets, IkOptions, ik, robots};
 use pfg::math::{Pose, Real, Twist};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use std::hint::black_box;
 
 fn problems(n: usize, seed: u64) -> (Vec<Pose>, Vec<Real>) {
-    let arm = robots::z1_chain();
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut targets = Vec::with_capacity(n);
-    let mut warm = Vec::with_capacity(n * 6);
-    for _ in 0..n {
-        let q = arm.sample_uniform(&mut rng);
-        targets.push(arm.forward(&q).unwrap());
-        let mut w: Vec<Real> = q
-            .iter()
-            .map(|v| v + rng.random_range(-0.05..0.05))
-            .collect();
-        arm.clamp_to_limits(&mut w);
-        warm.extend(w);
-    }
-    (targets, warm)
+    let p = FkTargets::sample(&robots::z1_chain(), n, 0.05, seed);
+    (p.targets, p.warm)
 }
 
 fn kinematics(c: &mut Criterion) {
@@ -47,7 +32,7 @@ fn kinematics(c: &mut Criterion) {
 
     const P: usize = 512;
     let (targets, warm) = problems(P, 1);
-    let home: Vec<Real> = (0..P).flat_map(|_| robots::Z1_HOME).collect();
+    let home = FkTargets::repeated(&robots::Z1_HOME, P);
     let paper = IkOptions::default();
     let rtb = IkOptions {
         max_iterations: 30,

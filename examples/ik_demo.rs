@@ -12,10 +12,8 @@
 //! (median of individually timed calls; each includes ~20 ns of timer overhead).
 
 use clap::Parser;
-use pfg::kinematics::{Chain, IkOptions, IkReport, RobotModel, ik, robots};
-use pfg::math::{Pose, Real};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+use pfg::kinematics::{Chain, FkTargets, IkOptions, IkReport, RobotModel, ik, robots};
+use pfg::math::Real;
 use std::time::Instant;
 
 #[derive(Parser)]
@@ -101,22 +99,8 @@ fn run(args: Args) -> pfg::Result<()> {
         tolerance: args.tolerance,
         ..Default::default()
     };
-    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
-    let mut targets: Vec<Pose> = Vec::with_capacity(args.targets);
-    let mut warm = Vec::with_capacity(args.targets * n);
-    for _ in 0..args.targets {
-        let q = arm.sample_uniform(&mut rng);
-        targets.push(arm.forward(&q)?);
-        let mut w: Vec<Real> = q
-            .iter()
-            .map(|v| v + rng.random_range(-0.05..0.05))
-            .collect();
-        arm.clamp_to_limits(&mut w);
-        warm.extend(w);
-    }
-    let cold: Vec<Real> = (0..args.targets)
-        .flat_map(|_| home.iter().copied())
-        .collect();
+    let FkTargets { targets, warm, .. } = FkTargets::sample(&arm, args.targets, 0.05, args.seed);
+    let cold = FkTargets::repeated(&home, args.targets);
 
     for (name, seeds) in [
         ("warm (q + U(±0.05) rad)", &warm),

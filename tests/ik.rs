@@ -5,32 +5,17 @@ mod common;
 
 use common::percentile;
 use pfg::Error;
-use pfg::kinematics::{ArmFeasibility, Chain, IkOptions, LimitColumns, ik, robots, se3};
+use pfg::kinematics::{ArmFeasibility, Chain, FkTargets, IkOptions, LimitColumns, ik, robots, se3};
 use pfg::math::{Pose, Real, Twist};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 const N_TARGETS: usize = 5000;
 
-/// `N` targets from FK of `q` uniform in the limits, with warm starts `q + U(-0.05, 0.05)`
-/// clamped into the limits. Fixed seed.
+/// `N` targets from FK of `q` uniform in the limits, warm starts `q + U(-0.05, 0.05)`.
 fn problems(arm: &Chain, seed: u64) -> (Vec<Pose>, Vec<Real>, Vec<Real>) {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut targets = Vec::new();
-    let mut q_true = Vec::new();
-    let mut warm = Vec::new();
-    for _ in 0..N_TARGETS {
-        let q = arm.sample_uniform(&mut rng);
-        targets.push(arm.forward(&q).unwrap());
-        let mut w: Vec<Real> = q
-            .iter()
-            .map(|v| v + rng.random_range(-0.05..0.05))
-            .collect();
-        arm.clamp_to_limits(&mut w);
-        q_true.extend_from_slice(&q);
-        warm.extend_from_slice(&w);
-    }
-    (targets, q_true, warm)
+    let p = FkTargets::sample(arm, N_TARGETS, 0.05, seed);
+    (p.targets, p.q_true, p.warm)
 }
 
 fn summary(name: &str, reports: &[ik::IkReport]) -> f64 {
@@ -89,7 +74,7 @@ fn warm_started_ik_solves_99_percent_of_5000_fk_targets() {
 fn cold_ik_from_home_is_reported() {
     let arm = robots::z1_chain();
     let (targets, _, _) = problems(&arm, 43);
-    let home: Vec<Real> = targets.iter().flat_map(|_| robots::Z1_HOME).collect();
+    let home = FkTargets::repeated(&robots::Z1_HOME, targets.len());
     let mut out = vec![0.0; home.len()];
     for (name, opts) in [
         ("cold from Z1_HOME, paper options", IkOptions::default()),

@@ -127,25 +127,18 @@ fn local_joints(screws: &[Twist], joint_home: &[Pose], home: &Pose) -> (Vec<Loca
 }
 
 /// An immutable serial chain in PoE form. Build it with [`Chain::from_model`] (URDF or built-in
-/// robot) or [`Chain::from_screws`].
+/// robot) or [`Chain::from_screws`]. Serialises as its PoE data; the kernel terms are rebuilt on
+/// load.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(from = "ChainData")]
+#[serde(from = "ChainData", into = "ChainData")]
 pub struct Chain {
-    model: String,
-    base: String,
-    tip: String,
-    joints: Vec<ChainJoint>,
-    screws: Vec<Twist>,
-    joint_home: Vec<Pose>,
-    home: Pose,
-    #[serde(skip_serializing)]
+    data: ChainData,
     local: Vec<LocalJoint>,
-    #[serde(skip_serializing)]
     tip_offset: Pose,
 }
 
-/// The serialised fields of a [`Chain`]; the screw terms are recomputed on load.
-#[derive(Deserialize)]
+/// The defining (serialised) fields of a [`Chain`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 struct ChainData {
     model: String,
     base: String,
@@ -157,16 +150,19 @@ struct ChainData {
 }
 
 impl From<ChainData> for Chain {
-    fn from(d: ChainData) -> Chain {
-        Chain::assemble(
-            d.model,
-            d.base,
-            d.tip,
-            d.joints,
-            d.screws,
-            d.joint_home,
-            d.home,
-        )
+    fn from(data: ChainData) -> Chain {
+        let (local, tip_offset) = local_joints(&data.screws, &data.joint_home, &data.home);
+        Chain {
+            data,
+            local,
+            tip_offset,
+        }
+    }
+}
+
+impl From<Chain> for ChainData {
+    fn from(c: Chain) -> ChainData {
+        c.data
     }
 }
 
@@ -337,8 +333,7 @@ impl Chain {
         joint_home: Vec<Pose>,
         home: Pose,
     ) -> Chain {
-        let (local, tip_offset) = local_joints(&screws, &joint_home, &home);
-        Chain {
+        Chain::from(ChainData {
             model,
             base,
             tip,
@@ -346,71 +341,74 @@ impl Chain {
             screws,
             joint_home,
             home,
-            local,
-            tip_offset,
-        }
+        })
     }
 
     /// Number of movable joints `n`.
     #[inline]
     pub fn dof(&self) -> usize {
-        self.joints.len()
+        self.data.joints.len()
     }
 
     /// Name of the model the chain was taken from.
     pub fn model_name(&self) -> &str {
-        &self.model
+        &self.data.model
     }
 
     /// Base link name (the frame FK is expressed in).
     pub fn base_link(&self) -> &str {
-        &self.base
+        &self.data.base
     }
 
     /// Tip link name (the end effector).
     pub fn tip_link(&self) -> &str {
-        &self.tip
+        &self.data.tip
     }
 
     /// The movable joints, base to tip.
     pub fn joints(&self) -> &[ChainJoint] {
-        &self.joints
+        &self.data.joints
     }
 
     /// Joint names, base to tip.
     pub fn joint_names(&self) -> Vec<&str> {
-        self.joints.iter().map(|j| j.name.as_str()).collect()
+        self.data.joints.iter().map(|j| j.name.as_str()).collect()
     }
 
     /// Space-frame screw axes `S_i = (ω_i, v_i)` at `q = 0`.
     pub fn screws(&self) -> &[Twist] {
-        &self.screws
+        &self.data.screws
     }
 
     /// Home poses `M_i` of the links moved by each joint, in the base frame.
     pub fn joint_home_poses(&self) -> &[Pose] {
-        &self.joint_home
+        &self.data.joint_home
     }
 
     /// Home pose `M` of the tip in the base frame.
     pub fn home(&self) -> &Pose {
-        &self.home
+        &self.data.home
     }
 
     /// Position limits, base to tip.
     pub fn limits(&self) -> Vec<Limits> {
-        self.joints.iter().map(|j| j.limits).collect()
+        self.data.joints.iter().map(|j| j.limits).collect()
     }
 
     /// The configuration closest to `q = 0` within the limits.
     pub fn neutral(&self) -> Vec<Real> {
-        self.joints.iter().map(|j| j.limits.clamp(0.0)).collect()
+        self.data
+            .joints
+            .iter()
+            .map(|j| j.limits.clamp(0.0))
+            .collect()
     }
 
     /// A configuration drawn uniformly within the limits (continuous joints in `[-π, π)`).
     pub fn sample_uniform<R: rand::Rng + ?Sized>(&self, rng: &mut R) -> Vec<Real> {
         use std::f64::consts::PI;
-        self.joints
+        self.data
+            .joints
             .iter()
             .map(|j| {
                 let lo = if j.limits.lower.is_finite() {
@@ -430,7 +428,7 @@ impl Chain {
 
     /// Clamps every coordinate of `q` into its joint's limits (in place).
     pub fn clamp_to_limits(&self, q: &mut [Real]) {
-        for (qi, j) in q.iter_mut().zip(&self.joints) {
+        for (qi, j) in q.iter_mut().zip(&self.data.joints) {
             *qi = j.limits.clamp(*qi);
         }
     }
@@ -439,13 +437,14 @@ impl Chain {
     pub fn within_limits(&self, q: &[Real]) -> bool {
         q.len() == self.dof()
             && q.iter()
-                .zip(&self.joints)
+                .zip(&self.data.joints)
                 .all(|(qi, j)| j.limits.contains(*qi))
     }
 
     /// Total mass of the moved bodies [kg] (base body excluded).
     pub fn moving_mass(&self) -> Real {
-        self.joints
+        self.data
+            .joints
             .iter()
             .filter_map(|j| j.body.as_ref())
             .map(|b| b.mass)
@@ -456,14 +455,17 @@ impl Chain {
     pub fn check_q(&self, q: &[Real]) -> Result<()> {
         if q.len() != self.dof() {
             return Err(Error::len_mismatch(
-                format!("joint vector for chain {}->{}", self.base, self.tip),
+                format!(
+                    "joint vector for chain {}->{}",
+                    self.data.base, self.data.tip
+                ),
                 self.dof(),
                 q.len(),
             ));
         }
         if let Some((i, v)) = q.iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(Error::NonFinite {
-                what: format!("q[{i}] ({})", self.joints[i].name),
+                what: format!("q[{i}] ({})", self.data.joints[i].name),
                 value: v.to_string(),
             });
         }
