@@ -105,6 +105,9 @@ pub enum Error {
         /// The offending value, formatted.
         value: String,
     },
+    /// A tensor operation failed (candle's message; shapes, dtypes, devices).
+    #[error("tensor operation failed: {0}")]
+    Tensor(#[from] candle_core::Error),
     /// An option or argument is out of its valid range.
     #[error("invalid value for {what}: {message}")]
     InvalidArgument {

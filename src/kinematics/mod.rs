@@ -4,7 +4,7 @@
 //! Data flow: [`RobotModel`] (URDF or [`robots`]) → [`Chain`] (PoE screws) → FK / Jacobians →
 //! [`ik`] → [`ArmFeasibility`]. Twists are ordered `(ω, v)` everywhere (see [`se3`]).
 
-mod chain;
+pub(crate) mod chain;
 mod feasibility;
 mod fk;
 pub mod ik;

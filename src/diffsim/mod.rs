@@ -1,0 +1,14 @@
+//! Differentiable kinematics on candle tensors, the soft feasibility term, and
+//! physics-constrained output layers.
+//!
+//! - [`TensorChain`]: batched PoE FK from tensor ops (any device, `F32`/`F64`);
+//! - [`lie`]: batched SE(3) log, `⊖`, inverses and the 6-D rotation map;
+//! - [`FkOp`]: the same FK as a candle `CustomOp` whose forward and backward run the nalgebra
+//!   kernels of [`crate::kinematics`] in parallel (CPU);
+
+mod chain;
+mod fk_op;
+pub mod lie;
+
+pub use self::chain::{TensorChain, poses_from_tensor, poses_to_tensor};
+pub use self::fk_op::FkOp;
