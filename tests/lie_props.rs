@@ -168,3 +168,18 @@ fn se3_log_is_accurate_across_small_angles() {
         }
     }
 }
+
+proptest! {
+    /// `log(exp(ε) exp(ξ)) - ξ ≈ J_l(ξ)⁻¹ ε` to second order, checked by central differences.
+    #[test]
+    fn se3_left_jacobian_inverse_matches_finite_differences(x in twist(), k in 0usize..6) {
+        let x = if k == 0 { x * 1e-4 } else { x };
+        let h = 1e-6;
+        let mut e = Twist::zeros();
+        e[k] = h;
+        let fd = (se3::log(&(se3::exp(&e) * se3::exp(&x))) - se3::log(&(se3::exp(&(-e)) * se3::exp(&x)))) / (2.0 * h);
+        let col = se3::left_jacobian_inverse(&x).column(k).into_owned();
+        prop_assert!((fd - col).amax() < 1e-6 * (1.0 + col.amax()), "fd {fd:?} vs {col:?}");
+        prop_assert!((se3::left_jacobian(&x) * se3::left_jacobian_inverse(&x) - pfg::math::Mat6::identity()).amax() < 1e-9);
+    }
+}

@@ -228,3 +228,28 @@ pub fn pose_from_parts(r: &Tensor, p: &Tensor) -> Result<Tensor> {
     let top = Tensor::cat(&[r, &p.unsqueeze(2)?], 2)?;
     Tensor::cat(&[&top, &homogeneous_row(b, r.dtype(), r.device())?], 1)
 }
+
+/// Poses `(B, 4, 4)` from positions `(B, 3)` and URDF roll-pitch-yaw angles `(B, 3)`,
+/// `R = Rz(yaw) Ry(pitch) Rx(roll)`; differentiable in both.
+pub fn pose_from_xyz_rpy(xyz: &Tensor, rpy: &Tensor) -> Result<Tensor> {
+    let b = xyz.dim(0)?;
+    let ang = |i: usize| rpy.narrow(1, i, 1);
+    let (r, p, y) = (ang(0)?, ang(1)?, ang(2)?);
+    let (sr, cr, sp, cp, sy, cy) = (r.sin()?, r.cos()?, p.sin()?, p.cos()?, y.sin()?, y.cos()?);
+    let rows = [
+        [
+            (&cy * &cp)?,
+            ((&cy * &sp)? * &sr - (&sy * &cr)?)?,
+            ((&cy * &sp)? * &cr + (&sy * &sr)?)?,
+        ],
+        [
+            (&sy * &cp)?,
+            ((&sy * &sp)? * &sr + (&cy * &cr)?)?,
+            ((&sy * &sp)? * &cr - (&cy * &sr)?)?,
+        ],
+        [sp.neg()?, (&cp * &sr)?, (&cp * &cr)?],
+    ];
+    let flat: Vec<&Tensor> = rows.iter().flatten().collect();
+    let rot = Tensor::cat(&flat, 1)?.reshape((b, 3, 3))?;
+    pose_from_parts(&rot, xyz)
+}

@@ -5,10 +5,13 @@
 //! - [`lie`]: batched SE(3) log, `⊖`, inverses and the 6-D rotation map;
 //! - [`FkOp`]: the same FK as a candle `CustomOp` whose forward and backward run the nalgebra
 //!   kernels of [`crate::kinematics`] in parallel (CPU);
+//! - [`SoftFeasibility`]: `F_soft(trunk, target) ∈ (0, 1]`, a gradient-providing companion of `FS`;
 
 mod chain;
 mod fk_op;
 pub mod lie;
+mod soft_feasibility;
 
 pub use self::chain::{TensorChain, poses_from_tensor, poses_to_tensor};
 pub use self::fk_op::FkOp;
+pub use self::soft_feasibility::{SoftFeasibility, SoftFeasibilityOptions};

@@ -30,8 +30,9 @@ pub enum LimitColumns {
     /// Zero the column of every joint at a limit (the paper's Algorithm 1; the default). Such a
     /// joint then stays on its bound for the rest of the solve.
     Zero,
-    /// Zero the column only where the undamped step would push the joint further out of its
-    /// range, then recompute the step (lets joints leave a bound; not in the paper).
+    /// Zero the column only where the error gradient `(JᵀW_e e)_i` points out of the joint's
+    /// range (the binding set of projected Newton methods), so joints can leave a bound and the
+    /// iteration converges to a KKT point of the box-constrained problem. Not in the paper.
     ZeroIfOutward,
     /// Never zero columns (plain damped least squares with clamping).
     Keep,
@@ -52,6 +53,10 @@ pub struct IkOptions {
     /// The damping offset `δ` of `D = JᵀW_eJ + ½(eᵀW_e e + δ)I`. Default 0.002, so the damping
     /// never drops below 0.001 (the constant of Unitree's Z1 controller).
     pub delta: Real,
+    /// Factor `c` of the error term in the damping `λ = c · ½eᵀW_e e + ½δ`. Default 1 (the
+    /// paper's `½(eᵀW_e e + δ)`); 0 gives plain Levenberg–Marquardt damping `½δ`, which
+    /// converges faster to a residual minimum when the target is out of reach.
+    pub error_damping: Real,
     /// Treatment of joints at a limit. Default [`LimitColumns::Zero`] (the paper).
     pub limit_columns: LimitColumns,
     /// Clamp `q` into the joint limits after every step. Default `true`.
@@ -65,6 +70,7 @@ impl Default for IkOptions {
             tolerance: 1e-3,
             weights: [1.0; 6],
             delta: 2e-3,
+            error_damping: 1.0,
             limit_columns: LimitColumns::Zero,
             clamp_to_limits: true,
         }
@@ -91,6 +97,12 @@ impl IkOptions {
             return bad(
                 "delta",
                 format!("must be finite and > 0, got {}", self.delta),
+            );
+        }
+        if !(self.error_damping.is_finite() && self.error_damping >= 0.0) {
+            return bad(
+                "error_damping",
+                format!("must be finite and >= 0, got {}", self.error_damping),
             );
         }
         if self.weights.iter().any(|w| !(w.is_finite() && *w >= 0.0))
@@ -274,6 +286,90 @@ fn solve_kernel(
     o: &IkOptions,
     q_out: &mut [Real],
 ) -> IkReport {
+    kernel(chain, target, q_warm, Some(q_real), o, q_out)
+}
+
+/// Runs the Algorithm-1 iteration as a minimiser of `½ eᵀ W_e e` over the joint box: no early
+/// success exit, all `max_iterations` steps unless a step changes no joint by more than `1e-12`,
+/// and the **final iterate** written to `q_out` (never `q_real`). The report describes that
+/// iterate (`success` is whether its cost meets `tolerance`). Used by the soft feasibility term,
+/// whose gradient relies on `q_out` being a converged minimiser.
+pub fn minimize_into(
+    chain: &Chain,
+    target: &Pose,
+    q_start: &[Real],
+    options: &IkOptions,
+    q_out: &mut [Real],
+) -> Result<IkReport> {
+    options.validate()?;
+    check_inputs(
+        chain,
+        std::slice::from_ref(target),
+        q_start,
+        q_start,
+        q_out.len(),
+    )?;
+    Ok(kernel(chain, target, q_start, None, options, q_out))
+}
+
+/// [`minimize_into`] for `N` problems in parallel; `q_start`, `q_out` are `(N, n)`.
+pub fn minimize_batch(
+    chain: &Chain,
+    targets: &[Pose],
+    q_start: &[Real],
+    options: &IkOptions,
+    q_out: &mut [Real],
+) -> Result<Vec<IkReport>> {
+    options.validate()?;
+    check_inputs(chain, targets, q_start, q_start, q_out.len())?;
+    let n = chain.dof().max(1);
+    let mut reports = vec![IkReport::default(); targets.len()];
+    q_out
+        .par_chunks_mut(n)
+        .zip(reports.par_iter_mut())
+        .enumerate()
+        .with_min_len(16)
+        .for_each(|(k, (out, rep))| {
+            *rep = kernel(
+                chain,
+                &targets[k],
+                &q_start[k * n..(k + 1) * n],
+                None,
+                options,
+                out,
+            );
+        });
+    Ok(reports)
+}
+
+fn evaluate(
+    chain: &Chain,
+    target: &Pose,
+    q: &[Real],
+    sqrt_w: &Twist,
+    iterations: usize,
+    tolerance: Real,
+) -> IkReport {
+    let t = chain.forward_unchecked(q);
+    let e = se3::ominus(target, &t);
+    let cost = 0.5 * e.component_mul(sqrt_w).norm_squared();
+    IkReport {
+        success: cost <= tolerance,
+        iterations,
+        cost,
+        position_error: (target.translation.vector - t.translation.vector).norm(),
+        rotation_error: se3::angular(&e).norm(),
+    }
+}
+
+fn kernel(
+    chain: &Chain,
+    target: &Pose,
+    q_warm: &[Real],
+    q_real: Option<&[Real]>,
+    o: &IkOptions,
+    q_out: &mut [Real],
+) -> IkReport {
     let n = chain.dof();
     let limits = chain.joints();
     let mut q = [0.0; MAX_DOF];
@@ -298,15 +394,23 @@ fn solve_kernel(
             position_error: (target.translation.vector - t.translation.vector).norm(),
             rotation_error: se3::angular(&e).norm(),
         };
-        if cost <= o.tolerance {
+        if q_real.is_some() && cost <= o.tolerance {
             report.success = true;
             q_out.copy_from_slice(&q[..n]);
             return report;
         }
+        if q_real.is_none() {
+            // Minimiser mode: the exact residual Jacobian ∂e/∂q = -J_l(e)⁻¹ J_b (Gauss–Newton on
+            // ½eᵀWe itself), so fixed points are true stationary points even when e ≠ 0.
+            let jl_inv = se3::left_jacobian_inverse(&e);
+            for c in cols[..n].iter_mut() {
+                *c = jl_inv * *c;
+            }
+        }
         for c in cols[..n].iter_mut() {
             c.component_mul_assign(&sqrt_w); // J̃ = W½ J
         }
-        let lambda = cost + 0.5 * o.delta; // ½(eᵀW e + δ)
+        let lambda = o.error_damping * cost + 0.5 * o.delta; // ½(eᵀW e + δ) by default
         let at_lower = |i: usize| q[i] <= limits[i].limits.lower;
         let at_upper = |i: usize| q[i] >= limits[i].limits.upper;
         let mut dq = [0.0; MAX_DOF];
@@ -321,29 +425,49 @@ fn solve_kernel(
             }
             LimitColumns::Keep => damped_step(&cols[..n], &e_w, lambda, &mut dq[..n]),
             LimitColumns::ZeroIfOutward => {
-                damped_step(&cols[..n], &e_w, lambda, &mut dq[..n]);
-                let mut changed = false;
+                // Binding set of projected Newton methods: a joint on a bound is frozen when the
+                // descent direction g_i = (J̃ᵀẽ)_i points out of its range.
                 for (i, c) in cols[..n].iter_mut().enumerate() {
-                    if (at_lower(i) && dq[i] < 0.0) || (at_upper(i) && dq[i] > 0.0) {
+                    let g = c.dot(&e_w);
+                    if (at_lower(i) && g <= 0.0) || (at_upper(i) && g >= 0.0) {
                         *c = Twist::zeros();
-                        changed = true;
                     }
                 }
-                if changed {
-                    damped_step(&cols[..n], &e_w, lambda, &mut dq[..n]);
-                }
+                damped_step(&cols[..n], &e_w, lambda, &mut dq[..n]);
             }
         }
+        let mut moved: Real = 0.0;
         for i in 0..n {
+            let before = q[i];
             q[i] += dq[i];
             if o.clamp_to_limits {
                 q[i] = limits[i].limits.clamp(q[i]);
             }
+            moved = moved.max((q[i] - before).abs());
+        }
+        if q_real.is_none() && moved < 1e-12 {
+            q_out.copy_from_slice(&q[..n]);
+            return evaluate(chain, target, &q[..n], &sqrt_w, k + 1, o.tolerance);
         }
     }
-    report.iterations = o.max_iterations;
-    q_out.copy_from_slice(q_real);
-    report
+    match q_real {
+        Some(real) => {
+            report.iterations = o.max_iterations;
+            q_out.copy_from_slice(real);
+            report
+        }
+        None => {
+            q_out.copy_from_slice(&q[..n]);
+            evaluate(
+                chain,
+                target,
+                &q[..n],
+                &sqrt_w,
+                o.max_iterations,
+                o.tolerance,
+            )
+        }
+    }
 }
 
 /// `dq = J̃ᵀ (J̃ J̃ᵀ + λ I)⁻¹ ẽ`, equal to `(J̃ᵀJ̃ + λI)⁻¹ J̃ᵀ ẽ` (push-through identity).

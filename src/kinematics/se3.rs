@@ -153,3 +153,61 @@ pub fn pose_distance(a: &Pose, b: &Pose) -> (Real, Real) {
         (a.translation.vector - b.translation.vector).norm(),
     )
 }
+
+/// Left Jacobian of SE(3), `J_l(ξ) = [[J(ω), 0], [Q(ω, v), J(ω)]]` for `ξ = (ω, v)`, with `J` the
+/// SO(3) left Jacobian and Barfoot's `Q` (*State Estimation for Robotics*, eq. 7.86):
+///
+/// `Q = ½[v] + a([ω][v] + [v][ω] + [ω][v][ω]) + b([ω]²[v] + [v][ω]² - 3[ω][v][ω])
+///      + d([ω][v][ω]² + [ω]²[v][ω])`,
+/// `a = (θ - sin θ)/θ³`, `b = (θ²/2 + cos θ - 1)/θ⁴`, `d = (2θ - 3 sin θ + θ cos θ)/(2θ⁵)`.
+///
+/// It relates left perturbations: `log(exp(ε) exp(ξ)) ≈ ξ + J_l(ξ)⁻¹ ε`.
+pub fn left_jacobian(xi: &Twist) -> Mat6 {
+    let w = angular(xi);
+    let v = linear(xi);
+    let t2 = w.norm_squared();
+    let (a, b, d) = if t2 < 0.09 {
+        // The closed forms cancel badly below θ ≈ 0.3; their series to θ⁶ are exact to 1e-12 there.
+        let t4 = t2 * t2;
+        let t6 = t4 * t2;
+        (
+            1.0 / 6.0 - t2 / 120.0 + t4 / 5040.0 - t6 / 362880.0,
+            1.0 / 24.0 - t2 / 720.0 + t4 / 40320.0 - t6 / 3628800.0,
+            1.0 / 120.0 - t2 / 2520.0 + t4 / 120960.0 - t6 / 9979200.0,
+        )
+    } else {
+        let t = t2.sqrt();
+        let (s, co) = t.sin_cos();
+        (
+            (t - s) / (t2 * t),
+            (0.5 * t2 + co - 1.0) / (t2 * t2),
+            (2.0 * t - 3.0 * s + t * co) / (2.0 * t2 * t2 * t),
+        )
+    };
+    let wh = so3::hat(&w);
+    let vh = so3::hat(&v);
+    let wvw = wh * vh * wh;
+    let q = vh * 0.5
+        + (wh * vh + vh * wh + wvw) * a
+        + (wh * wh * vh + vh * wh * wh - wvw * 3.0) * b
+        + (wvw * wh + wh * wvw) * d;
+    let j = so3::left_jacobian(&w);
+    let mut m = Mat6::zeros();
+    m.fixed_view_mut::<3, 3>(0, 0).copy_from(&j);
+    m.fixed_view_mut::<3, 3>(3, 0).copy_from(&q);
+    m.fixed_view_mut::<3, 3>(3, 3).copy_from(&j);
+    m
+}
+
+/// Inverse of [`left_jacobian`]: `[[J⁻¹, 0], [-J⁻¹ Q J⁻¹, J⁻¹]]`.
+pub fn left_jacobian_inverse(xi: &Twist) -> Mat6 {
+    let m = left_jacobian(xi);
+    let ji = so3::left_jacobian_inverse(&angular(xi));
+    let q = m.fixed_view::<3, 3>(3, 0).into_owned();
+    let mut out = Mat6::zeros();
+    out.fixed_view_mut::<3, 3>(0, 0).copy_from(&ji);
+    out.fixed_view_mut::<3, 3>(3, 0)
+        .copy_from(&(-(ji * q * ji)));
+    out.fixed_view_mut::<3, 3>(3, 3).copy_from(&ji);
+    out
+}

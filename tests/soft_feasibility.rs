@@ -1,0 +1,261 @@
+//! The soft feasibility term: gradients w.r.t. trunk pose and target against central
+//! differences, finiteness at zero error, and its ROC AUC against the binary FS.
+
+use candle_core::{DType, Device, Tensor, Var};
+use pfg::diffsim::{SoftFeasibility, lie, poses_to_tensor};
+use pfg::kinematics::{ArmFeasibility, robots, se3};
+use pfg::math::{Pose, Real, Twist, Vec3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// `F_soft` for a trunk at `(x, y, h)` with roll/pitch/yaw `rpy` and a world target pose given as
+/// position `p` and a fixed orientation.
+fn f_soft(
+    sf: &SoftFeasibility,
+    trunk: &[Real; 6],
+    target_p: &[Real; 3],
+    target_r: &Pose,
+    warm: &mut [Real],
+) -> (Real, Vec<Real>, Vec<Real>) {
+    let dev = Device::Cpu;
+    let tv = Var::from_tensor(
+        &Tensor::new(&trunk[..], &dev)
+            .unwrap()
+            .reshape((1, 6))
+            .unwrap(),
+    )
+    .unwrap();
+    let pv = Var::from_tensor(
+        &Tensor::new(&target_p[..], &dev)
+            .unwrap()
+            .reshape((1, 3))
+            .unwrap(),
+    )
+    .unwrap();
+    let trunk_t = lie::pose_from_xyz_rpy(
+        &tv.as_tensor().narrow(1, 0, 3).unwrap(),
+        &tv.as_tensor().narrow(1, 3, 3).unwrap(),
+    )
+    .unwrap();
+    let rot = poses_to_tensor(&[*target_r], &dev, DType::F64)
+        .unwrap()
+        .narrow(1, 0, 3)
+        .unwrap()
+        .narrow(2, 0, 3)
+        .unwrap();
+    let target_t = lie::pose_from_parts(&rot, pv.as_tensor()).unwrap();
+    let f = sf.evaluate(&trunk_t, &target_t, warm).unwrap();
+    let value: Real = f.sum_all().unwrap().to_scalar().unwrap();
+    let g = f.sum_all().unwrap().backward().unwrap();
+    let gt = g
+        .get(tv.as_tensor())
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    let gp = g
+        .get(pv.as_tensor())
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    (value, gt, gp)
+}
+
+#[test]
+fn gradients_match_central_differences() {
+    let sf = SoftFeasibility::aliengo_z1();
+    let arm = sf.chain().clone();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut checked = 0;
+    for case in 0..24 {
+        let trunk = [
+            0.1,
+            -0.2,
+            rng.random_range(0.25..0.5),
+            rng.random_range(-0.2..0.2),
+            rng.random_range(-0.4..0.4),
+            0.3,
+        ];
+        // A reachable pose moved off by 0 to 25 cm: inside and outside the reachable set.
+        let q = arm.sample_uniform(&mut rng);
+        let trunk_pose = pfg::math::pose_from_xyz_rpy(
+            [trunk[0], trunk[1], trunk[2]],
+            [trunk[3], trunk[4], trunk[5]],
+        );
+        let reach = trunk_pose * sf.mount() * arm.forward(&q).unwrap();
+        let off = (case % 4) as Real * 0.08;
+        let p = reach.translation.vector + Vec3::new(off, -0.5 * off, 0.3 * off);
+        let target_r = Pose::from_parts(Default::default(), reach.rotation);
+        let mut warm = q.clone();
+        let (f0, gt, gp) = f_soft(&sf, &trunk, &[p.x, p.y, p.z], &target_r, &mut warm);
+        assert!(f0 > 0.0 && f0 <= 1.0 && gt.iter().chain(&gp).all(|g| g.is_finite()));
+        let q_star = warm.clone();
+        let h = 1e-6;
+        let fd = |i: usize| {
+            let (mut tp, mut tm) = (trunk, trunk);
+            let (mut pp, mut pm) = ([p.x, p.y, p.z], [p.x, p.y, p.z]);
+            if i < 6 {
+                tp[i] += h;
+                tm[i] -= h;
+            } else {
+                pp[i - 6] += h;
+                pm[i - 6] -= h;
+            }
+            let fp = f_soft(&sf, &tp, &pp, &target_r, &mut q_star.clone()).0;
+            let fm = f_soft(&sf, &tm, &pm, &target_r, &mut q_star.clone()).0;
+            (fp - fm) / (2.0 * h)
+        };
+        for i in 0..9 {
+            let g = if i < 6 { gt[i] } else { gp[i - 6] };
+            let d = fd(i);
+            assert!(
+                (g - d).abs() < 1e-5 + 1e-3 * d.abs(),
+                "case {case} input {i}: autograd {g} vs fd {d} (F = {f0})"
+            );
+        }
+        checked += 1;
+    }
+    assert_eq!(checked, 24);
+}
+
+#[test]
+fn value_is_one_with_finite_gradient_at_zero_error() {
+    let sf = SoftFeasibility::aliengo_z1();
+    let q = [0.2, 1.2, -1.1, 0.3, 0.2, -0.4];
+    let trunk = [0.0, 0.0, 0.4, 0.0, 0.1, 0.0];
+    let tp = pfg::math::pose_from_xyz_rpy([0.0, 0.0, 0.4], [0.0, 0.1, 0.0]);
+    let target = tp * sf.mount() * sf.chain().forward(&q).unwrap();
+    let tr = Pose::from_parts(Default::default(), target.rotation);
+    let v = target.translation.vector;
+    let (f, gt, gp) = f_soft(&sf, &trunk, &[v.x, v.y, v.z], &tr, &mut q.to_vec());
+    assert!((f - 1.0).abs() < 1e-9, "{f}");
+    assert!(
+        gt.iter()
+            .chain(&gp)
+            .all(|g| g.is_finite() && g.abs() < 1e-6),
+        "{gt:?} {gp:?}"
+    );
+}
+
+/// ROC AUC by the rank-sum (Mann–Whitney) statistic, ties counted half.
+fn roc_auc(scores: &[Real], labels: &[bool]) -> Real {
+    let mut idx: Vec<usize> = (0..scores.len()).collect();
+    idx.sort_by(|&a, &b| scores[a].total_cmp(&scores[b]));
+    let mut ranks = vec![0.0; scores.len()];
+    let mut i = 0;
+    while i < idx.len() {
+        let mut j = i;
+        while j + 1 < idx.len() && scores[idx[j + 1]] == scores[idx[i]] {
+            j += 1;
+        }
+        for k in i..=j {
+            ranks[idx[k]] = (i + j) as Real / 2.0 + 1.0;
+        }
+        i = j + 1;
+    }
+    let pos = labels.iter().filter(|l| **l).count() as Real;
+    let neg = labels.len() as Real - pos;
+    let rank_sum: Real = ranks
+        .iter()
+        .zip(labels)
+        .filter(|(_, l)| **l)
+        .map(|(r, _)| r)
+        .sum();
+    (rank_sum - pos * (pos + 1.0) / 2.0) / (pos * neg)
+}
+
+/// 5000 (trunk, target) pairs: trunk height 0.25–0.55 m, roll/pitch ±0.4 rad, any yaw; half the
+/// targets from the command planner's distribution (position uniform in the 1 m ball around the
+/// trunk, orientation uniform on SO(3)), half reachable poses moved by 0–20 cm and 0–0.4 rad (the
+/// boundary of the workspace).
+#[test]
+fn soft_term_separates_fs_with_auc_above_095() {
+    let sf = SoftFeasibility::aliengo_z1();
+    let fs = ArmFeasibility::aliengo_z1();
+    let arm = sf.chain().clone();
+    let mut rng = ChaCha8Rng::seed_from_u64(2024);
+    let n = 5000;
+    let mut trunks = Vec::new();
+    let mut targets = Vec::new();
+    for k in 0..n {
+        let trunk = pfg::math::pose_from_xyz_rpy(
+            [
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(0.25..0.55),
+            ],
+            [
+                rng.random_range(-0.4..0.4),
+                rng.random_range(-0.4..0.4),
+                rng.random_range(-3.1..3.1),
+            ],
+        );
+        let target = if k % 2 == 0 {
+            let dir = Vec3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            );
+            let p = dir.normalize() * rng.random::<Real>().cbrt();
+            let rot = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                rng.random::<Real>() - 0.5,
+                rng.random::<Real>() - 0.5,
+                rng.random::<Real>() - 0.5,
+                rng.random::<Real>() - 0.5,
+            ));
+            trunk * Pose::from_parts(nalgebra::Translation3::from(p), rot.to_rotation_matrix())
+        } else {
+            let q = arm.sample_uniform(&mut rng);
+            let s = rng.random_range(0.0..1.0);
+            let d = se3::exp(&Twist::new(
+                rng.random_range(-0.4..0.4) * s,
+                rng.random_range(-0.4..0.4) * s,
+                rng.random_range(-0.4..0.4) * s,
+                rng.random_range(-0.2..0.2) * s,
+                rng.random_range(-0.2..0.2) * s,
+                rng.random_range(-0.2..0.2) * s,
+            ));
+            trunk * sf.mount() * arm.forward(&q).unwrap() * d
+        };
+        trunks.push(trunk);
+        targets.push(target);
+    }
+    // FS is an existence statement (eq. (1)); a single cold start misses reachable targets, so
+    // both FS and F_soft search from the same 8 fixed starts (Z1_HOME and 7 drawn once):
+    // FS = 1 if Algorithm 1 succeeds from any start, F_soft = its maximum over the starts.
+    let mut starts = vec![robots::Z1_HOME.to_vec()];
+    let mut srng = ChaCha8Rng::seed_from_u64(7);
+    starts.extend((0..7).map(|_| arm.sample_uniform(&mut srng)));
+    let dev = Device::Cpu;
+    let trunk_t = poses_to_tensor(&trunks, &dev, DType::F64).unwrap();
+    let target_t = poses_to_tensor(&targets, &dev, DType::F64).unwrap();
+    let mut labels = vec![false; n];
+    let mut scores: Vec<Real> = vec![0.0; n];
+    for start in &starts {
+        let seed: Vec<Real> = (0..n).flat_map(|_| start.iter().copied()).collect();
+        let mut q_fs = seed.clone();
+        for (l, r) in labels
+            .iter_mut()
+            .zip(fs.check_batch(&trunks, &targets, &mut q_fs, &seed).unwrap())
+        {
+            *l |= r.success;
+        }
+        let mut q_soft = seed.clone();
+        let f: Vec<Real> = sf
+            .evaluate(&trunk_t, &target_t, &mut q_soft)
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        for (s, v) in scores.iter_mut().zip(f) {
+            *s = (*s).max(v);
+        }
+    }
+    let auc = roc_auc(&scores, &labels);
+    let pos = labels.iter().filter(|l| **l).count();
+    println!("soft feasibility: ROC AUC {auc:.4} on {n} pairs ({pos} with FS = 1)");
+    assert!(pos > 200 && pos < n - 200);
+    assert!(auc >= 0.95, "AUC {auc}");
+}
