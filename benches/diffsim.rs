@@ -64,5 +64,53 @@ fn fk(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, fk);
+/// F_soft of 2048 (trunk, target) pairs, value and gradient w.r.t. the trunk pose parameters and
+/// the targets, warm-started from the previous call's solutions (the per-step reward use).
+fn soft(c: &mut Criterion) {
+    use pfg::diffsim::{SoftFeasibility, lie, poses_to_tensor};
+    let sf = SoftFeasibility::aliengo_z1();
+    let arm = sf.chain().clone();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut xyz = Vec::new();
+    let mut rpy = Vec::new();
+    let mut targets = Vec::new();
+    let mut warm = Vec::new();
+    for _ in 0..B {
+        let (p, r) = (
+            [0.0, 0.0, rng.random_range(0.3..0.45)],
+            [0.0, rng.random_range(-0.3..0.3), 0.0],
+        );
+        let q = arm.sample_uniform(&mut rng);
+        let trunk = pfg::math::pose_from_xyz_rpy(p, r);
+        targets.push(
+            trunk
+                * sf.mount()
+                * arm.forward(&q).unwrap()
+                * pfg::math::Pose::translation(0.02, 0.0, 0.0),
+        );
+        xyz.extend(p);
+        rpy.extend(r);
+        warm.extend(q);
+    }
+    let dev = Device::Cpu;
+    let xyz = Var::from_tensor(&Tensor::from_vec(xyz, (B, 3), &dev).unwrap()).unwrap();
+    let rpy = Var::from_tensor(&Tensor::from_vec(rpy, (B, 3), &dev).unwrap()).unwrap();
+    let target_t = Var::from_tensor(&poses_to_tensor(&targets, &dev, DType::F64).unwrap()).unwrap();
+    c.bench_function("soft_feasibility_2048", |b| {
+        b.iter(|| {
+            let trunk = lie::pose_from_xyz_rpy(xyz.as_tensor(), rpy.as_tensor()).unwrap();
+            let f = sf
+                .evaluate(&trunk, target_t.as_tensor(), &mut warm)
+                .unwrap();
+            black_box(f.sum_all().unwrap().backward().unwrap());
+        })
+    });
+}
+
+criterion_group! {
+    name = benches;
+    // Plots off: the crate's plotters build renders text through ab_glyph fonts it registers itself.
+    config = Criterion::default().without_plots();
+    targets = fk, soft
+}
 criterion_main!(benches);

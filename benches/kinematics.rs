@@ -68,5 +68,10 @@ fn kinematics(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, kinematics);
+criterion_group! {
+    name = benches;
+    // Plots off: the crate's plotters build renders text through ab_glyph fonts it registers itself.
+    config = Criterion::default().without_plots();
+    targets = kinematics
+}
 criterion_main!(benches);

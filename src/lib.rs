@@ -5,5 +5,6 @@ pub mod diffsim;
 pub mod error;
 pub mod kinematics;
 pub mod math;
+pub mod plot;
 
 pub use error::{Error, Result};

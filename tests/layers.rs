@@ -21,7 +21,17 @@ fn joint_limit_head_respects_limits_and_has_the_tanh_gradient() {
     for row in qv.chunks(6) {
         assert!(arm.within_limits(row), "{row:?}");
     }
-    let g: Vec<Real> = q.sum_all().unwrap().backward().unwrap().get(xv.as_tensor()).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+    let g: Vec<Real> = q
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap()
+        .get(xv.as_tensor())
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
     for (k, (&xi, &gi)) in x.iter().zip(&g).enumerate() {
         let l = arm.joints()[k % 6].limits;
         let want = 0.5 * (l.upper - l.lower) * (1.0 - xi.tanh().powi(2));
@@ -30,10 +40,19 @@ fn joint_limit_head_respects_limits_and_has_the_tanh_gradient() {
     // Continuous joints pass through.
     let leg = robots::leg_chain(robots::Leg::FL);
     let h = JointLimitHead::new(&leg, &dev, DType::F64).unwrap();
-    let out: Vec<Real> = h.forward(&Tensor::new(&[[0.1f64, 5.0, -9.0]], &dev).unwrap()).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+    let out: Vec<Real> = h
+        .forward(&Tensor::new(&[[0.1f64, 5.0, -9.0]], &dev).unwrap())
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
     assert_eq!(out[1], 5.0);
     assert!(out[2] >= leg.joints()[2].limits.lower);
-    assert!(h.forward(&Tensor::zeros((2, 4), DType::F64, &dev).unwrap()).is_err());
+    assert!(
+        h.forward(&Tensor::zeros((2, 4), DType::F64, &dev).unwrap())
+            .is_err()
+    );
 }
 
 /// Targets parameterised by `p (B, 9)`: a 6-D rotation and a translation.
@@ -59,7 +78,14 @@ fn ik_layer_reaches_targets_and_its_gradient_matches_finite_differences() {
         }
         let t = arm.forward(&q).unwrap();
         let r = t.rotation.matrix();
-        params.extend([r[(0, 0)], r[(1, 0)], r[(2, 0)], r[(0, 1)], r[(1, 1)], r[(2, 1)]]);
+        params.extend([
+            r[(0, 0)],
+            r[(1, 0)],
+            r[(2, 0)],
+            r[(0, 1)],
+            r[(1, 1)],
+            r[(2, 1)],
+        ]);
         params.extend(t.translation.vector.iter().copied());
         starts.extend(q.iter().map(|v| v + rng.random_range(-0.05..0.05)));
     }
@@ -74,17 +100,38 @@ fn ik_layer_reaches_targets_and_its_gradient_matches_finite_differences() {
     }
     let c: Vec<Real> = (0..b * 6).map(|_| rng.random_range(-1.0..1.0)).collect();
     let ct = Tensor::from_vec(c.clone(), (b, 6), &dev).unwrap();
-    let loss_of = |p: &Tensor, start: &[Real]| (layer.forward(&targets_of(p), start).unwrap() * &ct).unwrap().sum_all().unwrap();
-    let grad: Vec<Real> = loss_of(pv.as_tensor(), &starts).backward().unwrap().get(pv.as_tensor()).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+    let loss_of = |p: &Tensor, start: &[Real]| {
+        (layer.forward(&targets_of(p), start).unwrap() * &ct)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+    };
+    let grad: Vec<Real> = loss_of(pv.as_tensor(), &starts)
+        .backward()
+        .unwrap()
+        .get(pv.as_tensor())
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
     let h = 1e-6;
     for i in 0..b * 9 {
         let mut pp = params.clone();
         let mut pm = params.clone();
         pp[i] += h;
         pm[i] -= h;
-        let fp: Real = loss_of(&Tensor::from_vec(pp, (b, 9), &dev).unwrap(), &qv).to_scalar().unwrap();
-        let fm: Real = loss_of(&Tensor::from_vec(pm, (b, 9), &dev).unwrap(), &qv).to_scalar().unwrap();
+        let fp: Real = loss_of(&Tensor::from_vec(pp, (b, 9), &dev).unwrap(), &qv)
+            .to_scalar()
+            .unwrap();
+        let fm: Real = loss_of(&Tensor::from_vec(pm, (b, 9), &dev).unwrap(), &qv)
+            .to_scalar()
+            .unwrap();
         let fd = (fp - fm) / (2.0 * h);
-        assert!((grad[i] - fd).abs() < 1e-5 * (1.0 + fd.abs()), "param {i}: autograd {} vs fd {fd}", grad[i]);
+        assert!(
+            (grad[i] - fd).abs() < 1e-5 * (1.0 + fd.abs()),
+            "param {i}: autograd {} vs fd {fd}",
+            grad[i]
+        );
     }
 }

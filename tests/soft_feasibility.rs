@@ -259,3 +259,77 @@ fn soft_term_separates_fs_with_auc_above_095() {
     assert!(pos > 200 && pos < n - 200);
     assert!(auc >= 0.95, "AUC {auc}");
 }
+
+#[test]
+fn custom_op_and_tensor_op_paths_agree() {
+    let sf = SoftFeasibility::aliengo_z1();
+    let arm = sf.chain().clone();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let dev = Device::Cpu;
+    let b = 64;
+    let mut poses = Vec::new();
+    let mut q_star = Vec::new();
+    for _ in 0..b {
+        let q = arm.sample_uniform(&mut rng);
+        let off = se3::exp(&Twist::new(
+            rng.random_range(-0.5..0.5),
+            rng.random_range(-0.5..0.5),
+            rng.random_range(-0.5..0.5),
+            rng.random_range(-0.2..0.2),
+            rng.random_range(-0.2..0.2),
+            rng.random_range(-0.2..0.2),
+        ));
+        poses.push(arm.forward(&q).unwrap() * off);
+        q_star.extend(q);
+    }
+    let xv = Var::from_tensor(&poses_to_tensor(&poses, &dev, DType::F64).unwrap()).unwrap();
+    let a = sf.value_at(xv.as_tensor(), &q_star).unwrap();
+    let t = sf.value_at_tensor_ops(xv.as_tensor(), &q_star).unwrap();
+    let ga: Vec<Real> = a
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap()
+        .get(xv.as_tensor())
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    let gt: Vec<Real> = t
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap()
+        .get(xv.as_tensor())
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    let (av, tv): (Vec<Real>, Vec<Real>) = (a.to_vec1().unwrap(), t.to_vec1().unwrap());
+    for (x, y) in av.iter().zip(&tv) {
+        assert!((x - y).abs() < 1e-12, "{x} vs {y}");
+    }
+    // Matrix gradients differ off the tangent space; compare their action on tangent directions.
+    for k in 0..b {
+        for d in 0..6 {
+            let mut delta = Twist::zeros();
+            delta[d] = 1.0;
+            let dx =
+                (poses[k] * se3::exp(&(delta * 1e-7))).to_homogeneous() - poses[k].to_homogeneous();
+            let dir = |g: &[Real]| {
+                (0..16)
+                    .map(|i| g[16 * k + i] * dx[(i / 4, i % 4)])
+                    .sum::<Real>()
+                    / 1e-7
+            };
+            assert!(
+                (dir(&ga) - dir(&gt)).abs() < 1e-6 * (1.0 + dir(&gt).abs()),
+                "pose {k} dir {d}: {} vs {}",
+                dir(&ga),
+                dir(&gt)
+            );
+        }
+    }
+}

@@ -33,22 +33,46 @@ impl JointLimitHead {
         let mut bounded = Vec::with_capacity(n);
         for j in chain.joints() {
             let finite = j.limits.lower.is_finite() && j.limits.upper.is_finite();
-            mid.push(if finite { 0.5 * (j.limits.lower + j.limits.upper) } else { 0.0 });
-            half.push(if finite { 0.5 * (j.limits.upper - j.limits.lower) } else { 1.0 });
+            mid.push(if finite {
+                0.5 * (j.limits.lower + j.limits.upper)
+            } else {
+                0.0
+            });
+            half.push(if finite {
+                0.5 * (j.limits.upper - j.limits.lower)
+            } else {
+                1.0
+            });
             bounded.push(if finite { 1u8 } else { 0u8 });
         }
-        let t = |v: Vec<f64>| -> Result<Tensor> { Ok(Tensor::from_vec(v, (1, n), device)?.to_dtype(dtype)?) };
-        Ok(JointLimitHead { mid: t(mid)?, half: t(half)?, bounded: Tensor::from_vec(bounded, (1, n), device)? })
+        let t = |v: Vec<f64>| -> Result<Tensor> {
+            Ok(Tensor::from_vec(v, (1, n), device)?.to_dtype(dtype)?)
+        };
+        Ok(JointLimitHead {
+            mid: t(mid)?,
+            half: t(half)?,
+            bounded: Tensor::from_vec(bounded, (1, n), device)?,
+        })
     }
 
     /// `q = m + h·tanh(x)` for bounded joints, `q = x` for unbounded ones; `x` is `(B, n)`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let n = self.mid.dim(1)?;
         if x.rank() != 2 || x.dim(1)? != n {
-            return Err(Error::Shape { what: "JointLimitHead input".into(), expected: format!("(B, {n})"), got: format!("{:?}", x.dims()) });
+            return Err(Error::Shape {
+                what: "JointLimitHead input".into(),
+                expected: format!("(B, {n})"),
+                got: format!("{:?}", x.dims()),
+            });
         }
-        let squashed = x.tanh()?.broadcast_mul(&self.half)?.broadcast_add(&self.mid)?;
-        Ok(self.bounded.broadcast_as(x.shape())?.where_cond(&squashed, x)?)
+        let squashed = x
+            .tanh()?
+            .broadcast_mul(&self.half)?
+            .broadcast_add(&self.mid)?;
+        Ok(self
+            .bounded
+            .broadcast_as(x.shape())?
+            .where_cond(&squashed, x)?)
     }
 }
 
@@ -66,8 +90,16 @@ impl IkLayer {
     /// The layer for `chain`, with the minimiser form of Algorithm 1 (binding-set limit handling,
     /// Levenberg–Marquardt damping, at most `max_iterations` steps).
     pub fn new(chain: Chain, max_iterations: usize) -> Self {
-        let options = IkOptions { max_iterations, error_damping: 0.0, limit_columns: LimitColumns::ZeroIfOutward, ..IkOptions::default() };
-        IkLayer { chain: Arc::new(chain), options }
+        let options = IkOptions {
+            max_iterations,
+            error_damping: 0.0,
+            limit_columns: LimitColumns::ZeroIfOutward,
+            ..IkOptions::default()
+        };
+        IkLayer {
+            chain: Arc::new(chain),
+            options,
+        }
     }
 
     /// Joints reaching `targets (B, 4, 4)` from the warm starts `q_start (B·n)`; differentiable
@@ -76,12 +108,23 @@ impl IkLayer {
         let n = self.chain.dof();
         let dims = targets.dims();
         if dims.len() != 3 || dims[1] != 4 || dims[2] != 4 {
-            return Err(Error::Shape { what: "IkLayer targets".into(), expected: "(B, 4, 4)".into(), got: format!("{dims:?}") });
+            return Err(Error::Shape {
+                what: "IkLayer targets".into(),
+                expected: "(B, 4, 4)".into(),
+                got: format!("{dims:?}"),
+            });
         }
         if q_start.len() != dims[0] * n {
-            return Err(Error::len_mismatch("IkLayer q_start (B x n)", dims[0] * n, q_start.len()));
+            return Err(Error::len_mismatch(
+                "IkLayer q_start (B x n)",
+                dims[0] * n,
+                q_start.len(),
+            ));
         }
-        let op = IkOp { layer: self.clone(), q_start: Arc::new(q_start.to_vec()) };
+        let op = IkOp {
+            layer: self.clone(),
+            q_start: Arc::new(q_start.to_vec()),
+        };
         Ok(targets.contiguous()?.apply_op1(op)?)
     }
 }
@@ -94,7 +137,10 @@ struct IkOp {
 
 fn pose_of(m: &[f64]) -> Pose {
     let h = Mat4::from_row_slice(m);
-    Pose::from_parts(nalgebra::Translation3::new(h[(0, 3)], h[(1, 3)], h[(2, 3)]), Rot3::from_matrix_unchecked(h.fixed_view::<3, 3>(0, 0).into_owned()))
+    Pose::from_parts(
+        nalgebra::Translation3::new(h[(0, 3)], h[(1, 3)], h[(2, 3)]),
+        Rot3::from_matrix_unchecked(h.fixed_view::<3, 3>(0, 0).into_owned()),
+    )
 }
 
 impl CustomOp1 for IkOp {
@@ -102,8 +148,14 @@ impl CustomOp1 for IkOp {
         "pfg-ik-layer"
     }
 
-    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
-        let (start, end) = layout.contiguous_offsets().ok_or_else(|| candle_core::Error::Msg("IkLayer needs contiguous targets".into()))?;
+    fn cpu_fwd(
+        &self,
+        storage: &CpuStorage,
+        layout: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let (start, end) = layout
+            .contiguous_offsets()
+            .ok_or_else(|| candle_core::Error::Msg("IkLayer needs contiguous targets".into()))?;
         let data: Vec<f64> = match storage {
             CpuStorage::F64(v) => v[start..end].to_vec(),
             CpuStorage::F32(v) => v[start..end].iter().map(|&x| x as f64).collect(),
@@ -112,7 +164,14 @@ impl CustomOp1 for IkOp {
         let targets: Vec<Pose> = data.chunks(16).map(pose_of).collect();
         let n = self.layer.chain.dof();
         let mut q = vec![0.0; targets.len() * n];
-        ik::minimize_batch(&self.layer.chain, &targets, &self.q_start, &self.layer.options, &mut q).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+        ik::minimize_batch(
+            &self.layer.chain,
+            &targets,
+            &self.q_start,
+            &self.layer.options,
+            &mut q,
+        )
+        .map_err(|e| candle_core::Error::Msg(e.to_string()))?;
         let out = match storage {
             CpuStorage::F32(_) => CpuStorage::F32(q.into_iter().map(|x| x as f32).collect()),
             _ => CpuStorage::F64(q),
@@ -122,7 +181,12 @@ impl CustomOp1 for IkOp {
 
     /// `g_δ = (J Jᵀ + εI)⁻¹ J g_q` (so `dq = J⁺δ` ⇒ `g_δ = J⁺ᵀ g_q`), then the matrix gradient
     /// `G = x⁻ᵀ [[½[g_ω], g_v], [0, 0]]`, for which `⟨G, x·[δ]⟩ = g_δ · δ`.
-    fn bwd(&self, arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> candle_core::Result<Option<Tensor>> {
+    fn bwd(
+        &self,
+        arg: &Tensor,
+        res: &Tensor,
+        grad_res: &Tensor,
+    ) -> candle_core::Result<Option<Tensor>> {
         let x: Vec<f64> = arg.to_dtype(DType::F64)?.flatten_all()?.to_vec1()?;
         let q: Vec<f64> = res.to_dtype(DType::F64)?.flatten_all()?.to_vec1()?;
         let g: Vec<f64> = grad_res.to_dtype(DType::F64)?.flatten_all()?.to_vec1()?;
@@ -138,12 +202,19 @@ impl CustomOp1 for IkOp {
                 a.ger(1.0, c, c, 1.0);
                 jg += c * *gi;
             }
-            let gd = a.cholesky().map(|ch| ch.solve(&jg)).unwrap_or_else(Twist::zeros);
+            let gd = a
+                .cholesky()
+                .map(|ch| ch.solve(&jg))
+                .unwrap_or_else(Twist::zeros);
             let mut h = Mat4::zeros();
             let gw = crate::kinematics::so3::hat(&crate::kinematics::se3::angular(&gd)) * 0.5;
             h.fixed_view_mut::<3, 3>(0, 0).copy_from(&gw);
-            h.fixed_view_mut::<3, 1>(0, 3).copy_from(&crate::kinematics::se3::linear(&gd));
-            let xinv_t = pose_of(&x[16 * k..16 * (k + 1)]).inverse().to_homogeneous().transpose();
+            h.fixed_view_mut::<3, 1>(0, 3)
+                .copy_from(&crate::kinematics::se3::linear(&gd));
+            let xinv_t = pose_of(&x[16 * k..16 * (k + 1)])
+                .inverse()
+                .to_homogeneous()
+                .transpose();
             let gm = xinv_t * h;
             for r in 0..4 {
                 for c in 0..4 {
@@ -151,6 +222,8 @@ impl CustomOp1 for IkOp {
                 }
             }
         });
-        Ok(Some(Tensor::from_vec(out, arg.shape(), arg.device())?.to_dtype(arg.dtype())?))
+        Ok(Some(
+            Tensor::from_vec(out, arg.shape(), arg.device())?.to_dtype(arg.dtype())?,
+        ))
     }
 }

@@ -18,4 +18,4 @@ mod soft_feasibility;
 pub use self::chain::{TensorChain, poses_from_tensor, poses_to_tensor};
 pub use self::fk_op::FkOp;
 pub use self::layers::{IkLayer, JointLimitHead};
-pub use self::soft_feasibility::{SoftFeasibility, SoftFeasibilityOptions};
+pub use self::soft_feasibility::{RhoSquaredOp, SoftFeasibility, SoftFeasibilityOptions};

@@ -153,8 +153,42 @@ impl SoftFeasibility {
     }
 
     /// `F_soft (B,)` for arm-base targets `x (B, 4, 4)` at the minimisers `q_star (B, n)`;
-    /// differentiable in `x` (envelope theorem).
+    /// differentiable in `x` (envelope theorem). On the CPU `ρ²` and its gradient come from the
+    /// nalgebra kernels ([`RhoSquaredOp`]); on other devices from tensor ops
+    /// ([`SoftFeasibility::value_at_tensor_ops`]).
     pub fn value_at(&self, x: &Tensor, q_star: &[Real]) -> Result<Tensor> {
+        if !x.device().is_cpu() {
+            return self.value_at_tensor_ops(x, q_star);
+        }
+        let n = self.chain.dof();
+        let b = x.dim(0)?;
+        if q_star.len() != b * n {
+            return Err(Error::len_mismatch(
+                "soft feasibility q_star (B x n)",
+                b * n,
+                q_star.len(),
+            ));
+        }
+        let reached: Vec<Pose> = q_star
+            .chunks(n.max(1))
+            .map(|q| self.chain.forward_unchecked(q))
+            .collect();
+        let op = RhoSquaredOp {
+            reached: std::sync::Arc::new(reached),
+            weights: self.options.weights,
+        };
+        let rho2 = x.contiguous()?.apply_op1(op)?;
+        self.squash(&rho2)
+    }
+
+    fn squash(&self, rho2: &Tensor) -> Result<Tensor> {
+        let k = self.options.kappa;
+        let dist = rho2.affine(1.0, k * k)?.sqrt()?.affine(1.0, -k)?;
+        Ok(dist.affine(-1.0 / self.options.sigma, 0.0)?.exp()?)
+    }
+
+    /// [`SoftFeasibility::value_at`] built from candle tensor ops only (any device).
+    pub fn value_at_tensor_ops(&self, x: &Tensor, q_star: &[Real]) -> Result<Tensor> {
         let n = self.chain.dof();
         let b = x.dim(0)?;
         if q_star.len() != b * n {
@@ -174,9 +208,7 @@ impl SoftFeasibility {
             .to_dtype(x.dtype())?
             .reshape((1, 6))?;
         let rho2 = e.sqr()?.broadcast_mul(&w)?.sum(1)?;
-        let k = self.options.kappa;
-        let dist = rho2.affine(1.0, k * k)?.sqrt()?.affine(1.0, -k)?;
-        Ok(dist.affine(-1.0 / self.options.sigma, 0.0)?.exp()?)
+        self.squash(&rho2)
     }
 
     /// `F_soft (B,)` for trunk poses and world targets `(B, 4, 4)`: moves the targets into the arm
@@ -199,4 +231,91 @@ impl SoftFeasibility {
         self.solve(&xs, q_warm)?;
         self.value_at(&x, q_warm)
     }
+}
+
+/// `ρ²(x) = e(x)ᵀ W e(x)`, `e = log(T*⁻¹ x)` at fixed reached poses `T*`, as a CPU custom op.
+///
+/// Backward: for `x → x·exp(δ)`, `e → e + J_r(e)⁻¹ δ` with `J_r(e) = J_l(-e)`, so
+/// `∂ρ²/∂δ = 2 J_l(-e)⁻ᵀ W e`; the matrix gradient is `G = x⁻ᵀ [[½[g_ω], g_v], [0, 0]]`.
+#[derive(Clone)]
+pub struct RhoSquaredOp {
+    reached: std::sync::Arc<Vec<Pose>>,
+    weights: [Real; 6],
+}
+
+impl candle_core::CustomOp1 for RhoSquaredOp {
+    fn name(&self) -> &'static str {
+        "pfg-rho-squared"
+    }
+
+    fn cpu_fwd(
+        &self,
+        storage: &candle_core::CpuStorage,
+        layout: &candle_core::Layout,
+    ) -> candle_core::Result<(candle_core::CpuStorage, candle_core::Shape)> {
+        use candle_core::CpuStorage;
+        let (start, end) = layout
+            .contiguous_offsets()
+            .ok_or_else(|| candle_core::Error::Msg("rho-squared needs contiguous poses".into()))?;
+        let data: Vec<f64> = match storage {
+            CpuStorage::F64(v) => v[start..end].to_vec(),
+            CpuStorage::F32(v) => v[start..end].iter().map(|&x| x as f64).collect(),
+            _ => candle_core::bail!("rho-squared supports F32 and F64"),
+        };
+        let w = crate::math::Twist::from_column_slice(&self.weights);
+        let out: Vec<f64> = data
+            .chunks(16)
+            .zip(self.reached.iter())
+            .map(|(m, t)| {
+                let e = crate::kinematics::se3::ominus(&pose_from_rows(m), t);
+                e.component_mul(&e).dot(&w)
+            })
+            .collect();
+        let b = out.len();
+        let st = match storage {
+            CpuStorage::F32(_) => CpuStorage::F32(out.into_iter().map(|x| x as f32).collect()),
+            _ => CpuStorage::F64(out),
+        };
+        Ok((st, candle_core::Shape::from((b,))))
+    }
+
+    fn bwd(
+        &self,
+        arg: &Tensor,
+        _res: &Tensor,
+        grad_res: &Tensor,
+    ) -> candle_core::Result<Option<Tensor>> {
+        use crate::kinematics::{se3, so3};
+        let x: Vec<f64> = arg.to_dtype(DType::F64)?.flatten_all()?.to_vec1()?;
+        let g: Vec<f64> = grad_res.to_dtype(DType::F64)?.flatten_all()?.to_vec1()?;
+        let w = crate::math::Twist::from_column_slice(&self.weights);
+        let mut out = vec![0.0; x.len()];
+        for (k, o) in out.chunks_mut(16).enumerate() {
+            let xp = pose_from_rows(&x[16 * k..16 * (k + 1)]);
+            let e = se3::ominus(&xp, &self.reached[k]);
+            let gd =
+                se3::left_jacobian_inverse(&(-e)).transpose() * e.component_mul(&w) * (2.0 * g[k]);
+            let mut h = crate::math::Mat4::zeros();
+            h.fixed_view_mut::<3, 3>(0, 0)
+                .copy_from(&(so3::hat(&se3::angular(&gd)) * 0.5));
+            h.fixed_view_mut::<3, 1>(0, 3).copy_from(&se3::linear(&gd));
+            let gm = xp.inverse().to_homogeneous().transpose() * h;
+            for r in 0..4 {
+                for c in 0..4 {
+                    o[4 * r + c] = gm[(r, c)];
+                }
+            }
+        }
+        Ok(Some(
+            Tensor::from_vec(out, arg.shape(), arg.device())?.to_dtype(arg.dtype())?,
+        ))
+    }
+}
+
+fn pose_from_rows(m: &[f64]) -> Pose {
+    let h = crate::math::Mat4::from_row_slice(m);
+    Pose::from_parts(
+        nalgebra::Translation3::new(h[(0, 3)], h[(1, 3)], h[(2, 3)]),
+        crate::math::Rot3::from_matrix_unchecked(h.fixed_view::<3, 3>(0, 0).into_owned()),
+    )
 }

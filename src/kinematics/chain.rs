@@ -441,7 +441,7 @@ impl Chain {
                 .all(|(qi, j)| j.limits.contains(*qi))
     }
 
-    /// Total mass of the moved bodies [kg] (base body excluded).
+    /// Total mass of the moved bodies \[kg\] (base body excluded).
     pub fn moving_mass(&self) -> Real {
         self.data
             .joints

@@ -130,9 +130,9 @@ pub struct IkReport {
     pub iterations: usize,
     /// `E = ½ eᵀ W_e e` at the accepted iterate, or at the last evaluated one on failure.
     pub cost: Real,
-    /// Euclidean distance between target and reached positions [m] (same iterate as `cost`).
+    /// Euclidean distance between target and reached positions \[m\] (same iterate as `cost`).
     pub position_error: Real,
-    /// SO(3) geodesic distance between target and reached orientations [rad].
+    /// SO(3) geodesic distance between target and reached orientations \[rad\].
     pub rotation_error: Real,
 }
 

@@ -11,9 +11,9 @@ use serde::{Deserialize, Serialize};
 /// Mass properties of a rigid body.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Inertial {
-    /// Mass [kg].
+    /// Mass \[kg\].
     pub mass: Real,
-    /// Centre of mass in the link frame [m].
+    /// Centre of mass in the link frame \[m\].
     pub com: Vec3,
     /// Rotational inertia about the centre of mass, in link-frame axes [kg·m²].
     pub inertia: Mat3,
@@ -79,26 +79,26 @@ impl Inertial {
 pub enum Shape {
     /// Box with full side lengths `size`.
     Box {
-        /// Full extents along x, y, z [m].
+        /// Full extents along x, y, z \[m\].
         size: Vec3,
     },
     /// Cylinder along z.
     Cylinder {
-        /// Radius [m].
+        /// Radius \[m\].
         radius: Real,
-        /// Full length [m].
+        /// Full length \[m\].
         length: Real,
     },
     /// Capsule along z (length of the cylindrical part).
     Capsule {
-        /// Radius [m].
+        /// Radius \[m\].
         radius: Real,
-        /// Length of the cylindrical part [m].
+        /// Length of the cylindrical part \[m\].
         length: Real,
     },
     /// Sphere.
     Sphere {
-        /// Radius [m].
+        /// Radius \[m\].
         radius: Real,
     },
     /// A mesh file, kept by name; the simulator replaces meshes by primitives.
@@ -436,7 +436,7 @@ impl RobotModel {
         Ok(acc)
     }
 
-    /// Total mass of all links [kg].
+    /// Total mass of all links \[kg\].
     pub fn total_mass(&self) -> Real {
         self.links
             .iter()

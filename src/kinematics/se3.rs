@@ -145,8 +145,8 @@ pub fn to_matrix(t: &Pose) -> Mat4 {
     t.to_homogeneous()
 }
 
-/// The rotation part of `T_a ⊖ T_b` as an angle (SO(3) geodesic distance) [rad] and the
-/// Euclidean distance of the origins [m].
+/// The rotation part of `T_a ⊖ T_b` as an angle (SO(3) geodesic distance) \[rad\] and the
+/// Euclidean distance of the origins \[m\].
 pub fn pose_distance(a: &Pose, b: &Pose) -> (Real, Real) {
     (
         so3::geodesic_distance(&a.rotation, &b.rotation),

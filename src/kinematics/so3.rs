@@ -6,7 +6,7 @@
 
 use crate::math::{Mat3, Real, Rot3, Vec3};
 
-/// Below this angle [rad] the closed forms are replaced by their Taylor series.
+/// Below this angle \[rad\] the closed forms are replaced by their Taylor series.
 const SMALL_ANGLE: Real = 1e-4;
 /// Above this cosine the axis is read from the skew part of `R`, below it from the symmetric
 /// part (`cos θ = -0.9` ⇔ `θ ≈ 2.69 rad`), where the skew part vanishes as `θ → π`.
@@ -166,7 +166,7 @@ pub fn left_jacobian_inverse(w: &Vec3) -> Mat3 {
     Mat3::identity() - k * 0.5 + k * k * d
 }
 
-/// Geodesic distance on SO(3): the rotation angle of `R_aᵀ R_b`, in `[0, π]` [rad].
+/// Geodesic distance on SO(3): the rotation angle of `R_aᵀ R_b`, in `[0, π]` \[rad\].
 pub fn geodesic_distance(a: &Rot3, b: &Rot3) -> Real {
     log(&(a.inverse() * b)).norm()
 }

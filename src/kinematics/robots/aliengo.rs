@@ -22,7 +22,7 @@ pub enum Leg {
 /// The legs in the vendor's joint order.
 pub const LEGS: [Leg; 4] = [Leg::FR, Leg::FL, Leg::RR, Leg::RL];
 
-/// Standing configuration of one leg `[hip, thigh, calf]` [rad] (the vendor MJCF `home`
+/// Standing configuration of one leg `[hip, thigh, calf]` \[rad\] (the vendor MJCF `home`
 /// keyframe, trunk at 0.42 m).
 pub const ALIENGO_STAND: [Real; 3] = [0.0, 0.8, -1.5];
 

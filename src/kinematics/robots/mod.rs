@@ -23,7 +23,7 @@ use super::model::{Collision, Inertial, Joint, JointKind, Limits, Link, RobotMod
 use crate::error::Result;
 use crate::math::{Mat3, Pose, Real, Vec3, pose_from_xyz_rpy};
 
-/// Offset of the Z1 base (`link00`) in the Aliengo trunk frame [m] (the vendor's
+/// Offset of the Z1 base (`link00`) in the Aliengo trunk frame \[m\] (the vendor's
 /// `trunk_arm_joint`: 0.07 m behind the trunk's front edge, on its top face).
 pub const ARM_MOUNT_XYZ: [Real; 3] = [0.2535, 0.0, 0.056];
 

@@ -6,7 +6,7 @@ use crate::kinematics::model::{Joint, JointKind, Limits, Link, RobotModel, Shape
 use crate::math::Real;
 use std::f64::consts::FRAC_PI_2;
 
-/// The Z1 "home" configuration of MuJoCo Menagerie's model [rad]: elbow up, flange forward.
+/// The Z1 "home" configuration of MuJoCo Menagerie's model \[rad\]: elbow up, flange forward.
 /// (`q = 0` is the folded rest pose, on the joint2 and joint3 limits.)
 pub const Z1_HOME: [Real; 6] = [0.0, 0.785, -0.261, -0.523, 0.0, 0.0];
 

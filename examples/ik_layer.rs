@@ -1,0 +1,163 @@
+//! Trains a small MLP through the differentiable IK layer: the network maps a target pose to an
+//! end-effector pose command, the IK layer turns it into Z1 joint angles, tensor FK gives the
+//! reached pose, and the loss is the squared pose error `|target ⊖ FK(IK(net(target)))|²`.
+//! Gradients flow FK → IK layer (implicit-function backward) → network.
+//!
+//! ```text
+//! cargo run --release --example ik_layer [-- --steps 300 --out ik_layer_loss.png]
+//! ```
+//!
+//! The network starts near a constant output (small last-layer weights), so early commands miss;
+//! the loss falls as it learns to command the targets. Prints the loss and writes its curve.
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{AdamW, Module, Optimizer, ParamsAdamW, VarBuilder, VarMap};
+use pfg::diffsim::{IkLayer, TensorChain, lie, poses_to_tensor};
+use pfg::kinematics::{FkTargets, robots};
+use pfg::math::Real;
+use plotters::prelude::*;
+
+fn arg<T: std::str::FromStr>(name: &str, default: T) -> T {
+    std::env::args()
+        .skip_while(|a| a != name)
+        .nth(1)
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+struct Net {
+    l1: candle_nn::Linear,
+    l2: candle_nn::Linear,
+    l3: candle_nn::Linear,
+}
+
+impl Net {
+    fn new(vb: VarBuilder) -> candle_core::Result<Self> {
+        let l3 = candle_nn::linear(64, 9, vb.pp("out"))?;
+        Ok(Net {
+            l1: candle_nn::linear(9, 64, vb.pp("l1"))?,
+            l2: candle_nn::linear(64, 64, vb.pp("l2"))?,
+            l3,
+        })
+    }
+    /// Target features (6-D rotation, position) → command (6-D rotation, position), as a
+    /// residual around a fixed reference pose command.
+    fn forward(&self, x: &Tensor, reference: &Tensor) -> candle_core::Result<Tensor> {
+        let h = self.l1.forward(x)?.elu(1.0)?;
+        let h = self.l2.forward(&h)?.elu(1.0)?;
+        (self.l3.forward(&h)? * 0.1)?.broadcast_add(reference)
+    }
+}
+
+fn features(poses: &[pfg::math::Pose], dev: &Device) -> candle_core::Result<Tensor> {
+    let v: Vec<f64> = poses
+        .iter()
+        .flat_map(|t| {
+            let r = t.rotation.matrix();
+            let p = t.translation.vector;
+            [
+                r[(0, 0)],
+                r[(1, 0)],
+                r[(2, 0)],
+                r[(0, 1)],
+                r[(1, 1)],
+                r[(2, 1)],
+                p.x,
+                p.y,
+                p.z,
+            ]
+        })
+        .collect();
+    Tensor::from_vec(v, (poses.len(), 9), dev)
+}
+
+fn run() -> pfg::Result<()> {
+    let steps: usize = arg("--steps", 300);
+    let batch: usize = arg("--batch", 256);
+    let out: String = arg("--out", "ik_layer_loss.png".to_string());
+    let dev = Device::Cpu;
+    let arm = robots::z1_chain();
+    let layer = IkLayer::new(arm.clone(), 40);
+    let fk = TensorChain::new(&arm, &dev, DType::F64)?;
+    let varmap = VarMap::new();
+    let net = Net::new(VarBuilder::from_varmap(&varmap, DType::F64, &dev))?;
+    let mut opt = AdamW::new(
+        varmap.all_vars(),
+        ParamsAdamW {
+            lr: 1e-3,
+            weight_decay: 0.0,
+            ..Default::default()
+        },
+    )?;
+    let home_pose = arm.forward(&robots::Z1_HOME)?;
+    let reference = features(&[home_pose], &dev)?;
+    let mut losses = Vec::with_capacity(steps);
+    for step in 0..steps {
+        let problems = FkTargets::sample(&arm, batch, 0.0, 1000 + step as u64);
+        let x = features(&problems.targets, &dev)?;
+        let cmd = net.forward(&x, &reference)?;
+        let cmd_pose = lie::pose_from_parts(
+            &lie::rotation_from_6d(&cmd.narrow(1, 0, 6)?)?,
+            &cmd.narrow(1, 6, 3)?,
+        )?;
+        let warm = FkTargets::repeated(&robots::Z1_HOME, batch);
+        let q = layer.forward(&cmd_pose, &warm)?;
+        let reached = fk.forward(&q)?;
+        let target_t = poses_to_tensor(&problems.targets, &dev, DType::F64)?;
+        let loss = lie::ominus(&target_t, &reached)?
+            .sqr()?
+            .sum(1)?
+            .mean_all()?;
+        opt.backward_step(&loss)?;
+        let l: Real = loss.to_scalar()?;
+        losses.push(l);
+        if step % 20 == 0 || step + 1 == steps {
+            println!("step {step:>4}: mean |target ⊖ reached|² = {l:.5}");
+        }
+    }
+    let first: Real = losses.iter().take(10).sum::<Real>() / 10.0;
+    let last: Real = losses.iter().rev().take(10).sum::<Real>() / 10.0;
+    println!("loss fell from {first:.5} (first 10 steps) to {last:.5} (last 10 steps)");
+
+    let text = pfg::plot::has_font();
+    let root = BitMapBackend::new(&out, (700, 420)).into_drawing_area();
+    let plot_err = |e: String| pfg::Error::InvalidArgument {
+        what: "plot".into(),
+        message: e,
+    };
+    root.fill(&WHITE).map_err(|e| plot_err(e.to_string()))?;
+    let ymax = losses.iter().cloned().fold(0.0, Real::max) * 1.05;
+    let mut b = ChartBuilder::on(&root);
+    b.margin(20)
+        .x_label_area_size(if text { 40 } else { 10 })
+        .y_label_area_size(if text { 60 } else { 10 });
+    if text {
+        b.caption("Training through the IK layer", ("sans-serif", 20));
+    }
+    let mut chart = b
+        .build_cartesian_2d(0..steps, 0.0..ymax)
+        .map_err(|e| plot_err(e.to_string()))?;
+    let mut mesh = chart.configure_mesh();
+    if text {
+        mesh.x_desc("step").y_desc("mean squared pose error");
+    } else {
+        mesh.disable_x_axis().disable_y_axis();
+    }
+    mesh.draw().map_err(|e| plot_err(e.to_string()))?;
+    chart
+        .draw_series(LineSeries::new(
+            losses.iter().enumerate().map(|(i, l)| (i, *l)),
+            BLUE.stroke_width(2),
+        ))
+        .map_err(|e| plot_err(e.to_string()))?;
+    root.present().map_err(|e| plot_err(e.to_string()))?;
+    println!("wrote {out}");
+    Ok(())
+}
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
