@@ -8,8 +8,10 @@
 //!   `C0 = Rel(I + [a]²)`, `C1 = Rel[a]`, `C2 = -Rel[a]²`;
 //! - prismatic along `a`: `Rel·Trans(a q) = C0 + q·C3`, `C0 = Rel`, `C3 = Rel·[[0, a], [0, 0]]`.
 //!
-//! So `E (n, B, 4, 4)` takes a handful of broadcast ops for all joints at once, and the tip pose
-//! is the ordered batched product `E_1 ⋯ E_n`, with the tip offset folded into the last factor.
+//! So `T_i = T_{i-1} E_i = Σ_m w_m (T_{i-1} C_m)` with `w = (1, sin qᵢ, cos qᵢ, qᵢ)`: one GEMM of
+//! the stacked `(4B, 4)` rows of `T_{i-1}` against the constant `(4, 16)` block `[C0 C1 C2 C3]`
+//! and a weighted sum per joint, instead of `B` tiny 4×4 products; the tip offset is folded into
+//! the last joint's blocks.
 //! `sin` and `cos` are smooth, so gradients are finite everywhere, `q = 0` included.
 
 use crate::error::{Error, Result};
@@ -23,10 +25,10 @@ use candle_core::{DType, Device, Tensor};
 #[derive(Clone, Debug)]
 pub struct TensorChain {
     chain: Chain,
-    /// `(4, n, 1, 16)`: `C0, C1, C2, C3` for every joint, rows flattened.
-    coeffs: Tensor,
-    /// Same with the tip offset folded into the last joint.
-    coeffs_tip: Tensor,
+    /// `(n, 4, 4, 4)`: `C_m` of joint `i` at `[i, m]`.
+    blocks: Tensor,
+    /// `(4, 4, 4)`: the last joint's `C_m` with the tip offset folded in.
+    last_with_tip: Tensor,
     /// `(n, 4, 4)`: `G_i⁻¹ M_i`, the moved link in its joint frame.
     link_offsets: Tensor,
     /// `(4, 4)`: `G_n⁻¹ M`.
@@ -60,8 +62,8 @@ impl TensorChain {
         let (local, tip) = chain.local();
         let n = chain.dof();
         let tip_h = tip.to_homogeneous();
-        let mut c = vec![vec![0.0; n * 16]; 4];
-        let mut c_tip = vec![vec![0.0; n * 16]; 4];
+        let mut blocks = vec![0.0; n * 64];
+        let mut last_with_tip = vec![0.0; 64];
         let mut links = Vec::with_capacity(n * 16);
         let mut prismatic = false;
         for (i, lj) in local.iter().enumerate() {
@@ -87,24 +89,28 @@ impl TensorChain {
                     [rel, Mat4::zeros(), Mat4::zeros(), rel * nh]
                 }
             };
-            for (k, m) in mats.iter().enumerate() {
-                c[k][i * 16..(i + 1) * 16].copy_from_slice(&mat4_rows(m));
-                let folded = if i + 1 == n { m * tip_h } else { *m };
-                c_tip[k][i * 16..(i + 1) * 16].copy_from_slice(&mat4_rows(&folded));
+            for (m, c) in mats.iter().enumerate() {
+                let folded = c * tip_h;
+                for k in 0..4 {
+                    for col in 0..4 {
+                        blocks[i * 64 + m * 16 + k * 4 + col] = c[(k, col)];
+                        if i + 1 == n {
+                            last_with_tip[m * 16 + k * 4 + col] = folded[(k, col)];
+                        }
+                    }
+                }
             }
             links.extend(mat4_rows(&lj.link_offset.to_homogeneous()));
         }
-        let flat = |v: Vec<Vec<f64>>| v.into_iter().flatten().collect::<Vec<f64>>();
         Ok(TensorChain {
             chain: chain.clone(),
-            coeffs: tensor(flat(c), &[4, n, 1, 16], device, dtype)?,
-            coeffs_tip: tensor(flat(c_tip), &[4, n, 1, 16], device, dtype)?,
+            blocks: tensor(blocks, &[n, 4, 4, 4], device, dtype)?,
+            last_with_tip: tensor(last_with_tip, &[4, 4, 4], device, dtype)?,
             link_offsets: tensor(links, &[n, 4, 4], device, dtype)?,
             tip_offset: tensor(mat4_rows(&tip_h), &[4, 4], device, dtype)?,
             prismatic,
         })
     }
-
     /// The kinematic chain.
     pub fn chain(&self) -> &Chain {
         &self.chain
@@ -112,12 +118,12 @@ impl TensorChain {
 
     /// The device the constants live on.
     pub fn device(&self) -> &Device {
-        self.coeffs.device()
+        self.blocks.device()
     }
 
     /// The dtype of the constants.
     pub fn dtype(&self) -> DType {
-        self.coeffs.dtype()
+        self.blocks.dtype()
     }
 
     /// Checks `q`: shape `(B, n)`, this chain's dtype and device.
@@ -146,57 +152,82 @@ impl TensorChain {
         Ok(dims[0])
     }
 
-    /// The per-joint factors `E (n, B, 4, 4)` from `coeffs (4, n, 1, 16)`.
-    fn factors(&self, q: &Tensor, coeffs: &Tensor) -> Result<Tensor> {
+    /// The ordered products `T_i = E_1 ⋯ E_i`, each `(B, 4, 4)`:
+    /// `T_i = Y_0 + sin qᵢ ⊙ Y_1 + cos qᵢ ⊙ Y_2 (+ qᵢ ⊙ Y_3)` with `Y_m = T_{i-1} C_m` computed as one
+    /// GEMM of the stacked `(4B, 4)` rows of `T_{i-1}` against the constant `C_m`. Only contiguous
+    /// same-shape ops and last-axis broadcasts are used: candle's CPU kernels are fast on those and
+    /// slow on batched 4×4 matmuls and middle-axis reductions. The tip fold applies to the last
+    /// factor when `with_tip`.
+    fn prefixes(&self, q: &Tensor, with_tip: bool) -> Result<Vec<Tensor>> {
         let b = q.dim(0)?;
         let n = self.chain.dof();
-        let qt = q.t()?.unsqueeze(2)?; // (n, B, 1)
-        let mut e = coeffs
-            .get(0)?
-            .broadcast_add(&qt.sin()?.broadcast_mul(&coeffs.get(1)?)?)?;
-        e = (e + qt.cos()?.broadcast_mul(&coeffs.get(2)?)?)?;
-        if self.prismatic {
-            e = (e + qt.broadcast_mul(&coeffs.get(3)?)?)?;
+        let sin = q.sin()?.t()?.contiguous()?; // (n, B)
+        let cos = q.cos()?.t()?.contiguous()?;
+        let lin = q.t()?.contiguous()?;
+        let mut out: Vec<Tensor> = Vec::with_capacity(n);
+        for i in 0..n {
+            let blocks = if with_tip && i + 1 == n {
+                self.last_with_tip.clone()
+            } else {
+                self.blocks.get(i)?
+            };
+            let Some(prev) = out.last() else {
+                // First factor: E_1 = [1, sin q₁, cos q₁, q₁] · [C0; C1; C2; C3], one (B, 4)·(4, 16) GEMM.
+                let basis = Tensor::stack(
+                    &[
+                        &q.narrow(1, 0, 1)?.ones_like()?.squeeze(1)?,
+                        &sin.get(0)?,
+                        &cos.get(0)?,
+                        &lin.get(0)?,
+                    ],
+                    1,
+                )?;
+                out.push(basis.matmul(&blocks.reshape((4, 16))?)?);
+                continue;
+            };
+            let prev = prev.reshape((b * 4, 4))?;
+            let y = |m: usize| -> Result<Tensor> {
+                Ok(prev.matmul(&blocks.get(m)?)?.reshape((b, 16))?)
+            };
+            let col = |t: &Tensor| t.get(i)?.reshape((b, 1));
+            let mut t = ((y(0)? + y(1)?.broadcast_mul(&col(&sin)?)?)?
+                + y(2)?.broadcast_mul(&col(&cos)?)?)?;
+            if self.prismatic {
+                t = (t + y(3)?.broadcast_mul(&col(&lin)?)?)?;
+            }
+            out.push(t);
         }
-        Ok(e.reshape((n, b, 4, 4))?)
+        out.into_iter().map(|t| Ok(t.reshape((b, 4, 4))?)).collect()
+    }
+
+    /// `(B, 4, 4) · (4, 4)` as one GEMM on `(4B, 4)` rows.
+    fn right_mul(t: &Tensor, m: &Tensor) -> Result<Tensor> {
+        let b = t.dim(0)?;
+        Ok(t.reshape((b * 4, 4))?.matmul(m)?.reshape((b, 4, 4))?)
     }
 
     /// Tip poses `(B, 4, 4)` for joint vectors `q (B, n)`, differentiable in `q`.
     pub fn forward(&self, q: &Tensor) -> Result<Tensor> {
         let b = self.check_q(q)?;
-        let n = self.chain.dof();
-        if n == 0 {
-            return Ok(self.tip_offset.unsqueeze(0)?.repeat((b, 1, 1))?);
+        match self.prefixes(q, true)?.pop() {
+            Some(t) => Ok(t),
+            None => Ok(self.tip_offset.unsqueeze(0)?.repeat((b, 1, 1))?),
         }
-        let e = self.factors(q, &self.coeffs_tip)?;
-        let mut t = e.get(0)?;
-        for i in 1..n {
-            t = t.matmul(&e.get(i)?)?;
-        }
-        Ok(t)
     }
 
     /// Poses of every moved link and then the tip, `(B, n + 1, 4, 4)` (as
     /// [`Chain::joint_frames`]).
     pub fn joint_frames(&self, q: &Tensor) -> Result<Tensor> {
         let b = self.check_q(q)?;
-        let n = self.chain.dof();
-        let e = self.factors(q, &self.coeffs)?;
-        let mut frames = Vec::with_capacity(n + 1);
-        let mut t: Option<Tensor> = None;
-        for i in 0..n {
-            let next = match &t {
-                None => e.get(0)?,
-                Some(t) => t.matmul(&e.get(i)?)?,
-            };
-            frames.push(next.broadcast_matmul(&self.link_offsets.get(i)?)?);
-            t = Some(next);
+        let prefixes = self.prefixes(q, false)?;
+        let mut frames = Vec::with_capacity(prefixes.len() + 1);
+        for (i, t) in prefixes.iter().enumerate() {
+            frames.push(Self::right_mul(t, &self.link_offsets.get(i)?)?);
         }
-        let tip = match t {
-            Some(t) => t.broadcast_matmul(&self.tip_offset)?,
+        frames.push(match prefixes.last() {
+            Some(t) => Self::right_mul(t, &self.tip_offset)?,
             None => self.tip_offset.unsqueeze(0)?.repeat((b, 1, 1))?,
-        };
-        frames.push(tip);
+        });
         Ok(Tensor::stack(&frames, 1)?)
     }
 }

@@ -206,16 +206,7 @@ impl CustomOp1 for IkOp {
                 .cholesky()
                 .map(|ch| ch.solve(&jg))
                 .unwrap_or_else(Twist::zeros);
-            let mut h = Mat4::zeros();
-            let gw = crate::kinematics::so3::hat(&crate::kinematics::se3::angular(&gd)) * 0.5;
-            h.fixed_view_mut::<3, 3>(0, 0).copy_from(&gw);
-            h.fixed_view_mut::<3, 1>(0, 3)
-                .copy_from(&crate::kinematics::se3::linear(&gd));
-            let xinv_t = pose_of(&x[16 * k..16 * (k + 1)])
-                .inverse()
-                .to_homogeneous()
-                .transpose();
-            let gm = xinv_t * h;
+            let gm = super::tangent_grad_to_matrix(&pose_of(&x[16 * k..16 * (k + 1)]), &gd);
             for r in 0..4 {
                 for c in 0..4 {
                     o[4 * r + c] = gm[(r, c)];

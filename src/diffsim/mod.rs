@@ -19,3 +19,18 @@ pub use self::chain::{TensorChain, poses_from_tensor, poses_to_tensor};
 pub use self::fk_op::FkOp;
 pub use self::layers::{IkLayer, JointLimitHead};
 pub use self::soft_feasibility::{RhoSquaredOp, SoftFeasibility, SoftFeasibilityOptions};
+
+/// The matrix gradient `G = P⁻ᵀ [[½[g_ω], g_v], [0, 0]]` of a scalar whose derivative along the
+/// body perturbations `P → P·exp(δ)` is `g · δ`: then `⟨G, P·[δ]⟩ = g · δ` for every tangent
+/// direction, so candle's autograd can carry `g` to whatever produced `P` (which stays on SE(3)).
+pub(crate) fn tangent_grad_to_matrix(
+    p: &crate::math::Pose,
+    g: &crate::math::Twist,
+) -> crate::math::Mat4 {
+    use crate::kinematics::{se3, so3};
+    let mut h = crate::math::Mat4::zeros();
+    h.fixed_view_mut::<3, 3>(0, 0)
+        .copy_from(&(so3::hat(&se3::angular(g)) * 0.5));
+    h.fixed_view_mut::<3, 1>(0, 3).copy_from(&se3::linear(g));
+    p.inverse().to_homogeneous().transpose() * h
+}

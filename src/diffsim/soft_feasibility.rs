@@ -33,8 +33,9 @@
 use crate::diffsim::lie;
 use crate::diffsim::{poses_from_tensor, poses_to_tensor};
 use crate::error::{Error, Result};
+use crate::kinematics::se3;
 use crate::kinematics::{Chain, IkOptions, IkReport, LimitColumns, ik};
-use crate::math::{Pose, Real};
+use crate::math::{Pose, Real, Twist};
 use candle_core::{DType, Tensor};
 use serde::{Deserialize, Serialize};
 
@@ -213,30 +214,119 @@ impl SoftFeasibility {
 
     /// `F_soft (B,)` for trunk poses and world targets `(B, 4, 4)`: moves the targets into the arm
     /// base, solves for `q*` (warm start in `q_warm`, updated), and returns the differentiable value.
+    /// On the CPU the whole residual is one custom op; elsewhere tensor ops are used.
     pub fn evaluate(
         &self,
         trunk_world: &Tensor,
         target_world: &Tensor,
         q_warm: &mut [Real],
     ) -> Result<Tensor> {
-        if trunk_world.dims() != target_world.dims() || trunk_world.rank() != 3 {
+        if trunk_world.dims() != target_world.dims()
+            || trunk_world.rank() != 3
+            || trunk_world.dims()[1..] != [4, 4]
+        {
             return Err(Error::Shape {
                 what: "soft feasibility trunk/target tensors".into(),
                 expected: "two (B, 4, 4) tensors".into(),
                 got: format!("{:?} and {:?}", trunk_world.dims(), target_world.dims()),
             });
         }
-        let x = self.target_in_arm_base(trunk_world, target_world)?;
-        let xs = poses_from_tensor(&x.detach().to_dtype(DType::F64)?)?;
+        let n = self.chain.dof();
+        let b = trunk_world.dim(0)?;
+        if q_warm.len() != b * n {
+            return Err(Error::len_mismatch(
+                "soft feasibility q_warm (B x n)",
+                b * n,
+                q_warm.len(),
+            ));
+        }
+        if !trunk_world.device().is_cpu() {
+            let x = self.target_in_arm_base(trunk_world, target_world)?;
+            let xs = poses_from_tensor(&x.detach().to_dtype(DType::F64)?)?;
+            self.solve(&xs, q_warm)?;
+            return self.value_at_tensor_ops(&x, q_warm);
+        }
+        let trunks = tensor_poses(trunk_world)?;
+        let targets = tensor_poses(target_world)?;
+        let xs: Vec<Pose> = trunks
+            .iter()
+            .zip(&targets)
+            .map(|(a, g)| (a * self.mount).inverse() * g)
+            .collect();
         self.solve(&xs, q_warm)?;
-        self.value_at(&x, q_warm)
+        let reached: Vec<Pose> = q_warm
+            .chunks(n.max(1))
+            .map(|q| self.chain.forward_unchecked(q))
+            .collect();
+        let op = TrunkTargetRhoSquaredOp {
+            reached: std::sync::Arc::new(reached),
+            mount: self.mount,
+            weights: self.options.weights,
+        };
+        let rho2 = trunk_world
+            .contiguous()?
+            .apply_op2(&target_world.contiguous()?, op)?;
+        self.squash(&rho2)
     }
 }
 
-/// `ρ²(x) = e(x)ᵀ W e(x)`, `e = log(T*⁻¹ x)` at fixed reached poses `T*`, as a CPU custom op.
-///
-/// Backward: for `x → x·exp(δ)`, `e → e + J_r(e)⁻¹ δ` with `J_r(e) = J_l(-e)`, so
-/// `∂ρ²/∂δ = 2 J_l(-e)⁻ᵀ W e`; the matrix gradient is `G = x⁻ᵀ [[½[g_ω], g_v], [0, 0]]`.
+/// `ρ² = eᵀWe` and its tangent gradient `∂ρ²/∂δ = 2 J_l(-e)⁻ᵀ W e` for a body perturbation
+/// `x → x·exp(δ)` (`e → e + J_r(e)⁻¹ δ`, `J_r(e) = J_l(-e)`), with `e = log(T*⁻¹ x)`.
+fn rho2_and_tangent_grad(x: &Pose, reached: &Pose, w: &Twist) -> (Real, Twist) {
+    let e = se3::ominus(x, reached);
+    let we = e.component_mul(w);
+    (
+        e.dot(&we),
+        se3::left_jacobian_inverse(&(-e)).transpose() * we * 2.0,
+    )
+}
+
+/// Reads a contiguous `F32`/`F64` CPU storage of `(B, 4, 4)` row-major poses.
+fn read_poses(
+    storage: &candle_core::CpuStorage,
+    layout: &candle_core::Layout,
+) -> candle_core::Result<Vec<Pose>> {
+    use candle_core::CpuStorage;
+    let (start, end) = layout
+        .contiguous_offsets()
+        .ok_or_else(|| candle_core::Error::Msg("pose tensor must be contiguous".into()))?;
+    let data: Vec<f64> = match storage {
+        CpuStorage::F64(v) => v[start..end].to_vec(),
+        CpuStorage::F32(v) => v[start..end].iter().map(|&x| x as f64).collect(),
+        _ => candle_core::bail!("pose tensors must be F32 or F64"),
+    };
+    Ok(data.chunks(16).map(pose_from_rows).collect())
+}
+
+fn tensor_poses(t: &Tensor) -> candle_core::Result<Vec<Pose>> {
+    let v: Vec<f64> = t.to_dtype(DType::F64)?.flatten_all()?.to_vec1()?;
+    Ok(v.chunks(16).map(pose_from_rows).collect())
+}
+
+fn storage_like(values: Vec<f64>, like: &candle_core::CpuStorage) -> candle_core::CpuStorage {
+    match like {
+        candle_core::CpuStorage::F32(_) => {
+            candle_core::CpuStorage::F32(values.into_iter().map(|x| x as f32).collect())
+        }
+        _ => candle_core::CpuStorage::F64(values),
+    }
+}
+
+fn matrix_grads(poses: &[Pose], tangent: &[Twist], like: &Tensor) -> candle_core::Result<Tensor> {
+    let mut out = Vec::with_capacity(poses.len() * 16);
+    for (p, g) in poses.iter().zip(tangent) {
+        let m = super::tangent_grad_to_matrix(p, g);
+        for r in 0..4 {
+            for c in 0..4 {
+                out.push(m[(r, c)]);
+            }
+        }
+    }
+    Tensor::from_vec(out, like.shape(), like.device())?.to_dtype(like.dtype())
+}
+
+/// `ρ²(x) = e(x)ᵀ W e(x)`, `e = log(T*⁻¹ x)` at fixed reached poses `T*`, as a CPU custom op on
+/// arm-base targets `x (B, 4, 4)`; backward through [`rho2_and_tangent_grad`].
 #[derive(Clone)]
 pub struct RhoSquaredOp {
     reached: std::sync::Arc<Vec<Pose>>,
@@ -253,30 +343,14 @@ impl candle_core::CustomOp1 for RhoSquaredOp {
         storage: &candle_core::CpuStorage,
         layout: &candle_core::Layout,
     ) -> candle_core::Result<(candle_core::CpuStorage, candle_core::Shape)> {
-        use candle_core::CpuStorage;
-        let (start, end) = layout
-            .contiguous_offsets()
-            .ok_or_else(|| candle_core::Error::Msg("rho-squared needs contiguous poses".into()))?;
-        let data: Vec<f64> = match storage {
-            CpuStorage::F64(v) => v[start..end].to_vec(),
-            CpuStorage::F32(v) => v[start..end].iter().map(|&x| x as f64).collect(),
-            _ => candle_core::bail!("rho-squared supports F32 and F64"),
-        };
-        let w = crate::math::Twist::from_column_slice(&self.weights);
-        let out: Vec<f64> = data
-            .chunks(16)
+        let w = Twist::from_column_slice(&self.weights);
+        let out: Vec<f64> = read_poses(storage, layout)?
+            .iter()
             .zip(self.reached.iter())
-            .map(|(m, t)| {
-                let e = crate::kinematics::se3::ominus(&pose_from_rows(m), t);
-                e.component_mul(&e).dot(&w)
-            })
+            .map(|(x, t)| rho2_and_tangent_grad(x, t, &w).0)
             .collect();
         let b = out.len();
-        let st = match storage {
-            CpuStorage::F32(_) => CpuStorage::F32(out.into_iter().map(|x| x as f32).collect()),
-            _ => CpuStorage::F64(out),
-        };
-        Ok((st, candle_core::Shape::from((b,))))
+        Ok((storage_like(out, storage), candle_core::Shape::from((b,))))
     }
 
     fn bwd(
@@ -285,29 +359,76 @@ impl candle_core::CustomOp1 for RhoSquaredOp {
         _res: &Tensor,
         grad_res: &Tensor,
     ) -> candle_core::Result<Option<Tensor>> {
-        use crate::kinematics::{se3, so3};
-        let x: Vec<f64> = arg.to_dtype(DType::F64)?.flatten_all()?.to_vec1()?;
-        let g: Vec<f64> = grad_res.to_dtype(DType::F64)?.flatten_all()?.to_vec1()?;
-        let w = crate::math::Twist::from_column_slice(&self.weights);
-        let mut out = vec![0.0; x.len()];
-        for (k, o) in out.chunks_mut(16).enumerate() {
-            let xp = pose_from_rows(&x[16 * k..16 * (k + 1)]);
-            let e = se3::ominus(&xp, &self.reached[k]);
-            let gd =
-                se3::left_jacobian_inverse(&(-e)).transpose() * e.component_mul(&w) * (2.0 * g[k]);
-            let mut h = crate::math::Mat4::zeros();
-            h.fixed_view_mut::<3, 3>(0, 0)
-                .copy_from(&(so3::hat(&se3::angular(&gd)) * 0.5));
-            h.fixed_view_mut::<3, 1>(0, 3).copy_from(&se3::linear(&gd));
-            let gm = xp.inverse().to_homogeneous().transpose() * h;
-            for r in 0..4 {
-                for c in 0..4 {
-                    o[4 * r + c] = gm[(r, c)];
-                }
-            }
+        let w = Twist::from_column_slice(&self.weights);
+        let xs = tensor_poses(arg)?;
+        let g: Vec<f64> = grad_res.to_dtype(DType::F64)?.to_vec1()?;
+        let tangent: Vec<Twist> = xs
+            .iter()
+            .zip(self.reached.iter())
+            .zip(&g)
+            .map(|((x, t), gk)| rho2_and_tangent_grad(x, t, &w).1 * *gk)
+            .collect();
+        Ok(Some(matrix_grads(&xs, &tangent, arg)?))
+    }
+}
+
+/// `ρ²` from world-frame trunk poses `A` and targets `G` (both `(B, 4, 4)`) in one CPU op, with
+/// `x = M⁻¹ A⁻¹ G` (`M` the mount). Backward: a target perturbation `G → G exp(δ)` moves `x` by
+/// `δ`; a trunk perturbation `A → A exp(δ)` moves it by `-Ad_{(M x)⁻¹} δ`.
+#[derive(Clone)]
+struct TrunkTargetRhoSquaredOp {
+    reached: std::sync::Arc<Vec<Pose>>,
+    mount: Pose,
+    weights: [Real; 6],
+}
+
+impl candle_core::CustomOp2 for TrunkTargetRhoSquaredOp {
+    fn name(&self) -> &'static str {
+        "pfg-trunk-target-rho-squared"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &candle_core::CpuStorage,
+        l1: &candle_core::Layout,
+        s2: &candle_core::CpuStorage,
+        l2: &candle_core::Layout,
+    ) -> candle_core::Result<(candle_core::CpuStorage, candle_core::Shape)> {
+        let w = Twist::from_column_slice(&self.weights);
+        let trunks = read_poses(s1, l1)?;
+        let targets = read_poses(s2, l2)?;
+        let out: Vec<f64> = trunks
+            .iter()
+            .zip(&targets)
+            .zip(self.reached.iter())
+            .map(|((a, g), t)| rho2_and_tangent_grad(&((a * self.mount).inverse() * g), t, &w).0)
+            .collect();
+        let b = out.len();
+        Ok((storage_like(out, s1), candle_core::Shape::from((b,))))
+    }
+
+    fn bwd(
+        &self,
+        trunk: &Tensor,
+        target: &Tensor,
+        _res: &Tensor,
+        grad_res: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+        let w = Twist::from_column_slice(&self.weights);
+        let trunks = tensor_poses(trunk)?;
+        let targets = tensor_poses(target)?;
+        let g: Vec<f64> = grad_res.to_dtype(DType::F64)?.to_vec1()?;
+        let mut gt = Vec::with_capacity(g.len());
+        let mut ga = Vec::with_capacity(g.len());
+        for k in 0..g.len() {
+            let x = (trunks[k] * self.mount).inverse() * targets[k];
+            let gx = rho2_and_tangent_grad(&x, &self.reached[k], &w).1 * g[k];
+            gt.push(gx);
+            ga.push(-(se3::adjoint(&(self.mount * x).inverse()).transpose() * gx));
         }
-        Ok(Some(
-            Tensor::from_vec(out, arg.shape(), arg.device())?.to_dtype(arg.dtype())?,
+        Ok((
+            Some(matrix_grads(&trunks, &ga, trunk)?),
+            Some(matrix_grads(&targets, &gt, target)?),
         ))
     }
 }
