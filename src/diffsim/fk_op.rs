@@ -12,6 +12,7 @@ use crate::math::{Mat4, Twist};
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp1, DType, Layout, Shape, Tensor};
 use rayon::prelude::*;
+use std::borrow::Cow;
 use std::sync::Arc;
 
 /// The FK custom op for one chain. Apply with [`FkOp::forward`].
@@ -44,21 +45,67 @@ impl FkOp {
     }
 }
 
-fn as_f64(storage: &CpuStorage, layout: &Layout) -> candle_core::Result<Vec<f64>> {
+fn as_f64<'a>(storage: &'a CpuStorage, layout: &Layout) -> candle_core::Result<Cow<'a, [f64]>> {
     let (start, end) = layout
         .contiguous_offsets()
         .ok_or_else(|| candle_core::Error::Msg("FkOp needs a contiguous q".into()))?;
     Ok(match storage {
-        CpuStorage::F64(v) => v[start..end].to_vec(),
-        CpuStorage::F32(v) => v[start..end].iter().map(|&x| x as f64).collect(),
+        CpuStorage::F64(v) => Cow::Borrowed(&v[start..end]),
+        CpuStorage::F32(v) => Cow::Owned(v[start..end].iter().map(|&x| x as f64).collect()),
         _ => candle_core::bail!("FkOp supports F32 and F64, got {:?}", storage.dtype()),
     })
+}
+
+/// Runs `f` on the tensor's values as `f64`, borrowing the storage of a contiguous `F64` CPU
+/// tensor instead of copying it.
+pub(crate) fn with_f64<R>(t: &Tensor, f: impl FnOnce(&[f64]) -> R) -> candle_core::Result<R> {
+    if t.dtype() == DType::F64 && t.is_contiguous() {
+        let (storage, layout) = t.storage_and_layout();
+        if let candle_core::Storage::Cpu(CpuStorage::F64(v)) = &*storage {
+            let start = layout.start_offset();
+            return Ok(f(&v[start..start + t.elem_count()]));
+        }
+    }
+    let v: Vec<f64> = t.to_dtype(DType::F64)?.flatten_all()?.to_vec1()?;
+    Ok(f(&v))
 }
 
 fn to_storage(v: Vec<f64>, dtype: DType) -> CpuStorage {
     match dtype {
         DType::F32 => CpuStorage::F32(v.into_iter().map(|x| x as f32).collect()),
         _ => CpuStorage::F64(v),
+    }
+}
+
+impl FkOp {
+    /// `∂L/∂q` from `q (B·n)`, `T (B·16)` and `G = ∂L/∂T (B·16)`, row-major.
+    fn backward_kernel(&self, q: &[f64], t: &[f64], g: &[f64], grad: &mut [f64]) {
+        let n = self.chain.dof();
+        grad.par_chunks_mut(n.max(1))
+            .enumerate()
+            .with_min_len(64)
+            .for_each(|(k, out)| {
+                let mut cols = [Twist::zeros(); MAX_DOF];
+                self.chain
+                    .forward_space_jacobian_into(&q[k * n..(k + 1) * n], &mut cols);
+                let tm = Mat4::from_row_slice(&t[16 * k..16 * (k + 1)]);
+                let gm = Mat4::from_row_slice(&g[16 * k..16 * (k + 1)]);
+                let m = gm * tm.transpose();
+                let wdual = [
+                    m[(2, 1)] - m[(1, 2)],
+                    m[(0, 2)] - m[(2, 0)],
+                    m[(1, 0)] - m[(0, 1)],
+                ];
+                let vdual = [m[(0, 3)], m[(1, 3)], m[(2, 3)]];
+                for (o, s) in out.iter_mut().zip(&cols[..n]) {
+                    *o = s[0] * wdual[0]
+                        + s[1] * wdual[1]
+                        + s[2] * wdual[2]
+                        + s[3] * vdual[0]
+                        + s[4] * vdual[1]
+                        + s[5] * vdual[2];
+                }
+            });
     }
 }
 
@@ -100,36 +147,13 @@ impl CustomOp1 for FkOp {
         grad_res: &Tensor,
     ) -> candle_core::Result<Option<Tensor>> {
         let n = self.chain.dof();
-        let q: Vec<f64> = arg.to_dtype(DType::F64)?.flatten_all()?.to_vec1()?;
-        let t: Vec<f64> = res.to_dtype(DType::F64)?.flatten_all()?.to_vec1()?;
-        let g: Vec<f64> = grad_res.to_dtype(DType::F64)?.flatten_all()?.to_vec1()?;
-        let b = q.len() / n.max(1);
+        let b = arg.dim(0)?;
         let mut grad = vec![0.0; b * n];
-        grad.par_chunks_mut(n.max(1))
-            .enumerate()
-            .with_min_len(64)
-            .for_each(|(k, out)| {
-                let mut cols = [Twist::zeros(); MAX_DOF];
-                self.chain
-                    .forward_space_jacobian_into(&q[k * n..(k + 1) * n], &mut cols);
-                let tm = Mat4::from_row_slice(&t[16 * k..16 * (k + 1)]);
-                let gm = Mat4::from_row_slice(&g[16 * k..16 * (k + 1)]);
-                let m = gm * tm.transpose();
-                let wdual = [
-                    m[(2, 1)] - m[(1, 2)],
-                    m[(0, 2)] - m[(2, 0)],
-                    m[(1, 0)] - m[(0, 1)],
-                ];
-                let vdual = [m[(0, 3)], m[(1, 3)], m[(2, 3)]];
-                for (o, s) in out.iter_mut().zip(&cols[..n]) {
-                    *o = s[0] * wdual[0]
-                        + s[1] * wdual[1]
-                        + s[2] * wdual[2]
-                        + s[3] * vdual[0]
-                        + s[4] * vdual[1]
-                        + s[5] * vdual[2];
-                }
-            });
+        with_f64(arg, |q| {
+            with_f64(res, |t| {
+                with_f64(grad_res, |g| self.backward_kernel(q, t, g, &mut grad))
+            })
+        })???;
         Ok(Some(
             Tensor::from_vec(grad, (b, n), arg.device())?.to_dtype(arg.dtype())?,
         ))
