@@ -161,8 +161,18 @@ impl SoftFeasibility {
         if !x.device().is_cpu() {
             return self.value_at_tensor_ops(x, q_star);
         }
+        let reached = self.reached_poses(x.dim(0)?, q_star)?;
+        let op = RhoSquaredOp {
+            reached: std::sync::Arc::new(reached),
+            weights: self.options.weights,
+        };
+        let rho2 = x.contiguous()?.apply_op1(op)?;
+        self.squash(&rho2)
+    }
+
+    /// `FK(q*)` for `b` minimisers given row-major in `q_star`.
+    fn reached_poses(&self, b: usize, q_star: &[Real]) -> Result<Vec<Pose>> {
         let n = self.chain.dof();
-        let b = x.dim(0)?;
         if q_star.len() != b * n {
             return Err(Error::len_mismatch(
                 "soft feasibility q_star (B x n)",
@@ -170,16 +180,10 @@ impl SoftFeasibility {
                 q_star.len(),
             ));
         }
-        let reached: Vec<Pose> = q_star
+        Ok(q_star
             .chunks(n.max(1))
             .map(|q| self.chain.forward_unchecked(q))
-            .collect();
-        let op = RhoSquaredOp {
-            reached: std::sync::Arc::new(reached),
-            weights: self.options.weights,
-        };
-        let rho2 = x.contiguous()?.apply_op1(op)?;
-        self.squash(&rho2)
+            .collect())
     }
 
     fn squash(&self, rho2: &Tensor) -> Result<Tensor> {
@@ -190,19 +194,7 @@ impl SoftFeasibility {
 
     /// [`SoftFeasibility::value_at`] built from candle tensor ops only (any device).
     pub fn value_at_tensor_ops(&self, x: &Tensor, q_star: &[Real]) -> Result<Tensor> {
-        let n = self.chain.dof();
-        let b = x.dim(0)?;
-        if q_star.len() != b * n {
-            return Err(Error::len_mismatch(
-                "soft feasibility q_star (B x n)",
-                b * n,
-                q_star.len(),
-            ));
-        }
-        let reached: Vec<Pose> = q_star
-            .chunks(n.max(1))
-            .map(|q| self.chain.forward_unchecked(q))
-            .collect();
+        let reached = self.reached_poses(x.dim(0)?, q_star)?;
         let reached = poses_to_tensor(&reached, x.device(), x.dtype())?;
         let e = lie::ominus(x, &reached)?;
         let w = Tensor::new(&self.options.weights, x.device())?
@@ -254,10 +246,7 @@ impl SoftFeasibility {
             .map(|(a, g)| (a * self.mount).inverse() * g)
             .collect();
         self.solve(&xs, q_warm)?;
-        let reached: Vec<Pose> = q_warm
-            .chunks(n.max(1))
-            .map(|q| self.chain.forward_unchecked(q))
-            .collect();
+        let reached = self.reached_poses(b, q_warm)?;
         let op = TrunkTargetRhoSquaredOp {
             reached: std::sync::Arc::new(reached),
             mount: self.mount,
@@ -326,7 +315,7 @@ fn matrix_grads(poses: &[Pose], tangent: &[Twist], like: &Tensor) -> candle_core
 }
 
 /// `ρ²(x) = e(x)ᵀ W e(x)`, `e = log(T*⁻¹ x)` at fixed reached poses `T*`, as a CPU custom op on
-/// arm-base targets `x (B, 4, 4)`; backward through [`rho2_and_tangent_grad`].
+/// arm-base targets `x (B, 4, 4)`; backward `∂ρ²/∂δ = 2 J_l(-e)⁻ᵀ W e` mapped to a matrix gradient.
 #[derive(Clone)]
 pub struct RhoSquaredOp {
     reached: std::sync::Arc<Vec<Pose>>,
