@@ -6,5 +6,6 @@ pub mod error;
 pub mod kinematics;
 pub mod math;
 pub mod plot;
+pub mod rl;
 
 pub use error::{Error, Result};

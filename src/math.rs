@@ -28,6 +28,8 @@ pub type Pose = na::IsometryMatrix3<Real>;
 pub type Twist = na::Vector6<Real>;
 /// A 6×n geometric Jacobian; column `i` is the twist of joint `i` (ordering `(ω, v)`).
 pub type Jacobian = na::Matrix6xX<Real>;
+/// Scalar type of the neural networks, rollout buffers and PPO statistics (`src/rl`).
+pub type NnReal = f32;
 /// A dynamically sized vector (joint configurations).
 pub type DVec = na::DVector<Real>;
 

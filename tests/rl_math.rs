@@ -1,0 +1,202 @@
+//! PPO building blocks against hand-computed values: GAE with a termination and a time-out in
+//! the batch, and the running normaliser against two-pass statistics.
+
+use pfg::rl::{GaeInputs, RunningNormalizer, gae};
+
+#[test]
+fn gae_matches_hand_computed_values_with_termination_and_timeout() {
+    // (T, N) = (3, 2), row-major: index t * 2 + env. γ = 0.9, λ = 0.5.
+    // env 0 terminates at t = 1 (next value 9 must be ignored); env 1 times out at t = 1
+    // (bootstrapped with V(s_2) = 4 of its own last observation, not V(s_1) = 2).
+    let rewards = [1.0, 0.0, 2.0, 1.0, 3.0, 0.0];
+    let values = [0.5, 1.0, 1.0, 2.0, 1.5, 3.0];
+    let next_values = [1.0, 2.0, 9.0, 4.0, 2.0, 1.0];
+    let terminated = [false, false, true, false, false, false];
+    let truncated = [false, false, false, true, false, false];
+    let (a, r) = gae(
+        GaeInputs {
+            rewards: &rewards,
+            values: &values,
+            next_values: &next_values,
+            terminated: &terminated,
+            truncated: &truncated,
+        },
+        2,
+        0.9,
+        0.5,
+    )
+    .unwrap();
+    // env 0: δ2 = 3 + 0.9·2 − 1.5 = 3.3; δ1 = 2 − 1 = 1 (terminal, chain cut); A0 = 1.4 + 0.45·1 = 1.85.
+    // env 1: δ2 = 0.9·1 − 3 = −2.1; δ1 = 1 + 0.9·4 − 2 = 2.6 (cut); A0 = 0.8 + 0.45·2.6 = 1.97.
+    let want_a = [1.85, 1.97, 1.0, 2.6, 3.3, -2.1];
+    for (got, want) in a.iter().zip(want_a) {
+        assert!((got - want).abs() < 1e-6, "{a:?}");
+    }
+    for i in 0..6 {
+        assert!((r[i] - (a[i] + values[i])).abs() < 1e-6);
+    }
+    // The rsl_rl-style bootstrap from V(s_t) would give δ1 = 1 + 0.9·2 − 2 = 0.8 for env 1.
+    assert!((a[3] - 0.8).abs() > 1.0);
+}
+
+#[test]
+fn gae_rejects_mismatched_buffers() {
+    let e = gae(
+        GaeInputs {
+            rewards: &[0.0; 4],
+            values: &[0.0; 3],
+            next_values: &[0.0; 4],
+            terminated: &[false; 4],
+            truncated: &[false; 4],
+        },
+        2,
+        0.99,
+        0.95,
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("values"), "{e}");
+    assert!(
+        gae(
+            GaeInputs {
+                rewards: &[0.0; 4],
+                values: &[0.0; 4],
+                next_values: &[0.0; 4],
+                terminated: &[false; 4],
+                truncated: &[false; 4]
+            },
+            3,
+            0.99,
+            0.95
+        )
+        .is_err()
+    );
+}
+
+#[test]
+fn normalizer_matches_two_pass_statistics_in_any_batch_order() {
+    let data: Vec<f32> = (0..300)
+        .map(|i| ((i * 37 % 101) as f32) * 0.1 - 3.0 + if i % 3 == 1 { 100.0 } else { 0.0 })
+        .collect();
+    let d = 3;
+    let rows = data.len() / d;
+    let mut a = RunningNormalizer::new(d);
+    for chunk in data.chunks(d * 7) {
+        a.update(chunk).unwrap();
+    }
+    let mut b = RunningNormalizer::new(d);
+    for chunk in data.chunks(d * 19).rev() {
+        b.update(chunk).unwrap();
+    }
+    for j in 0..d {
+        let col: Vec<f64> = (0..rows).map(|r| data[r * d + j] as f64).collect();
+        let mean = col.iter().sum::<f64>() / rows as f64;
+        let var = col.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / rows as f64;
+        for n in [&a, &b] {
+            assert!(
+                (n.mean()[j] - mean).abs() < 1e-9
+                    && (n.variance()[j] - var).abs() < 1e-9 * (1.0 + var)
+            );
+        }
+    }
+    assert_eq!(a.count(), rows as f64);
+    // Normalised data has zero mean and unit variance per feature.
+    let mut x = data.clone();
+    a.normalize(&mut x).unwrap();
+    for j in 0..d {
+        let col: Vec<f64> = (0..rows).map(|r| x[r * d + j] as f64).collect();
+        let mean = col.iter().sum::<f64>() / rows as f64;
+        let var = col.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / rows as f64;
+        assert!(
+            mean.abs() < 1e-5 && (var - 1.0).abs() < 1e-4,
+            "feature {j}: {mean} {var}"
+        );
+    }
+    // Round trip through serde keeps the statistics.
+    let back: RunningNormalizer =
+        serde_json::from_str(&serde_json::to_string(&a).unwrap()).unwrap();
+    assert_eq!(back, a);
+}
+
+#[test]
+fn normalizer_rejects_bad_batches_and_keeps_its_state() {
+    let mut n = RunningNormalizer::new(2);
+    n.update(&[1.0, 2.0, 3.0, 4.0]).unwrap();
+    let before = n.clone();
+    let e = n.update(&[1.0, f32::NAN]).unwrap_err();
+    assert!(e.to_string().contains("row 0 feature 1"), "{e}");
+    assert!(n.update(&[1.0, 2.0, 3.0]).is_err());
+    assert_eq!(n, before);
+}
+
+mod losses {
+    use candle_core::{Device, Tensor};
+    use pfg::rl::loss;
+
+    fn t(v: &[f32]) -> Tensor {
+        Tensor::new(v, &Device::Cpu).unwrap()
+    }
+
+    #[test]
+    fn surrogate_matches_a_hand_case() {
+        // ratios e^{Δ} = [1.5, 0.5, 1.1, 0.7] with advantages [1, 1, -2, -1], ε = 0.2:
+        // min(ρA, clip(ρ)A) = [1.2, 0.5, -2.2, -0.8] → loss = -(1.2 + 0.5 - 2.2 - 0.8)/4 = 0.325.
+        let ratios: [f32; 4] = [1.5, 0.5, 1.1, 0.7];
+        let logp = t(&ratios.map(|r| r.ln()));
+        let old = t(&[0.0; 4]);
+        let (l, frac) =
+            loss::surrogate_loss(&logp, &old, &t(&[1.0, 1.0, -2.0, -1.0]), 0.2).unwrap();
+        assert!((l.to_scalar::<f32>().unwrap() - 0.325).abs() < 1e-6);
+        assert!((frac.to_scalar::<f32>().unwrap() - 0.75).abs() < 1e-6); // 1.5, 0.5 and 0.7 are clipped
+    }
+
+    #[test]
+    fn clipped_value_loss_matches_a_hand_case() {
+        // V = [2, 0], V_old = [1, 1], R = [3, 0], ε = 0.5: clipped V = [1.5, 0.5];
+        // max((V-R)², (Vc-R)²) = [max(1, 2.25), max(0, 0.25)] → mean 1.25.
+        let l = loss::clipped_value_loss(&t(&[2.0, 0.0]), &t(&[1.0, 1.0]), &t(&[3.0, 0.0]), 0.5)
+            .unwrap();
+        assert!((l.to_scalar::<f32>().unwrap() - 1.25).abs() < 1e-6);
+    }
+
+    #[test]
+    fn gaussian_log_prob_entropy_and_kl_match_closed_forms() {
+        let a = Tensor::new(&[[0.5f32, -1.0]], &Device::Cpu).unwrap();
+        let mu = Tensor::new(&[[0.0f32, 0.0]], &Device::Cpu).unwrap();
+        let std = t(&[1.0, 2.0]);
+        let lp = loss::gaussian_log_prob(&a, &mu, &std)
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap()[0];
+        let want = -0.5 * (0.25 + 0.25) - (2f32).ln() - (2.0 * std::f32::consts::PI).ln();
+        assert!((lp - want).abs() < 1e-5, "{lp} vs {want}");
+        let h = loss::gaussian_entropy(&std)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!((h - (1.0 + (2.0 * std::f32::consts::PI).ln() + (2f32).ln())).abs() < 1e-5);
+        let kl_same = loss::gaussian_kl(&mu, &std, &mu, &std)
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap()[0];
+        assert!(kl_same.abs() < 1e-7);
+        // KL(N(0,1) ‖ N(1,2)) per dim = ln 2 + (1 + 1)/8 - 1/2.
+        let one = Tensor::new(&[[1.0f32]], &Device::Cpu).unwrap();
+        let zero = Tensor::new(&[[0.0f32]], &Device::Cpu).unwrap();
+        let kl = loss::gaussian_kl(&zero, &t(&[1.0]), &one, &t(&[2.0]))
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap()[0];
+        assert!((kl - ((2f32).ln() + 0.25 - 0.5)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn advantage_normalisation_gives_zero_mean_unit_std() {
+        let n = loss::normalize_advantages(&t(&[1.0, 2.0, 3.0, 10.0]))
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        let mean: f32 = n.iter().sum::<f32>() / 4.0;
+        let var: f32 = n.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / 4.0;
+        assert!(mean.abs() < 1e-6 && (var - 1.0).abs() < 1e-5);
+    }
+}
