@@ -1,12 +1,21 @@
 //! Reinforcement learning: the pieces of PPO as pure functions and small stateful types.
 //!
+//! - [`VecEnv`]: batched envs with named observation groups and reward streams;
+//! - [`envs::Pendulum`]: gymnasium's Pendulum-v1, vectorised;
 //! - [`gae`]: advantages and returns with terminations and time-outs kept apart;
 //! - [`loss`]: PPO's clipped surrogate and value losses, Gaussian log-probability, entropy, KL;
 //! - [`RunningNormalizer`]: the observation normaliser that travels with the policy.
 
+mod env;
+pub mod envs;
 mod gae;
 pub mod loss;
 mod normalizer;
+mod policy;
+mod ppo;
 
+pub use self::env::{EnvSpec, Observations, Step, VecEnv};
 pub use self::gae::{GaeInputs, gae};
 pub use self::normalizer::RunningNormalizer;
+pub use self::policy::{ActorCritic, Mlp, PolicyConfig};
+pub use self::ppo::{LrSchedule, Ppo, PpoConfig, Rollout, UpdateStats};

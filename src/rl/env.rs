@@ -1,0 +1,64 @@
+//! The batched environment interface PPO trains against.
+//!
+//! Observations come in named groups: the actor's (what the deployed policy sees) and the
+//! critic's (privileged; the asymmetric actor-critic of the paper). Rewards come in one or more
+//! named streams, one value head each (advantage mixing needs two). Terminations and truncations
+//! (time-outs) are reported apart, and every env that ended is reset inside `step`; its last
+//! critic observation before the reset is returned so time-outs can be bootstrapped with
+//! `V(s_{t+1})`.
+
+use crate::error::Result;
+use crate::math::NnReal;
+
+/// Sizes and names of an environment.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EnvSpec {
+    /// Number of parallel envs `N`.
+    pub num_envs: usize,
+    /// Actor observation size.
+    pub actor_obs: usize,
+    /// Critic (privileged) observation size.
+    pub critic_obs: usize,
+    /// Action size.
+    pub actions: usize,
+    /// Names of the reward streams (at least one).
+    pub reward_streams: Vec<String>,
+    /// Episode time limit in steps (0: none).
+    pub max_episode_steps: usize,
+}
+
+/// Observations of all envs, row-major: actor `(N, actor_obs)`, critic `(N, critic_obs)`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Observations {
+    /// The actor group.
+    pub actor: Vec<NnReal>,
+    /// The critic group.
+    pub critic: Vec<NnReal>,
+}
+
+/// The result of one batched step.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Step {
+    /// Observations after the step (after auto-reset for envs that ended).
+    pub obs: Observations,
+    /// Rewards `(N, streams)`.
+    pub rewards: Vec<NnReal>,
+    /// Per env: the episode ended in a terminal state.
+    pub terminated: Vec<bool>,
+    /// Per env: the episode ended by the time limit.
+    pub truncated: Vec<bool>,
+    /// For every env that ended: `(env, critic observation before the reset)`.
+    pub final_critic_obs: Vec<(usize, Vec<NnReal>)>,
+    /// Per-term reward sums of the episodes that ended this step: `(name, mean over them)`.
+    pub episode_terms: Vec<(String, NnReal)>,
+}
+
+/// A batch of environments stepped together.
+pub trait VecEnv {
+    /// Sizes and names.
+    fn spec(&self) -> &EnvSpec;
+    /// Resets every env from `seed` and returns the first observations.
+    fn reset(&mut self, seed: u64) -> Result<Observations>;
+    /// Applies actions `(N, actions)` and advances one control step.
+    fn step(&mut self, actions: &[NnReal]) -> Result<Step>;
+}

@@ -1,0 +1,153 @@
+//! The actor-critic: an MLP actor with a state-independent Gaussian head and an MLP critic on the
+//! privileged observations with one value output per reward stream (ELU, candle-nn layers).
+
+use crate::error::{Error, Result};
+use crate::math::NnReal;
+use candle_core::{DType, Tensor};
+use candle_nn::{Init, Linear, Module, VarBuilder};
+use serde::{Deserialize, Serialize};
+
+/// Network sizes and the action-noise bounds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PolicyConfig {
+    /// Actor hidden layer widths. Default `[512, 256, 128]` (legged_gym).
+    pub actor_hidden: Vec<usize>,
+    /// Critic hidden layer widths. Default `[512, 256, 128]`.
+    pub critic_hidden: Vec<usize>,
+    /// Initial action standard deviation. Default 1.0 (rsl_rl).
+    pub init_std: NnReal,
+    /// Lower bound of the standard deviation (keeps exploration and the log-probabilities
+    /// finite). Default 0.05.
+    pub min_std: NnReal,
+    /// Upper bound of the standard deviation. Default 5.0.
+    pub max_std: NnReal,
+}
+
+impl Default for PolicyConfig {
+    fn default() -> Self {
+        PolicyConfig {
+            actor_hidden: vec![512, 256, 128],
+            critic_hidden: vec![512, 256, 128],
+            init_std: 1.0,
+            min_std: 0.05,
+            max_std: 5.0,
+        }
+    }
+}
+
+impl PolicyConfig {
+    /// Checks the sizes and the bounds `0 < min_std ≤ init_std ≤ max_std`.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.min_std > 0.0
+            && self.min_std <= self.init_std
+            && self.init_std <= self.max_std
+            && self.max_std.is_finite())
+        {
+            return Err(Error::InvalidArgument {
+                what: "policy std bounds".into(),
+                message: format!(
+                    "need 0 < min_std <= init_std <= max_std, got {} {} {}",
+                    self.min_std, self.init_std, self.max_std
+                ),
+            });
+        }
+        if self.actor_hidden.contains(&0) || self.critic_hidden.contains(&0) {
+            return Err(Error::InvalidArgument {
+                what: "policy hidden sizes".into(),
+                message: "layer widths must be > 0".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// A multilayer perceptron with ELU activations and a linear output.
+#[derive(Clone, Debug)]
+pub struct Mlp {
+    layers: Vec<Linear>,
+}
+
+impl Mlp {
+    /// `input → hidden… → output`; layers are named `l0`, `l1`, … under `vb`.
+    pub fn new(input: usize, hidden: &[usize], output: usize, vb: VarBuilder) -> Result<Self> {
+        let mut sizes = vec![input];
+        sizes.extend_from_slice(hidden);
+        sizes.push(output);
+        let layers = sizes
+            .windows(2)
+            .enumerate()
+            .map(|(i, w)| candle_nn::linear(w[0], w[1], vb.pp(format!("l{i}"))))
+            .collect::<candle_core::Result<_>>()?;
+        Ok(Mlp { layers })
+    }
+}
+
+impl Module for Mlp {
+    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let mut h = x.clone();
+        for (i, l) in self.layers.iter().enumerate() {
+            h = l.forward(&h)?;
+            if i + 1 < self.layers.len() {
+                h = h.elu(1.0)?;
+            }
+        }
+        Ok(h)
+    }
+}
+
+/// Actor, critic and the learnable log-std.
+#[derive(Clone, Debug)]
+pub struct ActorCritic {
+    actor: Mlp,
+    critic: Mlp,
+    log_std: Tensor,
+    min_std: f64,
+    max_std: f64,
+}
+
+impl ActorCritic {
+    /// Builds the networks under `vb` (`actor/…`, `critic/…`, `log_std`).
+    pub fn new(
+        cfg: &PolicyConfig,
+        actor_obs: usize,
+        critic_obs: usize,
+        actions: usize,
+        value_heads: usize,
+        vb: VarBuilder,
+    ) -> Result<Self> {
+        cfg.validate()?;
+        let actor = Mlp::new(actor_obs, &cfg.actor_hidden, actions, vb.pp("actor"))?;
+        let critic = Mlp::new(critic_obs, &cfg.critic_hidden, value_heads, vb.pp("critic"))?;
+        let log_std =
+            vb.get_with_hints(actions, "log_std", Init::Const((cfg.init_std as f64).ln()))?;
+        Ok(ActorCritic {
+            actor,
+            critic,
+            log_std,
+            min_std: cfg.min_std as f64,
+            max_std: cfg.max_std as f64,
+        })
+    }
+
+    /// Action means `(B, actions)` for actor observations `(B, actor_obs)`.
+    pub fn action_mean(&self, obs: &Tensor) -> Result<Tensor> {
+        Ok(self.actor.forward(obs)?)
+    }
+
+    /// The standard deviation `(actions,)`, `clamp(exp(log_std), min_std, max_std)`: positive and
+    /// finite whatever the optimiser does to `log_std` (unless it is NaN, which the trainer checks).
+    pub fn std(&self) -> Result<Tensor> {
+        Ok(self.log_std.exp()?.clamp(self.min_std, self.max_std)?)
+    }
+
+    /// Values `(B, heads)` for critic observations `(B, critic_obs)`.
+    pub fn values(&self, obs: &Tensor) -> Result<Tensor> {
+        Ok(self.critic.forward(obs)?)
+    }
+
+    /// The dtype of the parameters.
+    pub fn dtype(&self) -> DType {
+        self.log_std.dtype()
+    }
+}

@@ -1,0 +1,550 @@
+//! Proximal policy optimisation (Schulman et al. 2017) with the details rsl_rl users rely on:
+//! GAE with proper time-out bootstrapping, clipped surrogate and value losses, advantage
+//! normalisation, entropy bonus, global-norm gradient clipping, AdamW, a fixed or KL-adaptive
+//! learning rate, epochs × minibatches, running observation normalisers, and NaN guards.
+
+use super::env::{Observations, VecEnv};
+use super::gae::{GaeInputs, gae};
+use super::loss;
+use super::normalizer::RunningNormalizer;
+use super::policy::{ActorCritic, PolicyConfig};
+use crate::error::{Error, Result};
+use crate::math::NnReal;
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// How the learning rate evolves.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum LrSchedule {
+    /// Constant learning rate.
+    Fixed,
+    /// rsl_rl's rule after every minibatch: `lr /= factor` if `KL > 2·target`, `lr *= factor` if
+    /// `KL < target/2`, clamped to `[min, max]`.
+    Adaptive {
+        /// KL target. rsl_rl: 0.01.
+        kl_target: f64,
+        /// Multiplicative factor. rsl_rl: 1.5.
+        factor: f64,
+        /// Lower bound. rsl_rl: 1e-5.
+        min: f64,
+        /// Upper bound. rsl_rl: 1e-2.
+        max: f64,
+    },
+}
+
+/// PPO hyperparameters; defaults as rsl_rl / legged_gym.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PpoConfig {
+    /// Discount γ. Default 0.99.
+    pub gamma: f64,
+    /// GAE λ. Default 0.95.
+    pub lambda: f64,
+    /// Surrogate clip ε. Default 0.2.
+    pub clip: f64,
+    /// Value clip (same as ε in rsl_rl). Default 0.2.
+    pub value_clip: f64,
+    /// Value-loss coefficient. Default 1.0.
+    pub value_coef: f64,
+    /// Entropy coefficient. Default 0.01.
+    pub entropy_coef: f64,
+    /// Initial learning rate. Default 1e-3.
+    pub learning_rate: f64,
+    /// Learning-rate schedule. Default adaptive (0.01, ×/÷1.5, [1e-5, 1e-2]).
+    pub schedule: LrSchedule,
+    /// Passes over each rollout. Default 5.
+    pub epochs: usize,
+    /// Minibatches per pass. Default 4.
+    pub minibatches: usize,
+    /// Steps per env per rollout. Default 24.
+    pub steps_per_env: usize,
+    /// Global gradient-norm clip. Default 1.0.
+    pub max_grad_norm: f64,
+    /// AdamW weight decay. Default 0 (plain Adam).
+    pub weight_decay: f64,
+    /// Normalise observations with running statistics. Default true.
+    pub normalize_observations: bool,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        PpoConfig {
+            gamma: 0.99,
+            lambda: 0.95,
+            clip: 0.2,
+            value_clip: 0.2,
+            value_coef: 1.0,
+            entropy_coef: 0.01,
+            learning_rate: 1e-3,
+            schedule: LrSchedule::Adaptive {
+                kl_target: 0.01,
+                factor: 1.5,
+                min: 1e-5,
+                max: 1e-2,
+            },
+            epochs: 5,
+            minibatches: 4,
+            steps_per_env: 24,
+            max_grad_norm: 1.0,
+            weight_decay: 0.0,
+            normalize_observations: true,
+        }
+    }
+}
+
+/// One rollout, row-major `(T, N, ·)`.
+#[derive(Clone, Debug, Default)]
+pub struct Rollout {
+    /// Normalised actor observations `(T·N, actor_obs)`.
+    pub actor_obs: Vec<NnReal>,
+    /// Normalised critic observations `(T·N, critic_obs)`.
+    pub critic_obs: Vec<NnReal>,
+    /// Actions `(T·N, actions)`.
+    pub actions: Vec<NnReal>,
+    /// `log π_old(a|s)` `(T·N)`.
+    pub log_probs: Vec<NnReal>,
+    /// Action means of the old policy `(T·N, actions)`.
+    pub means: Vec<NnReal>,
+    /// Old values `(T·N, heads)`.
+    pub values: Vec<NnReal>,
+    /// Advantages summed over reward streams `(T·N)`.
+    pub advantages: Vec<NnReal>,
+    /// Returns `(T·N, heads)`.
+    pub returns: Vec<NnReal>,
+    /// Mean episode return per stream of the episodes finished during the rollout.
+    pub episode_returns: Vec<NnReal>,
+    /// Number of finished episodes.
+    pub episodes: usize,
+}
+
+/// Statistics of one update.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct UpdateStats {
+    /// Mean surrogate loss.
+    pub surrogate: f64,
+    /// Mean value loss.
+    pub value: f64,
+    /// Mean entropy.
+    pub entropy: f64,
+    /// Mean KL between old and new policy.
+    pub kl: f64,
+    /// Mean clip fraction.
+    pub clip_fraction: f64,
+    /// Learning rate after the update.
+    pub learning_rate: f64,
+    /// Mean action std after the update.
+    pub std: f64,
+    /// Minibatch steps skipped because the loss or a gradient was not finite.
+    pub skipped_non_finite: usize,
+}
+
+/// The PPO learner: policy, optimiser, normalisers and the sampling RNG.
+pub struct Ppo {
+    cfg: PpoConfig,
+    policy: ActorCritic,
+    varmap: VarMap,
+    opt: AdamW,
+    lr: f64,
+    actor_norm: RunningNormalizer,
+    critic_norm: RunningNormalizer,
+    rng: ChaCha8Rng,
+    actions: usize,
+    heads: usize,
+    /// The parameters in name order (fixed summation order for the gradient norm).
+    vars: Vec<candle_core::Var>,
+}
+
+/// Re-draws every linear layer's weight and bias from `U(-1/√fan_in, 1/√fan_in)` (candle's
+/// default distribution) with a ChaCha generator seeded by `seed`, visiting parameters in name
+/// order: candle's CPU generator cannot be seeded, and this makes initial weights reproducible.
+/// Returns the variables in that order.
+fn deterministic_init(varmap: &VarMap, seed: u64) -> Result<Vec<candle_core::Var>> {
+    let data = varmap.data().lock().map_err(|_| Error::InvalidArgument {
+        what: "policy parameters".into(),
+        message: "parameter store is poisoned".into(),
+    })?;
+    let mut named: Vec<(String, candle_core::Var)> =
+        data.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+    named.sort_by(|a, b| a.0.cmp(&b.0));
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let fan_in_of = |name: &str| -> Option<usize> {
+        let w = format!("{}.weight", name.rsplit_once('.')?.0);
+        named
+            .iter()
+            .find(|(k, _)| *k == w)
+            .map(|(_, v)| v.as_tensor().dims()[1])
+    };
+    for (name, var) in &named {
+        if !(name.ends_with(".weight") || name.ends_with(".bias")) {
+            continue;
+        }
+        let Some(fan_in) = fan_in_of(name) else {
+            continue;
+        };
+        let bound = 1.0 / (fan_in as f64).sqrt();
+        let n = var.as_tensor().elem_count();
+        let values: Vec<NnReal> = (0..n)
+            .map(|_| rng.random_range(-bound..bound) as NnReal)
+            .collect();
+        var.set(&Tensor::from_vec(
+            values,
+            var.as_tensor().shape(),
+            &Device::Cpu,
+        )?)?;
+    }
+    Ok(named.into_iter().map(|(_, v)| v).collect())
+}
+
+fn tensor2(v: &[NnReal], cols: usize) -> Result<Tensor> {
+    Ok(Tensor::from_slice(
+        v,
+        (v.len() / cols.max(1), cols),
+        &Device::Cpu,
+    )?)
+}
+
+/// A standard normal draw (Box–Muller) from a seeded generator, so sampling is reproducible.
+fn normal(rng: &mut ChaCha8Rng) -> NnReal {
+    let u1: f64 = rng.random::<f64>().max(f64::MIN_POSITIVE);
+    let u2: f64 = rng.random();
+    ((-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()) as NnReal
+}
+
+impl Ppo {
+    /// A learner for an environment with the given sizes; `seed` fixes the initial weights'
+    /// draws through candle's CPU generator and every action sample.
+    pub fn new(
+        cfg: PpoConfig,
+        policy: &PolicyConfig,
+        spec: &super::env::EnvSpec,
+        seed: u64,
+    ) -> Result<Self> {
+        if cfg.epochs == 0 || cfg.minibatches == 0 || cfg.steps_per_env == 0 {
+            return Err(Error::InvalidArgument {
+                what: "PpoConfig".into(),
+                message: "epochs, minibatches and steps_per_env must be > 0".into(),
+            });
+        }
+        let dev = Device::Cpu;
+        let varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
+        let heads = spec.reward_streams.len().max(1);
+        let net = ActorCritic::new(
+            policy,
+            spec.actor_obs,
+            spec.critic_obs,
+            spec.actions,
+            heads,
+            vb,
+        )?;
+        let vars = deterministic_init(&varmap, seed)?;
+        let opt = AdamW::new(
+            vars.clone(),
+            ParamsAdamW {
+                lr: cfg.learning_rate,
+                weight_decay: cfg.weight_decay,
+                ..Default::default()
+            },
+        )?;
+        Ok(Ppo {
+            lr: cfg.learning_rate,
+            cfg,
+            policy: net,
+            varmap,
+            opt,
+            actor_norm: RunningNormalizer::new(spec.actor_obs),
+            critic_norm: RunningNormalizer::new(spec.critic_obs),
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed),
+            actions: spec.actions,
+            heads,
+            vars,
+        })
+    }
+
+    /// The actor-critic.
+    pub fn policy(&self) -> &ActorCritic {
+        &self.policy
+    }
+
+    /// The parameters (for checkpoints).
+    pub fn varmap(&self) -> &VarMap {
+        &self.varmap
+    }
+
+    /// Current learning rate.
+    pub fn learning_rate(&self) -> f64 {
+        self.lr
+    }
+
+    fn normalized(&self, norm: &RunningNormalizer, x: &[NnReal]) -> Result<Vec<NnReal>> {
+        let mut v = x.to_vec();
+        if self.cfg.normalize_observations {
+            norm.normalize(&mut v)?;
+        }
+        Ok(v)
+    }
+
+    /// Deterministic actions (the means) for actor observations `(N, actor_obs)`.
+    pub fn act_deterministic(&self, actor_obs: &[NnReal]) -> Result<Vec<NnReal>> {
+        let x = self.normalized(&self.actor_norm, actor_obs)?;
+        Ok(self
+            .policy
+            .action_mean(&tensor2(&x, self.actor_norm.dim())?)?
+            .flatten_all()?
+            .to_vec1()?)
+    }
+
+    fn values_of(&self, critic_norm_obs: &[NnReal]) -> Result<Vec<NnReal>> {
+        Ok(self
+            .policy
+            .values(&tensor2(critic_norm_obs, self.critic_norm.dim())?)?
+            .flatten_all()?
+            .to_vec1()?)
+    }
+
+    /// Runs `steps_per_env` steps of `env` from `obs` (updated in place) with the stochastic
+    /// policy and computes advantages and returns.
+    pub fn collect<E: VecEnv>(&mut self, env: &mut E, obs: &mut Observations) -> Result<Rollout> {
+        let spec = env.spec().clone();
+        let (n, t_len, k) = (spec.num_envs, self.cfg.steps_per_env, self.heads);
+        let mut r = Rollout::default();
+        let mut rewards = Vec::with_capacity(t_len * n * k);
+        let mut terminated = Vec::with_capacity(t_len * n);
+        let mut truncated = Vec::with_capacity(t_len * n);
+        let mut finals: Vec<(usize, usize, Vec<NnReal>)> = Vec::new();
+        let mut ep_sum = vec![0.0; k];
+        for t in 0..t_len {
+            if self.cfg.normalize_observations {
+                self.actor_norm.update(&obs.actor)?;
+                self.critic_norm.update(&obs.critic)?;
+            }
+            let a_obs = self.normalized(&self.actor_norm, &obs.actor)?;
+            let c_obs = self.normalized(&self.critic_norm, &obs.critic)?;
+            let mean: Vec<NnReal> = self
+                .policy
+                .action_mean(&tensor2(&a_obs, spec.actor_obs)?)?
+                .flatten_all()?
+                .to_vec1()?;
+            let std: Vec<NnReal> = self.policy.std()?.to_vec1()?;
+            let mut actions = Vec::with_capacity(n * self.actions);
+            for i in 0..n {
+                let mut lp = 0.0f64;
+                for j in 0..self.actions {
+                    let eps = normal(&mut self.rng);
+                    let a = mean[i * self.actions + j] + std[j] * eps;
+                    actions.push(a);
+                    lp += -0.5 * (eps as f64).powi(2)
+                        - (std[j] as f64).ln()
+                        - 0.918_938_533_204_672_8;
+                }
+                r.log_probs.push(lp as NnReal);
+            }
+            let values = self.values_of(&c_obs)?;
+            let step = env.step(&actions)?;
+            if step.rewards.iter().any(|x| !x.is_finite()) {
+                return Err(Error::NonFinite {
+                    what: format!("reward at rollout step {t}"),
+                    value: "NaN/inf".into(),
+                });
+            }
+            for (i, v) in step.final_critic_obs {
+                finals.push((t, i, v));
+            }
+            for (name, mean_ret) in &step.episode_terms {
+                if let Some(s) = spec.reward_streams.iter().position(|x| x == name) {
+                    ep_sum[s] += *mean_ret as f64
+                        * step
+                            .terminated
+                            .iter()
+                            .zip(&step.truncated)
+                            .filter(|(a, b)| **a || **b)
+                            .count() as f64;
+                }
+            }
+            r.episodes += step
+                .terminated
+                .iter()
+                .zip(&step.truncated)
+                .filter(|(a, b)| **a || **b)
+                .count();
+            r.actor_obs.extend(a_obs);
+            r.critic_obs.extend(c_obs);
+            r.actions.extend(actions);
+            r.means.extend(mean);
+            r.values.extend(values);
+            rewards.extend(step.rewards);
+            terminated.extend(step.terminated);
+            truncated.extend(step.truncated);
+            *obs = step.obs;
+        }
+        // V(s_{t+1}): the next step's value, the last observation's value at the end, and the
+        // pre-reset observation's value wherever an episode ended.
+        let last = self.normalized(&self.critic_norm, &obs.critic)?;
+        let last_values = self.values_of(&last)?;
+        let mut next_values = Vec::with_capacity(t_len * n * k);
+        next_values.extend_from_slice(&r.values[n * k..]);
+        next_values.extend(last_values);
+        if !finals.is_empty() {
+            let fin: Vec<NnReal> = finals
+                .iter()
+                .flat_map(|(_, _, v)| v.iter().copied())
+                .collect();
+            let fin_values = self.values_of(&self.normalized(&self.critic_norm, &fin)?)?;
+            for (j, (t, i, _)) in finals.iter().enumerate() {
+                for s in 0..k {
+                    next_values[(t * n + i) * k + s] = fin_values[j * k + s];
+                }
+            }
+        }
+        r.advantages = vec![0.0; t_len * n];
+        r.returns = vec![0.0; t_len * n * k];
+        for s in 0..k {
+            let pick = |v: &[NnReal]| v.iter().skip(s).step_by(k).copied().collect::<Vec<_>>();
+            let (rw, vl, nv) = (pick(&rewards), pick(&r.values), pick(&next_values));
+            let (adv, ret) = gae(
+                GaeInputs {
+                    rewards: &rw,
+                    values: &vl,
+                    next_values: &nv,
+                    terminated: &terminated,
+                    truncated: &truncated,
+                },
+                n,
+                self.cfg.gamma as NnReal,
+                self.cfg.lambda as NnReal,
+            )?;
+            for (i, (a, rt)) in adv.iter().zip(&ret).enumerate() {
+                r.advantages[i] += a;
+                r.returns[i * k + s] = *rt;
+            }
+        }
+        r.episode_returns = ep_sum
+            .iter()
+            .map(|s| {
+                if r.episodes > 0 {
+                    (*s / r.episodes as f64) as NnReal
+                } else {
+                    NnReal::NAN
+                }
+            })
+            .collect();
+        Ok(r)
+    }
+
+    /// `epochs × minibatches` gradient steps on a rollout.
+    pub fn update(&mut self, r: &Rollout) -> Result<UpdateStats> {
+        let total = r.log_probs.len();
+        let mb = (total / self.cfg.minibatches).max(1);
+        let (da, dc, na, k) = (
+            self.actor_norm.dim(),
+            self.critic_norm.dim(),
+            self.actions,
+            self.heads,
+        );
+        let mut stats = UpdateStats::default();
+        let mut count = 0usize;
+        let vars = self.vars.clone();
+        for _ in 0..self.cfg.epochs {
+            let mut idx: Vec<usize> = (0..total).collect();
+            for i in (1..total).rev() {
+                idx.swap(i, self.rng.random_range(0..=i));
+            }
+            for chunk in idx.chunks(mb) {
+                let gather = |src: &[NnReal], w: usize| -> Vec<NnReal> {
+                    chunk
+                        .iter()
+                        .flat_map(|&i| src[i * w..(i + 1) * w].iter().copied())
+                        .collect()
+                };
+                let a_obs = tensor2(&gather(&r.actor_obs, da), da)?;
+                let c_obs = tensor2(&gather(&r.critic_obs, dc), dc)?;
+                let act = tensor2(&gather(&r.actions, na), na)?;
+                let old_mean = tensor2(&gather(&r.means, na), na)?;
+                let old_lp = Tensor::new(gather(&r.log_probs, 1), &Device::Cpu)?;
+                let adv = loss::normalize_advantages(&Tensor::new(
+                    gather(&r.advantages, 1),
+                    &Device::Cpu,
+                )?)?;
+                let old_v = tensor2(&gather(&r.values, k), k)?;
+                let ret = tensor2(&gather(&r.returns, k), k)?;
+
+                let old_std = self.policy.std()?.detach();
+                let mean = self.policy.action_mean(&a_obs)?;
+                let std = self.policy.std()?;
+                let lp = loss::gaussian_log_prob(&act, &mean, &std)?;
+                let (surr, clip_frac) = loss::surrogate_loss(&lp, &old_lp, &adv, self.cfg.clip)?;
+                let v = self.policy.values(&c_obs)?;
+                let vloss = loss::clipped_value_loss(&v, &old_v, &ret, self.cfg.value_clip)?;
+                let ent = loss::gaussian_entropy(&std)?;
+                let total_loss =
+                    ((&surr + (&vloss * self.cfg.value_coef)?)? - (&ent * self.cfg.entropy_coef)?)?;
+                let kl = loss::gaussian_kl(&old_mean, &old_std, &mean.detach(), &std.detach())?
+                    .mean_all()?
+                    .to_scalar::<NnReal>()? as f64;
+
+                let loss_value = total_loss.to_scalar::<NnReal>()?;
+                let mut grads = total_loss.backward()?;
+                let mut sq = 0.0f64;
+                for var in &vars {
+                    if let Some(g) = grads.get(var) {
+                        sq += g.sqr()?.sum_all()?.to_scalar::<NnReal>()? as f64;
+                    }
+                }
+                let norm = sq.sqrt();
+                if !loss_value.is_finite() || !norm.is_finite() {
+                    stats.skipped_non_finite += 1;
+                    continue;
+                }
+                let scale = (self.cfg.max_grad_norm / (norm + 1e-6)).min(1.0);
+                if scale < 1.0 {
+                    for var in &vars {
+                        if let Some(g) = grads.remove(var) {
+                            grads.insert(var, (g * scale)?);
+                        }
+                    }
+                }
+                self.opt.step(&grads)?;
+                if let LrSchedule::Adaptive {
+                    kl_target,
+                    factor,
+                    min,
+                    max,
+                } = self.cfg.schedule
+                {
+                    if kl > 2.0 * kl_target {
+                        self.lr = (self.lr / factor).max(min);
+                    } else if kl < 0.5 * kl_target && kl > 0.0 {
+                        self.lr = (self.lr * factor).min(max);
+                    }
+                    self.opt.set_learning_rate(self.lr);
+                }
+                stats.surrogate += surr.to_scalar::<NnReal>()? as f64;
+                stats.value += vloss.to_scalar::<NnReal>()? as f64;
+                stats.entropy += ent.to_scalar::<NnReal>()? as f64;
+                stats.kl += kl;
+                stats.clip_fraction += clip_frac.to_scalar::<NnReal>()? as f64;
+                count += 1;
+            }
+        }
+        let c = count.max(1) as f64;
+        stats.surrogate /= c;
+        stats.value /= c;
+        stats.entropy /= c;
+        stats.kl /= c;
+        stats.clip_fraction /= c;
+        stats.learning_rate = self.lr;
+        let std: Vec<NnReal> = self.policy.std()?.to_vec1()?;
+        stats.std = std.iter().map(|s| *s as f64).sum::<f64>() / std.len().max(1) as f64;
+        if std.iter().any(|s| !s.is_finite()) {
+            return Err(Error::NonFinite {
+                what: "policy action std after the update".into(),
+                value: format!("{std:?}"),
+            });
+        }
+        Ok(stats)
+    }
+}

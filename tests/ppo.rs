@@ -1,0 +1,159 @@
+//! PPO end to end on the vectorised pendulum: reproducibility for a seed, the std clamp, the
+//! pendulum's dynamics against gymnasium's equations, and config errors.
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use pfg::rl::envs::{Pendulum, angle_normalize};
+use pfg::rl::{ActorCritic, PolicyConfig, Ppo, PpoConfig, VecEnv};
+
+fn small() -> (PpoConfig, PolicyConfig) {
+    (
+        PpoConfig {
+            steps_per_env: 32,
+            epochs: 2,
+            minibatches: 2,
+            ..PpoConfig::default()
+        },
+        PolicyConfig {
+            actor_hidden: vec![16],
+            critic_hidden: vec![16],
+            ..PolicyConfig::default()
+        },
+    )
+}
+
+fn run(seed: u64) -> (Vec<String>, Vec<f32>) {
+    let (cfg, pol) = small();
+    let mut env = Pendulum::new(4);
+    let mut ppo = Ppo::new(cfg, &pol, env.spec(), seed).unwrap();
+    let mut obs = env.reset(seed).unwrap();
+    let mut log = Vec::new();
+    for _ in 0..3 {
+        let r = ppo.collect(&mut env, &mut obs).unwrap();
+        let s = ppo.update(&r).unwrap();
+        log.push(format!(
+            "{:?} {:?}",
+            r.advantages.iter().take(5).collect::<Vec<_>>(),
+            s
+        ));
+    }
+    (log, ppo.act_deterministic(&obs.actor).unwrap())
+}
+
+#[test]
+fn same_seed_same_training_different_seed_different_training() {
+    let a = run(7);
+    let b = run(7);
+    assert_eq!(a, b);
+    let c = run(8);
+    assert_ne!(a.1, c.1);
+}
+
+#[test]
+fn action_std_stays_within_its_bounds() {
+    let varmap = VarMap::new();
+    let cfg = PolicyConfig {
+        actor_hidden: vec![8],
+        critic_hidden: vec![8],
+        init_std: 1.0,
+        min_std: 0.05,
+        max_std: 5.0,
+    };
+    let ac = ActorCritic::new(
+        &cfg,
+        3,
+        3,
+        2,
+        1,
+        VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu),
+    )
+    .unwrap();
+    let log_std = varmap
+        .data()
+        .lock()
+        .unwrap()
+        .get("log_std")
+        .unwrap()
+        .clone();
+    for (v, want) in [(100.0f32, 5.0f32), (-100.0, 0.05), (0.0, 1.0)] {
+        log_std
+            .set(&Tensor::new(&[v, v], &Device::Cpu).unwrap())
+            .unwrap();
+        let s: Vec<f32> = ac.std().unwrap().to_vec1().unwrap();
+        assert!(s.iter().all(|x| (x - want).abs() < 1e-6), "{s:?}");
+    }
+    assert!(
+        PolicyConfig {
+            min_std: 0.0,
+            ..cfg.clone()
+        }
+        .validate()
+        .is_err()
+    );
+    assert!(
+        PolicyConfig {
+            min_std: 2.0,
+            ..cfg
+        }
+        .validate()
+        .is_err()
+    );
+}
+
+#[test]
+fn pendulum_follows_gymnasium_equations() {
+    let mut env = Pendulum::new(1);
+    env.reset(0).unwrap();
+    env.set_state(0, 0.3, -0.5);
+    let s = env.step(&[3.0]).unwrap(); // clipped to 2
+    let (th, thdot) = (0.3f64, -0.5f64);
+    let want_r = -(th * th + 0.1 * thdot * thdot + 0.001 * 4.0);
+    let new_thdot = thdot + (15.0 * th.sin() + 3.0 * 2.0) * 0.05;
+    assert!((s.rewards[0] as f64 - want_r).abs() < 1e-6);
+    let (t1, d1) = env.state(0);
+    assert!((d1 - new_thdot).abs() < 1e-12 && (t1 - (th + new_thdot * 0.05)).abs() < 1e-12);
+    assert_eq!(
+        s.obs.actor,
+        vec![t1.cos() as f32, t1.sin() as f32, d1 as f32]
+    );
+    assert!((angle_normalize(3.0 * std::f64::consts::PI) + std::f64::consts::PI).abs() < 1e-12);
+    // 200-step episodes are truncated (never terminated) and report their pre-reset observation.
+    let mut truncated_at = None;
+    for t in 1..=200 {
+        let s = env.step(&[0.0]).unwrap();
+        if s.truncated[0] {
+            truncated_at = Some(t);
+            assert!(!s.terminated[0] && s.final_critic_obs.len() == 1);
+        }
+    }
+    assert_eq!(truncated_at, Some(199)); // 1 step above + 199 = 200
+    assert!(env.step(&[f32::NAN]).is_err());
+    assert!(env.step(&[0.0, 0.0]).is_err());
+}
+
+#[test]
+fn invalid_ppo_config_is_an_error() {
+    let env = Pendulum::new(2);
+    let (cfg, pol) = small();
+    assert!(
+        Ppo::new(
+            PpoConfig {
+                epochs: 0,
+                ..cfg.clone()
+            },
+            &pol,
+            env.spec(),
+            0
+        )
+        .is_err()
+    );
+    let e = toml_like_unknown_field();
+    assert!(e.contains("learning_rat"), "{e}");
+}
+
+/// Unknown config fields are rejected by name (serde `deny_unknown_fields`).
+fn toml_like_unknown_field() -> String {
+    serde_json::from_str::<PpoConfig>(r#"{"learning_rat": 0.1}"#)
+        .unwrap_err()
+        .to_string()
+}
