@@ -130,8 +130,8 @@ impl VecEnv for Pendulum {
             ..Default::default()
         };
         let mut ended_returns = Vec::new();
-        for i in 0..n {
-            let u = (actions[i] as f64).clamp(-MAX_TORQUE, MAX_TORQUE);
+        for (i, &action) in actions.iter().enumerate() {
+            let u = (action as f64).clamp(-MAX_TORQUE, MAX_TORQUE);
             let (th, thdot) = (self.theta[i], self.theta_dot[i]);
             let cost = angle_normalize(th).powi(2) + 0.1 * thdot * thdot + 0.001 * u * u;
             let new_thdot = (thdot + (3.0 * G / (2.0 * L) * th.sin() + 3.0 / (M * L * L) * u) * DT)
