@@ -157,3 +157,68 @@ fn toml_like_unknown_field() -> String {
         .unwrap_err()
         .to_string()
 }
+
+mod resume {
+    use super::*;
+    use pfg::rl::{Runner, RunnerConfig};
+    use std::path::PathBuf;
+
+    fn dir(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("pfg-test-{}-{tag}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    fn runner(d: PathBuf) -> Runner<Pendulum> {
+        let (mut cfg, pol) = small();
+        cfg.steps_per_env = 50;
+        Runner::new(
+            Pendulum::new(4),
+            cfg,
+            pol,
+            RunnerConfig {
+                dir: d,
+                checkpoint_every: 0,
+                seed: 5,
+                progress: false,
+            },
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn resume_reproduces_the_uninterrupted_run_exactly() {
+        let (da, db) = (dir("a"), dir("b"));
+        let mut a = runner(da.clone());
+        a.train(8).unwrap();
+        let mut b = runner(db.clone());
+        b.train(4).unwrap();
+        drop(b);
+        let mut c = Runner::resume(&db, Pendulum::new(4)).unwrap();
+        c.train(4).unwrap();
+        assert_eq!(a.history(), c.history());
+        assert!(a.history().iter().any(|r| r.mean_return[0].is_some()));
+        let probe = [1.0f32, 0.0, 0.5, 0.0, 1.0, -2.0];
+        assert_eq!(
+            a.ppo().act_deterministic(&probe).unwrap(),
+            c.ppo().act_deterministic(&probe).unwrap()
+        );
+        // The CSV log continues across the resume: header + 8 rows.
+        let csv = std::fs::read_to_string(db.join("log.csv")).unwrap();
+        assert_eq!(csv.lines().count(), 9, "{csv}");
+        let _ = std::fs::remove_dir_all(&da);
+        let _ = std::fs::remove_dir_all(&db);
+    }
+
+    #[test]
+    fn missing_or_corrupt_checkpoints_are_clear_errors() {
+        let d = dir("missing");
+        let e = Runner::resume(&d, Pendulum::new(4)).err().unwrap();
+        assert!(e.to_string().contains("checkpoint.json"), "{e}");
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(d.join("checkpoint.json"), "{not json").unwrap();
+        let e = Runner::resume(&d, Pendulum::new(4)).err().unwrap();
+        assert!(e.to_string().contains("checkpoint.json"), "{e}");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+}

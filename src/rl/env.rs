@@ -61,4 +61,18 @@ pub trait VecEnv {
     fn reset(&mut self, seed: u64) -> Result<Observations>;
     /// Applies actions `(N, actions)` and advances one control step.
     fn step(&mut self, actions: &[NnReal]) -> Result<Step>;
+    /// The complete simulator state (for checkpoints that resume exactly). Default: unsupported.
+    fn save_state(&self) -> Result<serde_json::Value> {
+        Err(crate::Error::InvalidArgument {
+            what: "environment checkpoint".into(),
+            message: "this environment cannot save its state".into(),
+        })
+    }
+    /// Restores [`VecEnv::save_state`]'s output.
+    fn load_state(&mut self, _state: &serde_json::Value) -> Result<()> {
+        Err(crate::Error::InvalidArgument {
+            what: "environment checkpoint".into(),
+            message: "this environment cannot restore a state".into(),
+        })
+    }
 }

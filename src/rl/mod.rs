@@ -11,11 +11,14 @@ pub mod envs;
 mod gae;
 pub mod loss;
 mod normalizer;
+pub mod optim;
 mod policy;
 mod ppo;
+mod runner;
 
 pub use self::env::{EnvSpec, Observations, Step, VecEnv};
 pub use self::gae::{GaeInputs, gae};
 pub use self::normalizer::RunningNormalizer;
 pub use self::policy::{ActorCritic, Mlp, PolicyConfig};
 pub use self::ppo::{LrSchedule, Ppo, PpoConfig, Rollout, UpdateStats};
+pub use self::runner::{IterationRecord, Runner, RunnerConfig};

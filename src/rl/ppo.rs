@@ -7,11 +7,12 @@ use super::env::{Observations, VecEnv};
 use super::gae::{GaeInputs, gae};
 use super::loss;
 use super::normalizer::RunningNormalizer;
+use super::optim::Adam;
 use super::policy::{ActorCritic, PolicyConfig};
 use crate::error::{Error, Result};
 use crate::math::NnReal;
 use candle_core::{DType, Device, Tensor};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
+use candle_nn::{VarBuilder, VarMap};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -147,7 +148,7 @@ pub struct Ppo {
     cfg: PpoConfig,
     policy: ActorCritic,
     varmap: VarMap,
-    opt: AdamW,
+    opt: Adam,
     lr: f64,
     actor_norm: RunningNormalizer,
     critic_norm: RunningNormalizer,
@@ -242,14 +243,7 @@ impl Ppo {
             vb,
         )?;
         let vars = deterministic_init(&varmap, seed)?;
-        let opt = AdamW::new(
-            vars.clone(),
-            ParamsAdamW {
-                lr: cfg.learning_rate,
-                weight_decay: cfg.weight_decay,
-                ..Default::default()
-            },
-        )?;
+        let opt = Adam::new(vars.clone(), cfg.learning_rate, cfg.weight_decay)?;
         Ok(Ppo {
             lr: cfg.learning_rate,
             cfg,
@@ -278,6 +272,121 @@ impl Ppo {
     /// Current learning rate.
     pub fn learning_rate(&self) -> f64 {
         self.lr
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &PpoConfig {
+        &self.cfg
+    }
+
+    /// The observation normalisers `(actor, critic)`, exported with the policy.
+    pub fn normalizers(&self) -> (&RunningNormalizer, &RunningNormalizer) {
+        (&self.actor_norm, &self.critic_norm)
+    }
+
+    /// Writes parameters and Adam moments to `tensors` (safetensors, atomically) and returns the
+    /// rest of the learner state (learning rate, Adam step, RNG, normalisers) as JSON.
+    pub fn save_state(&self, tensors: &std::path::Path) -> Result<serde_json::Value> {
+        let names = self.var_names()?;
+        let mut map = std::collections::HashMap::new();
+        let (m, v) = self.opt.moments();
+        for (i, (name, var)) in names.iter().zip(&self.vars).enumerate() {
+            map.insert(format!("param.{name}"), var.as_tensor().clone());
+            map.insert(format!("adam_m.{name}"), m[i].clone());
+            map.insert(format!("adam_v.{name}"), v[i].clone());
+        }
+        let tmp = tensors.with_extension("safetensors.tmp");
+        candle_core::safetensors::save(&map, &tmp)?;
+        std::fs::rename(&tmp, tensors).map_err(|source| Error::Io {
+            path: tensors.into(),
+            source,
+        })?;
+        Ok(serde_json::json!({
+            "learning_rate": self.lr,
+            "adam_step": self.opt.step,
+            "rng": serde_json::to_value(&self.rng).map_err(|e| Error::InvalidArgument { what: "rng state".into(), message: e.to_string() })?,
+            "actor_normalizer": serde_json::to_value(&self.actor_norm).map_err(|e| Error::InvalidArgument { what: "normalizer".into(), message: e.to_string() })?,
+            "critic_normalizer": serde_json::to_value(&self.critic_norm).map_err(|e| Error::InvalidArgument { what: "normalizer".into(), message: e.to_string() })?,
+        }))
+    }
+
+    /// Restores what [`Ppo::save_state`] wrote. The learner must have been built with the same
+    /// configuration (the tensors are checked by name and shape).
+    pub fn load_state(
+        &mut self,
+        tensors: &std::path::Path,
+        state: &serde_json::Value,
+    ) -> Result<()> {
+        if !tensors.is_file() {
+            return Err(Error::Io {
+                path: tensors.into(),
+                source: std::io::Error::new(
+                    std::io::ErrorKind::NotFound,
+                    "checkpoint tensors not found",
+                ),
+            });
+        }
+        let map = candle_core::safetensors::load(tensors, &Device::Cpu)?;
+        let names = self.var_names()?;
+        let get = |key: String| {
+            map.get(&key)
+                .cloned()
+                .ok_or_else(|| Error::InvalidArgument {
+                    what: format!("checkpoint {}", tensors.display()),
+                    message: format!("missing tensor '{key}'"),
+                })
+        };
+        let mut m = Vec::new();
+        let mut v = Vec::new();
+        for (name, var) in names.iter().zip(&self.vars) {
+            let p = get(format!("param.{name}"))?;
+            if p.dims() != var.as_tensor().dims() {
+                return Err(Error::Shape {
+                    what: format!("checkpoint parameter '{name}'"),
+                    expected: format!("{:?}", var.as_tensor().dims()),
+                    got: format!("{:?}", p.dims()),
+                });
+            }
+            var.set(&p)?;
+            m.push(get(format!("adam_m.{name}"))?);
+            v.push(get(format!("adam_v.{name}"))?);
+        }
+        self.opt.set_moments(m, v)?;
+        let field = |k: &str| {
+            state.get(k).cloned().ok_or_else(|| Error::InvalidArgument {
+                what: "checkpoint state".into(),
+                message: format!("missing field '{k}'"),
+            })
+        };
+        let bad = |k: &str, e: serde_json::Error| Error::InvalidArgument {
+            what: format!("checkpoint state field '{k}'"),
+            message: e.to_string(),
+        };
+        self.lr =
+            serde_json::from_value(field("learning_rate")?).map_err(|e| bad("learning_rate", e))?;
+        self.opt.lr = self.lr;
+        self.opt.step =
+            serde_json::from_value(field("adam_step")?).map_err(|e| bad("adam_step", e))?;
+        self.rng = serde_json::from_value(field("rng")?).map_err(|e| bad("rng", e))?;
+        self.actor_norm = serde_json::from_value(field("actor_normalizer")?)
+            .map_err(|e| bad("actor_normalizer", e))?;
+        self.critic_norm = serde_json::from_value(field("critic_normalizer")?)
+            .map_err(|e| bad("critic_normalizer", e))?;
+        Ok(())
+    }
+
+    fn var_names(&self) -> Result<Vec<String>> {
+        let data = self
+            .varmap
+            .data()
+            .lock()
+            .map_err(|_| Error::InvalidArgument {
+                what: "policy parameters".into(),
+                message: "parameter store is poisoned".into(),
+            })?;
+        let mut names: Vec<String> = data.keys().cloned().collect();
+        names.sort();
+        Ok(names)
     }
 
     fn normalized(&self, norm: &RunningNormalizer, x: &[NnReal]) -> Result<Vec<NnReal>> {
@@ -520,7 +629,7 @@ impl Ppo {
                     } else if kl < 0.5 * kl_target && kl > 0.0 {
                         self.lr = (self.lr * factor).min(max);
                     }
-                    self.opt.set_learning_rate(self.lr);
+                    self.opt.lr = self.lr;
                 }
                 stats.surrogate += surr.to_scalar::<NnReal>()? as f64;
                 stats.value += vloss.to_scalar::<NnReal>()? as f64;

@@ -26,6 +26,11 @@ pub const PENDULUM_EPISODE_STEPS: usize = 200;
 #[derive(Clone, Debug)]
 pub struct Pendulum {
     spec: EnvSpec,
+    state: PendulumState,
+}
+
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+struct PendulumState {
     theta: Vec<f64>,
     theta_dot: Vec<f64>,
     steps: Vec<usize>,
@@ -50,26 +55,28 @@ impl Pendulum {
                 reward_streams: vec!["reward".into()],
                 max_episode_steps: PENDULUM_EPISODE_STEPS,
             },
-            theta: vec![0.0; num_envs],
-            theta_dot: vec![0.0; num_envs],
-            steps: vec![0; num_envs],
-            episode_return: vec![0.0; num_envs],
-            rng: ChaCha8Rng::seed_from_u64(0),
+            state: PendulumState {
+                theta: vec![0.0; num_envs],
+                theta_dot: vec![0.0; num_envs],
+                steps: vec![0; num_envs],
+                episode_return: vec![0.0; num_envs],
+                rng: ChaCha8Rng::seed_from_u64(0),
+            },
         }
     }
 
     fn reset_env(&mut self, i: usize) {
-        self.theta[i] = self.rng.random_range(-PI..PI);
-        self.theta_dot[i] = self.rng.random_range(-1.0..1.0);
-        self.steps[i] = 0;
-        self.episode_return[i] = 0.0;
+        self.state.theta[i] = self.state.rng.random_range(-PI..PI);
+        self.state.theta_dot[i] = self.state.rng.random_range(-1.0..1.0);
+        self.state.steps[i] = 0;
+        self.state.episode_return[i] = 0.0;
     }
 
     fn obs_of(&self, i: usize) -> [NnReal; 3] {
         [
-            self.theta[i].cos() as NnReal,
-            self.theta[i].sin() as NnReal,
-            self.theta_dot[i] as NnReal,
+            self.state.theta[i].cos() as NnReal,
+            self.state.theta[i].sin() as NnReal,
+            self.state.theta_dot[i] as NnReal,
         ]
     }
 
@@ -85,13 +92,13 @@ impl Pendulum {
 
     /// The current `(θ, θ̇)` of env `i`.
     pub fn state(&self, i: usize) -> (f64, f64) {
-        (self.theta[i], self.theta_dot[i])
+        (self.state.theta[i], self.state.theta_dot[i])
     }
 
     /// Sets the state of env `i` (tests and evaluation).
     pub fn set_state(&mut self, i: usize, theta: f64, theta_dot: f64) {
-        self.theta[i] = theta;
-        self.theta_dot[i] = theta_dot;
+        self.state.theta[i] = theta;
+        self.state.theta_dot[i] = theta_dot;
     }
 }
 
@@ -101,7 +108,7 @@ impl VecEnv for Pendulum {
     }
 
     fn reset(&mut self, seed: u64) -> Result<Observations> {
-        self.rng = ChaCha8Rng::seed_from_u64(seed);
+        self.state.rng = ChaCha8Rng::seed_from_u64(seed);
         for i in 0..self.spec.num_envs {
             self.reset_env(i);
         }
@@ -132,19 +139,19 @@ impl VecEnv for Pendulum {
         let mut ended_returns = Vec::new();
         for (i, &action) in actions.iter().enumerate() {
             let u = (action as f64).clamp(-MAX_TORQUE, MAX_TORQUE);
-            let (th, thdot) = (self.theta[i], self.theta_dot[i]);
+            let (th, thdot) = (self.state.theta[i], self.state.theta_dot[i]);
             let cost = angle_normalize(th).powi(2) + 0.1 * thdot * thdot + 0.001 * u * u;
             let new_thdot = (thdot + (3.0 * G / (2.0 * L) * th.sin() + 3.0 / (M * L * L) * u) * DT)
                 .clamp(-MAX_SPEED, MAX_SPEED);
-            self.theta[i] = th + new_thdot * DT;
-            self.theta_dot[i] = new_thdot;
+            self.state.theta[i] = th + new_thdot * DT;
+            self.state.theta_dot[i] = new_thdot;
             out.rewards[i] = -cost as NnReal;
-            self.episode_return[i] -= cost;
-            self.steps[i] += 1;
-            if self.steps[i] >= PENDULUM_EPISODE_STEPS {
+            self.state.episode_return[i] -= cost;
+            self.state.steps[i] += 1;
+            if self.state.steps[i] >= PENDULUM_EPISODE_STEPS {
                 out.truncated[i] = true;
                 out.final_critic_obs.push((i, self.obs_of(i).to_vec()));
-                ended_returns.push(self.episode_return[i]);
+                ended_returns.push(self.state.episode_return[i]);
                 self.reset_env(i);
             }
         }
@@ -156,5 +163,29 @@ impl VecEnv for Pendulum {
         }
         out.obs = self.observations();
         Ok(out)
+    }
+
+    fn save_state(&self) -> Result<serde_json::Value> {
+        serde_json::to_value(&self.state).map_err(|e| Error::InvalidArgument {
+            what: "pendulum state".into(),
+            message: e.to_string(),
+        })
+    }
+
+    fn load_state(&mut self, state: &serde_json::Value) -> Result<()> {
+        let s: PendulumState =
+            serde_json::from_value(state.clone()).map_err(|e| Error::InvalidArgument {
+                what: "pendulum state".into(),
+                message: e.to_string(),
+            })?;
+        if s.theta.len() != self.spec.num_envs {
+            return Err(Error::len_mismatch(
+                "pendulum state (num_envs)",
+                self.spec.num_envs,
+                s.theta.len(),
+            ));
+        }
+        self.state = s;
+        Ok(())
     }
 }

@@ -1,0 +1,296 @@
+//! The on-policy training loop: rollout, update, log, checkpoint — and exact resume.
+//!
+//! Per iteration the runner appends a row to `<dir>/log.csv` (returns per stream, losses, KL,
+//! learning rate, std, episodes, time split between simulation and update), shows a progress bar,
+//! and every `checkpoint_every` iterations (and at the end) writes `<dir>/checkpoint.safetensors`
+//! (parameters and Adam moments) plus `<dir>/checkpoint.json` (configs, iteration, learner and
+//! environment state, log). Both files are written to a temporary name and renamed, so a crash
+//! never leaves a half-written checkpoint. [`Runner::resume`] continues bit-for-bit.
+
+use super::env::{Observations, VecEnv};
+use super::policy::PolicyConfig;
+use super::ppo::{Ppo, PpoConfig, UpdateStats};
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Runner settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunnerConfig {
+    /// Output folder for the log, checkpoints and figures. Default `runs/default`.
+    pub dir: PathBuf,
+    /// Iterations between checkpoints (0: only at the end). Default 50.
+    pub checkpoint_every: usize,
+    /// Seed for the weights, the action noise and the environment resets. Default 1.
+    pub seed: u64,
+    /// Show a progress bar. Default true.
+    pub progress: bool,
+}
+
+impl Default for RunnerConfig {
+    fn default() -> Self {
+        RunnerConfig {
+            dir: PathBuf::from("runs/default"),
+            checkpoint_every: 50,
+            seed: 1,
+            progress: true,
+        }
+    }
+}
+
+/// One logged iteration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct IterationRecord {
+    /// Iteration index (0-based).
+    pub iteration: usize,
+    /// Environment steps so far.
+    pub env_steps: usize,
+    /// Mean return per reward stream of the episodes finished in this rollout (`None` if none).
+    pub mean_return: Vec<Option<f64>>,
+    /// Episodes finished in this rollout.
+    pub episodes: usize,
+    /// The update's statistics.
+    pub surrogate: f64,
+    /// Value loss.
+    pub value_loss: f64,
+    /// Entropy.
+    pub entropy: f64,
+    /// KL(old ‖ new).
+    pub kl: f64,
+    /// Learning rate after the update.
+    pub learning_rate: f64,
+    /// Mean action std.
+    pub std: f64,
+    /// Minibatch steps skipped for non-finite losses or gradients.
+    pub skipped_non_finite: usize,
+}
+
+#[derive(Serialize, Deserialize)]
+struct CheckpointMeta {
+    ppo: PpoConfig,
+    policy: PolicyConfig,
+    runner: RunnerConfig,
+    iteration: usize,
+    env_steps: usize,
+    obs_actor: Vec<f32>,
+    obs_critic: Vec<f32>,
+    learner: serde_json::Value,
+    env: serde_json::Value,
+    history: Vec<IterationRecord>,
+}
+
+/// PPO on one environment.
+pub struct Runner<E: VecEnv> {
+    env: E,
+    ppo: Ppo,
+    obs: Observations,
+    ppo_cfg: PpoConfig,
+    policy_cfg: PolicyConfig,
+    cfg: RunnerConfig,
+    iteration: usize,
+    env_steps: usize,
+    history: Vec<IterationRecord>,
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
+    move |source| Error::Io {
+        path: path.into(),
+        source,
+    }
+}
+
+impl<E: VecEnv> Runner<E> {
+    /// A fresh run: builds the learner and resets the environment from `cfg.seed`.
+    pub fn new(
+        mut env: E,
+        ppo_cfg: PpoConfig,
+        policy_cfg: PolicyConfig,
+        cfg: RunnerConfig,
+    ) -> Result<Self> {
+        let ppo = Ppo::new(ppo_cfg.clone(), &policy_cfg, env.spec(), cfg.seed)?;
+        let obs = env.reset(cfg.seed)?;
+        Ok(Runner {
+            env,
+            ppo,
+            obs,
+            ppo_cfg,
+            policy_cfg,
+            cfg,
+            iteration: 0,
+            env_steps: 0,
+            history: Vec::new(),
+        })
+    }
+
+    /// Continues the run saved in `dir` (its `checkpoint.json` and `checkpoint.safetensors`) on
+    /// `env`, which must be built like the original (same number of envs).
+    pub fn resume(dir: &Path, mut env: E) -> Result<Self> {
+        let meta_path = dir.join("checkpoint.json");
+        let text = std::fs::read_to_string(&meta_path).map_err(io_err(&meta_path))?;
+        let meta: CheckpointMeta =
+            serde_json::from_str(&text).map_err(|e| Error::InvalidArgument {
+                what: meta_path.display().to_string(),
+                message: e.to_string(),
+            })?;
+        let mut ppo = Ppo::new(meta.ppo.clone(), &meta.policy, env.spec(), meta.runner.seed)?;
+        ppo.load_state(&dir.join("checkpoint.safetensors"), &meta.learner)?;
+        env.load_state(&meta.env)?;
+        let obs = Observations {
+            actor: meta.obs_actor,
+            critic: meta.obs_critic,
+        };
+        Ok(Runner {
+            env,
+            ppo,
+            obs,
+            ppo_cfg: meta.ppo,
+            policy_cfg: meta.policy,
+            cfg: meta.runner,
+            iteration: meta.iteration,
+            env_steps: meta.env_steps,
+            history: meta.history,
+        })
+    }
+
+    /// The learner.
+    pub fn ppo(&self) -> &Ppo {
+        &self.ppo
+    }
+
+    /// The logged iterations.
+    pub fn history(&self) -> &[IterationRecord] {
+        &self.history
+    }
+
+    /// The environment.
+    pub fn env(&self) -> &E {
+        &self.env
+    }
+
+    /// Runs `iterations` more iterations, logging, checkpointing and showing progress.
+    pub fn train(&mut self, iterations: usize) -> Result<()> {
+        std::fs::create_dir_all(&self.cfg.dir).map_err(io_err(&self.cfg.dir))?;
+        let csv_path = self.cfg.dir.join("log.csv");
+        let fresh = !csv_path.exists() || self.iteration == 0;
+        let mut csv = std::fs::OpenOptions::new()
+            .create(true)
+            .append(!fresh)
+            .write(true)
+            .truncate(fresh)
+            .open(&csv_path)
+            .map_err(io_err(&csv_path))?;
+        if fresh {
+            let streams = self
+                .env
+                .spec()
+                .reward_streams
+                .iter()
+                .map(|s| format!("return_{s}"))
+                .collect::<Vec<_>>()
+                .join(",");
+            writeln!(csv, "iteration,env_steps,{streams},episodes,surrogate,value_loss,entropy,kl,learning_rate,std,skipped_non_finite,sim_seconds,update_seconds").map_err(io_err(&csv_path))?;
+        }
+        let bar = if self.cfg.progress {
+            indicatif::ProgressBar::new(iterations as u64)
+        } else {
+            indicatif::ProgressBar::hidden()
+        };
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:30} {pos}/{len} it  {elapsed_precise} < {eta_precise}  {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        let spec = self.env.spec().clone();
+        for _ in 0..iterations {
+            let t0 = Instant::now();
+            let rollout = self.ppo.collect(&mut self.env, &mut self.obs)?;
+            let t1 = Instant::now();
+            let stats: UpdateStats = self.ppo.update(&rollout)?;
+            let t2 = Instant::now();
+            self.env_steps += spec.num_envs * self.ppo_cfg.steps_per_env;
+            let rec = IterationRecord {
+                iteration: self.iteration,
+                env_steps: self.env_steps,
+                mean_return: rollout
+                    .episode_returns
+                    .iter()
+                    .map(|r| r.is_finite().then_some(*r as f64))
+                    .collect(),
+                episodes: rollout.episodes,
+                surrogate: stats.surrogate,
+                value_loss: stats.value,
+                entropy: stats.entropy,
+                kl: stats.kl,
+                learning_rate: stats.learning_rate,
+                std: stats.std,
+                skipped_non_finite: stats.skipped_non_finite,
+            };
+            let rets = rec
+                .mean_return
+                .iter()
+                .map(|r| r.map(|v| format!("{v:.3}")).unwrap_or_default())
+                .collect::<Vec<_>>()
+                .join(",");
+            writeln!(
+                csv,
+                "{},{},{rets},{},{},{},{},{},{},{},{},{:.4},{:.4}",
+                rec.iteration,
+                rec.env_steps,
+                rec.episodes,
+                rec.surrogate,
+                rec.value_loss,
+                rec.entropy,
+                rec.kl,
+                rec.learning_rate,
+                rec.std,
+                rec.skipped_non_finite,
+                (t1 - t0).as_secs_f64(),
+                (t2 - t1).as_secs_f64()
+            )
+            .map_err(io_err(&csv_path))?;
+            let sps = (spec.num_envs * self.ppo_cfg.steps_per_env) as f64
+                / (t1 - t0).as_secs_f64().max(1e-9);
+            bar.set_message(format!("return {rets}  lr {:.1e}  kl {:.4}  std {:.3}  value {:.3}  sim {sps:.0} steps/s, update {:.2} s", rec.learning_rate, rec.kl, rec.std, rec.value_loss, (t2 - t1).as_secs_f64()));
+            bar.inc(1);
+            self.history.push(rec);
+            self.iteration += 1;
+            if self.cfg.checkpoint_every > 0 && self.iteration % self.cfg.checkpoint_every == 0 {
+                self.save_checkpoint()?;
+            }
+        }
+        bar.finish();
+        self.save_checkpoint()
+    }
+
+    /// Writes the checkpoint pair atomically into the run folder.
+    pub fn save_checkpoint(&self) -> Result<()> {
+        std::fs::create_dir_all(&self.cfg.dir).map_err(io_err(&self.cfg.dir))?;
+        let learner = self
+            .ppo
+            .save_state(&self.cfg.dir.join("checkpoint.safetensors"))?;
+        let meta = CheckpointMeta {
+            ppo: self.ppo_cfg.clone(),
+            policy: self.policy_cfg.clone(),
+            runner: self.cfg.clone(),
+            iteration: self.iteration,
+            env_steps: self.env_steps,
+            obs_actor: self.obs.actor.clone(),
+            obs_critic: self.obs.critic.clone(),
+            learner,
+            env: self.env.save_state()?,
+            history: self.history.clone(),
+        };
+        let path = self.cfg.dir.join("checkpoint.json");
+        let tmp = self.cfg.dir.join("checkpoint.json.tmp");
+        let text = serde_json::to_string(&meta).map_err(|e| Error::InvalidArgument {
+            what: "checkpoint".into(),
+            message: e.to_string(),
+        })?;
+        std::fs::write(&tmp, text).map_err(io_err(&tmp))?;
+        std::fs::rename(&tmp, &path).map_err(io_err(&path))
+    }
+}
