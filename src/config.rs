@@ -1,0 +1,136 @@
+//! Typed training configuration, read from TOML with command-line overrides.
+//!
+//! ```toml
+//! [task]
+//! name = "pendulum"
+//! num_envs = 16
+//! iterations = 120
+//!
+//! [ppo]
+//! gamma = 0.9
+//!
+//! [policy]
+//! actor_hidden = [64, 64]
+//!
+//! [runner]
+//! dir = "runs/pendulum"
+//! ```
+//!
+//! Every section and field is optional (defaults are the documented ones) and unknown fields are
+//! errors naming the field. `--set ppo.learning_rate=3e-4` style overrides are applied to the
+//! TOML tree before it is checked, so they are validated the same way.
+
+use crate::error::{Error, Result};
+use crate::rl::{PolicyConfig, PpoConfig, RunnerConfig};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Which task to train.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TaskName {
+    /// Gymnasium's Pendulum-v1, vectorised (the trainer's reference task).
+    Pendulum,
+}
+
+/// The `[task]` section.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TaskConfig {
+    /// The task. Default `pendulum`.
+    pub name: TaskName,
+    /// Parallel environments. Default 16.
+    pub num_envs: usize,
+    /// Training iterations. Default 120.
+    pub iterations: usize,
+}
+
+impl Default for TaskConfig {
+    fn default() -> Self {
+        TaskConfig {
+            name: TaskName::Pendulum,
+            num_envs: 16,
+            iterations: 120,
+        }
+    }
+}
+
+/// A complete training configuration (the file `pfg train --config` reads; it is also stored in
+/// every checkpoint).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Task selection and size.
+    pub task: TaskConfig,
+    /// PPO hyperparameters.
+    pub ppo: PpoConfig,
+    /// Network sizes and action noise.
+    pub policy: PolicyConfig,
+    /// Output folder, checkpoints, seed.
+    pub runner: RunnerConfig,
+}
+
+fn parse_err(origin: &str, e: impl std::fmt::Display) -> Error {
+    Error::InvalidArgument {
+        what: format!("config {origin}"),
+        message: e.to_string(),
+    }
+}
+
+/// Sets `path = value` (dotted path, TOML scalar or array literal) in a TOML table.
+pub fn apply_override(root: &mut toml::Table, assignment: &str) -> Result<()> {
+    let (path, raw) = assignment
+        .split_once('=')
+        .ok_or_else(|| parse_err("override", format!("'{assignment}' is not key=value")))?;
+    let value: toml::Value = match format!("v = {raw}").parse::<toml::Table>() {
+        Ok(mut t) => t.remove("v").unwrap_or(toml::Value::String(raw.into())),
+        Err(_) => toml::Value::String(raw.trim().into()),
+    };
+    let keys: Vec<&str> = path.trim().split('.').collect();
+    let mut table = root;
+    for (i, k) in keys.iter().enumerate() {
+        if i + 1 == keys.len() {
+            table.insert((*k).into(), value);
+            return Ok(());
+        }
+        let entry = table
+            .entry(k.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        table = entry
+            .as_table_mut()
+            .ok_or_else(|| parse_err("override", format!("'{k}' in '{path}' is not a section")))?;
+    }
+    Err(parse_err(
+        "override",
+        format!("empty key in '{assignment}'"),
+    ))
+}
+
+impl TrainConfig {
+    /// Parses TOML text (`origin` names it in errors) and applies `overrides`.
+    pub fn from_toml_str(text: &str, origin: &str, overrides: &[String]) -> Result<Self> {
+        let mut table: toml::Table = text.parse().map_err(|e| parse_err(origin, e))?;
+        for o in overrides {
+            apply_override(&mut table, o)?;
+        }
+        let cfg: TrainConfig = toml::Value::Table(table)
+            .try_into()
+            .map_err(|e| parse_err(origin, e))?;
+        cfg.policy.validate()?;
+        Ok(cfg)
+    }
+
+    /// Reads a TOML file and applies `overrides`.
+    pub fn load(path: &Path, overrides: &[String]) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            path: path.into(),
+            source,
+        })?;
+        TrainConfig::from_toml_str(&text, &path.display().to_string(), overrides)
+    }
+
+    /// The configuration as TOML (what a run saves beside its log).
+    pub fn to_toml(&self) -> Result<String> {
+        toml::to_string(self).map_err(|e| parse_err("serialisation", e))
+    }
+}

@@ -1,0 +1,128 @@
+//! Typed configuration: TOML round trip, unknown fields named, overrides, the shipped files, and
+//! the `pfg train` command end to end on a tiny run.
+
+use pfg::config::TrainConfig;
+
+#[test]
+fn default_config_round_trips_through_toml() {
+    let d = TrainConfig::default();
+    let back = TrainConfig::from_toml_str(&d.to_toml().unwrap(), "<round trip>", &[]).unwrap();
+    assert_eq!(back, d);
+}
+
+#[test]
+fn unknown_fields_are_errors_naming_the_field() {
+    let e = TrainConfig::from_toml_str("[ppo]\ngama = 0.9\n", "bad.toml", &[])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("gama") && e.contains("bad.toml"), "{e}");
+    let e = TrainConfig::from_toml_str("[polcy]\n", "bad.toml", &[])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("polcy"), "{e}");
+    let e = TrainConfig::from_toml_str("[ppo]\ngamma = \"high\"\n", "bad.toml", &[])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("gamma") || e.contains("invalid type"), "{e}");
+}
+
+#[test]
+fn overrides_apply_and_are_validated() {
+    let c = TrainConfig::from_toml_str(
+        "",
+        "<none>",
+        &[
+            "ppo.gamma=0.5".into(),
+            "policy.actor_hidden=[8, 8]".into(),
+            "runner.dir=runs/x".into(),
+        ],
+    )
+    .unwrap();
+    assert_eq!(c.ppo.gamma, 0.5);
+    assert_eq!(c.policy.actor_hidden, vec![8, 8]);
+    assert_eq!(c.runner.dir, std::path::PathBuf::from("runs/x"));
+    assert!(
+        TrainConfig::from_toml_str("", "<none>", &["ppo.gammma=0.5".into()])
+            .unwrap_err()
+            .to_string()
+            .contains("gammma")
+    );
+    assert!(TrainConfig::from_toml_str("", "<none>", &["no_equals_sign".into()]).is_err());
+    assert!(TrainConfig::from_toml_str("", "<none>", &["policy.min_std=0".into()]).is_err());
+}
+
+#[test]
+fn shipped_configs_parse() {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/pendulum.toml");
+    let c = TrainConfig::load(&p, &[]).unwrap();
+    assert_eq!(c.ppo.gamma, 0.9);
+    assert!(
+        TrainConfig::load(std::path::Path::new("/nonexistent.toml"), &[])
+            .unwrap_err()
+            .to_string()
+            .contains("/nonexistent.toml")
+    );
+}
+
+#[test]
+fn pfg_train_runs_logs_checkpoints_and_resumes() {
+    let dir = std::env::temp_dir().join(format!("pfg-cli-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let set = |extra: &[&str]| {
+        let mut args = vec!["train".to_string()];
+        for s in [
+            "task.num_envs=2",
+            "task.iterations=2",
+            "ppo.steps_per_env=8",
+            "ppo.epochs=1",
+            "ppo.minibatches=2",
+            "policy.actor_hidden=[8]",
+            "policy.critic_hidden=[8]",
+            "runner.progress=false",
+        ] {
+            args.push("--set".into());
+            args.push(s.into());
+        }
+        args.push("--set".into());
+        args.push(format!("runner.dir=\"{}\"", dir.display()));
+        args.extend(extra.iter().map(|s| s.to_string()));
+        std::process::Command::new(env!("CARGO_BIN_EXE_pfg"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let out = set(&[]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in [
+        "log.csv",
+        "checkpoint.json",
+        "checkpoint.safetensors",
+        "config.toml",
+        "learning_curve.png",
+    ] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
+    let out = set(&["--resume"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.join("log.csv"))
+            .unwrap()
+            .lines()
+            .count(),
+        5
+    ); // header + 2 + 2
+    let bad = std::process::Command::new(env!("CARGO_BIN_EXE_pfg"))
+        .args(["train", "--set", "ppo.gama=1"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("gama"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
