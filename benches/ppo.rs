@@ -1,0 +1,37 @@
+//! One PPO train step at the issue's reference size: minibatch 4096, actor 77→[512,256,128]→18,
+//! critic 256→[512,256,128]→1, forward + backward of the PPO loss, global-norm clipping and an
+//! AdamW step (`cargo bench --bench ppo`).
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use pfg::rl::{EnvSpec, Ppo, PpoConfig, PolicyConfig, Rollout};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn step(c: &mut Criterion) {
+    let spec = EnvSpec { num_envs: 4096, actor_obs: 77, critic_obs: 256, actions: 18, reward_streams: vec!["r".into()], max_episode_steps: 0 };
+    let cfg = PpoConfig { epochs: 1, minibatches: 1, ..PpoConfig::default() };
+    let mut ppo = Ppo::new(cfg, &PolicyConfig::default(), &spec, 0).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut v = |n: usize| (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect::<Vec<f32>>();
+    let b = 4096;
+    let r = Rollout {
+        actor_obs: v(b * 77),
+        critic_obs: v(b * 256),
+        actions: v(b * 18),
+        log_probs: v(b).iter().map(|x| x - 20.0).collect(),
+        means: v(b * 18),
+        values: v(b),
+        advantages: v(b),
+        returns: v(b),
+        episode_returns: vec![0.0],
+        episodes: 0,
+    };
+    c.bench_function("ppo_train_step_4096", |bch| bch.iter(|| ppo.update(&r).unwrap()));
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().without_plots().sample_size(10);
+    targets = step
+}
+criterion_main!(benches);
