@@ -3,16 +3,31 @@
 //! AdamW step (`cargo bench --bench ppo`).
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use pfg::rl::{EnvSpec, Ppo, PpoConfig, PolicyConfig, Rollout};
+use pfg::rl::{EnvSpec, PolicyConfig, Ppo, PpoConfig, Rollout};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 fn step(c: &mut Criterion) {
-    let spec = EnvSpec { num_envs: 4096, actor_obs: 77, critic_obs: 256, actions: 18, reward_streams: vec!["r".into()], max_episode_steps: 0 };
-    let cfg = PpoConfig { epochs: 1, minibatches: 1, ..PpoConfig::default() };
+    let spec = EnvSpec {
+        num_envs: 4096,
+        actor_obs: 77,
+        critic_obs: 256,
+        actions: 18,
+        reward_streams: vec!["r".into()],
+        max_episode_steps: 0,
+    };
+    let cfg = PpoConfig {
+        epochs: 1,
+        minibatches: 1,
+        ..PpoConfig::default()
+    };
     let mut ppo = Ppo::new(cfg, &PolicyConfig::default(), &spec, 0).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let mut v = |n: usize| (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect::<Vec<f32>>();
+    let mut v = |n: usize| {
+        (0..n)
+            .map(|_| rng.random_range(-1.0f32..1.0))
+            .collect::<Vec<f32>>()
+    };
     let b = 4096;
     let r = Rollout {
         actor_obs: v(b * 77),
@@ -23,10 +38,13 @@ fn step(c: &mut Criterion) {
         values: v(b),
         advantages: v(b),
         returns: v(b),
+        group_log_probs: vec![],
         episode_returns: vec![0.0],
         episodes: 0,
     };
-    c.bench_function("ppo_train_step_4096", |bch| bch.iter(|| ppo.update(&r).unwrap()));
+    c.bench_function("ppo_train_step_4096", |bch| {
+        bch.iter(|| ppo.update(&r).unwrap())
+    });
 }
 
 criterion_group! {

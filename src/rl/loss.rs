@@ -84,3 +84,8 @@ pub fn normalize_advantages(adv: &Tensor) -> Result<Tensor> {
     let std = centred.sqr()?.mean_all()?.sqrt()?.affine(1.0, 1e-8)?;
     centred.broadcast_div(&std)
 }
+
+/// Advantage mixing (Fu et al. 2022): `(A_leg + β A_arm, A_arm + β A_leg)`.
+pub fn mix_advantages(a_leg: &Tensor, a_arm: &Tensor, beta: f64) -> Result<(Tensor, Tensor)> {
+    Ok(((a_leg + (a_arm * beta)?)?, (a_arm + (a_leg * beta)?)?))
+}

@@ -37,6 +37,45 @@ pub enum LrSchedule {
     },
 }
 
+/// Advantage mixing across two reward streams (Fu et al., *Deep Whole-Body Control*, CoRL 2022):
+/// the actions split into a leg group (the first `leg_actions` dims) and an arm group, each with
+/// its own log-probability, and `A_leg' = A_leg + β A_arm`, `A_arm' = A_arm + β A_leg` with
+/// `β = min(1, iteration / ramp_iterations)`; the surrogate is the sum of the two groups'.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AdvantageMixing {
+    /// Number of leading action dims that belong to the legs. Default 12.
+    pub leg_actions: usize,
+    /// Reward stream of the legs. Default 0.
+    pub leg_stream: usize,
+    /// Reward stream of the arm. Default 1.
+    pub arm_stream: usize,
+    /// Iterations over which β ramps from 0 to 1. Default 3000 (DWBC).
+    pub ramp_iterations: usize,
+}
+
+impl Default for AdvantageMixing {
+    fn default() -> Self {
+        AdvantageMixing {
+            leg_actions: 12,
+            leg_stream: 0,
+            arm_stream: 1,
+            ramp_iterations: 3000,
+        }
+    }
+}
+
+impl AdvantageMixing {
+    /// `β` at `iteration`.
+    pub fn beta(&self, iteration: u64) -> f64 {
+        if self.ramp_iterations == 0 {
+            1.0
+        } else {
+            (iteration as f64 / self.ramp_iterations as f64).min(1.0)
+        }
+    }
+}
+
 /// PPO hyperparameters; defaults as rsl_rl / legged_gym.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -69,6 +108,9 @@ pub struct PpoConfig {
     pub weight_decay: f64,
     /// Normalise observations with running statistics. Default true.
     pub normalize_observations: bool,
+    /// Advantage mixing between a leg and an arm reward stream. Default off (advantages of all
+    /// streams are summed).
+    pub advantage_mixing: Option<AdvantageMixing>,
 }
 
 impl Default for PpoConfig {
@@ -93,6 +135,7 @@ impl Default for PpoConfig {
             max_grad_norm: 1.0,
             weight_decay: 0.0,
             normalize_observations: true,
+            advantage_mixing: None,
         }
     }
 }
@@ -112,8 +155,10 @@ pub struct Rollout {
     pub means: Vec<NnReal>,
     /// Old values `(T·N, heads)`.
     pub values: Vec<NnReal>,
-    /// Advantages summed over reward streams `(T·N)`.
+    /// Advantages per reward stream `(T·N, heads)`.
     pub advantages: Vec<NnReal>,
+    /// `log π_old` of the leg and arm action groups `(T·N, 2)` (advantage mixing only).
+    pub group_log_probs: Vec<NnReal>,
     /// Returns `(T·N, heads)`.
     pub returns: Vec<NnReal>,
     /// Mean episode return per stream of the episodes finished during the rollout.
@@ -157,6 +202,8 @@ pub struct Ppo {
     heads: usize,
     /// The parameters in name order (fixed summation order for the gradient norm).
     vars: Vec<candle_core::Var>,
+    /// Updates done (drives the advantage-mixing ramp).
+    iterations: u64,
 }
 
 /// Re-draws every linear layer's weight and bias from `U(-1/√fan_in, 1/√fan_in)` (candle's
@@ -230,6 +277,23 @@ impl Ppo {
                 message: "epochs, minibatches and steps_per_env must be > 0".into(),
             });
         }
+        if let Some(m) = &cfg.advantage_mixing {
+            let k = spec.reward_streams.len();
+            if m.leg_actions == 0
+                || m.leg_actions >= spec.actions
+                || m.leg_stream >= k
+                || m.arm_stream >= k
+                || m.leg_stream == m.arm_stream
+            {
+                return Err(Error::InvalidArgument {
+                    what: "PpoConfig.advantage_mixing".into(),
+                    message: format!(
+                        "needs 0 < leg_actions < {} actions and two distinct streams of {k} ({:?})",
+                        spec.actions, spec.reward_streams
+                    ),
+                });
+            }
+        }
         let dev = Device::Cpu;
         let varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
@@ -256,6 +320,7 @@ impl Ppo {
             actions: spec.actions,
             heads,
             vars,
+            iterations: 0,
         })
     }
 
@@ -304,6 +369,7 @@ impl Ppo {
         Ok(serde_json::json!({
             "learning_rate": self.lr,
             "adam_step": self.opt.step,
+            "iterations": self.iterations,
             "rng": serde_json::to_value(&self.rng).map_err(|e| Error::InvalidArgument { what: "rng state".into(), message: e.to_string() })?,
             "actor_normalizer": serde_json::to_value(&self.actor_norm).map_err(|e| Error::InvalidArgument { what: "normalizer".into(), message: e.to_string() })?,
             "critic_normalizer": serde_json::to_value(&self.critic_norm).map_err(|e| Error::InvalidArgument { what: "normalizer".into(), message: e.to_string() })?,
@@ -368,6 +434,8 @@ impl Ppo {
         self.opt.step =
             serde_json::from_value(field("adam_step")?).map_err(|e| bad("adam_step", e))?;
         self.rng = serde_json::from_value(field("rng")?).map_err(|e| bad("rng", e))?;
+        self.iterations =
+            serde_json::from_value(field("iterations")?).map_err(|e| bad("iterations", e))?;
         self.actor_norm = serde_json::from_value(field("actor_normalizer")?)
             .map_err(|e| bad("actor_normalizer", e))?;
         self.critic_norm = serde_json::from_value(field("critic_normalizer")?)
@@ -441,16 +509,21 @@ impl Ppo {
             let std: Vec<NnReal> = self.policy.std()?.to_vec1()?;
             let mut actions = Vec::with_capacity(n * self.actions);
             for i in 0..n {
-                let mut lp = 0.0f64;
+                let legs = self.cfg.advantage_mixing.as_ref().map(|m| m.leg_actions);
+                let mut lp = [0.0f64; 2];
                 for j in 0..self.actions {
                     let eps = normal(&mut self.rng);
                     let a = mean[i * self.actions + j] + std[j] * eps;
                     actions.push(a);
-                    lp += -0.5 * (eps as f64).powi(2)
+                    let term = -0.5 * (eps as f64).powi(2)
                         - (std[j] as f64).ln()
                         - 0.918_938_533_204_672_8;
+                    lp[usize::from(legs.is_some_and(|l| j >= l))] += term;
                 }
-                r.log_probs.push(lp as NnReal);
+                r.log_probs.push((lp[0] + lp[1]) as NnReal);
+                if legs.is_some() {
+                    r.group_log_probs.extend([lp[0] as NnReal, lp[1] as NnReal]);
+                }
             }
             let values = self.values_of(&c_obs)?;
             let step = env.step(&actions)?;
@@ -509,7 +582,7 @@ impl Ppo {
                 }
             }
         }
-        r.advantages = vec![0.0; t_len * n];
+        r.advantages = vec![0.0; t_len * n * k];
         r.returns = vec![0.0; t_len * n * k];
         for s in 0..k {
             let pick = |v: &[NnReal]| v.iter().skip(s).step_by(k).copied().collect::<Vec<_>>();
@@ -527,7 +600,7 @@ impl Ppo {
                 self.cfg.lambda as NnReal,
             )?;
             for (i, (a, rt)) in adv.iter().zip(&ret).enumerate() {
-                r.advantages[i] += a;
+                r.advantages[i * k + s] = *a;
                 r.returns[i * k + s] = *rt;
             }
         }
@@ -574,10 +647,7 @@ impl Ppo {
                 let act = tensor2(&gather(&r.actions, na), na)?;
                 let old_mean = tensor2(&gather(&r.means, na), na)?;
                 let old_lp = Tensor::new(gather(&r.log_probs, 1), &Device::Cpu)?;
-                let adv = loss::normalize_advantages(&Tensor::new(
-                    gather(&r.advantages, 1),
-                    &Device::Cpu,
-                )?)?;
+                let adv_streams = tensor2(&gather(&r.advantages, k), k)?;
                 let old_v = tensor2(&gather(&r.values, k), k)?;
                 let ret = tensor2(&gather(&r.returns, k), k)?;
 
@@ -585,7 +655,50 @@ impl Ppo {
                 let mean = self.policy.action_mean(&a_obs)?;
                 let std = self.policy.std()?;
                 let lp = loss::gaussian_log_prob(&act, &mean, &std)?;
-                let (surr, clip_frac) = loss::surrogate_loss(&lp, &old_lp, &adv, self.cfg.clip)?;
+                let (surr, clip_frac) = match &self.cfg.advantage_mixing {
+                    None => {
+                        let adv = loss::normalize_advantages(&adv_streams.sum(1)?)?;
+                        loss::surrogate_loss(&lp, &old_lp, &adv, self.cfg.clip)?
+                    }
+                    Some(m) => {
+                        let beta = m.beta(self.iterations);
+                        let stream = |s: usize| -> Result<Tensor> {
+                            Ok(loss::normalize_advantages(
+                                &adv_streams.narrow(1, s, 1)?.flatten_all()?,
+                            )?)
+                        };
+                        let (a_leg, a_arm) = loss::mix_advantages(
+                            &stream(m.leg_stream)?,
+                            &stream(m.arm_stream)?,
+                            beta,
+                        )?;
+                        let old_groups = tensor2(&gather(&r.group_log_probs, 2), 2)?;
+                        let (l, na_arm) = (m.leg_actions, na - m.leg_actions);
+                        let lp_leg = loss::gaussian_log_prob(
+                            &act.narrow(1, 0, l)?,
+                            &mean.narrow(1, 0, l)?,
+                            &std.narrow(0, 0, l)?,
+                        )?;
+                        let lp_arm = loss::gaussian_log_prob(
+                            &act.narrow(1, l, na_arm)?,
+                            &mean.narrow(1, l, na_arm)?,
+                            &std.narrow(0, l, na_arm)?,
+                        )?;
+                        let (s_leg, f_leg) = loss::surrogate_loss(
+                            &lp_leg,
+                            &old_groups.narrow(1, 0, 1)?.flatten_all()?,
+                            &a_leg,
+                            self.cfg.clip,
+                        )?;
+                        let (s_arm, f_arm) = loss::surrogate_loss(
+                            &lp_arm,
+                            &old_groups.narrow(1, 1, 1)?.flatten_all()?,
+                            &a_arm,
+                            self.cfg.clip,
+                        )?;
+                        ((s_leg + s_arm)?, ((f_leg + f_arm)? * 0.5)?)
+                    }
+                };
                 let v = self.policy.values(&c_obs)?;
                 let vloss = loss::clipped_value_loss(&v, &old_v, &ret, self.cfg.value_clip)?;
                 let ent = loss::gaussian_entropy(&std)?;
@@ -639,6 +752,7 @@ impl Ppo {
                 count += 1;
             }
         }
+        self.iterations += 1;
         let c = count.max(1) as f64;
         stats.surrogate /= c;
         stats.value /= c;
