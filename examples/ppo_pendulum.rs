@@ -5,7 +5,8 @@
 //! ```
 //!
 //! Trains with the [`Runner`] (progress bar, `log.csv`, atomic checkpoints in `--dir`), prints the
-//! mean episode return against environment steps, and writes `learning_curve.png` there. The
+//! mean episode return against environment steps, and redraws the runner's `learning_curve.png`
+//! there with the −250 reference level. The
 //! settings are the Pendulum-specific ones below (shorter horizon γ = 0.9, as RL-Zoo uses for
 //! Pendulum; 10 epochs × 8 minibatches of 4096-step rollouts; 64-64 networks); everything else is
 //! the library default. `--resume` continues the run in `--dir`.
@@ -57,11 +58,7 @@ fn run() -> pfg::Result<()> {
     };
     runner.train(iterations)?;
 
-    let curve: Vec<(f64, f64)> = runner
-        .history()
-        .iter()
-        .filter_map(|r| r.mean_return[0].map(|v| (r.env_steps as f64, v)))
-        .collect();
+    let curve = runner.return_curve(0);
     for (i, (s, r)) in curve.iter().enumerate() {
         if i % 4 == 0 || i + 1 == curve.len() {
             println!("env steps {s:>8.0}  mean episode return {r:>9.1}");
@@ -77,6 +74,7 @@ fn run() -> pfg::Result<()> {
         ),
         None => println!("mean episode return did not reach -250 in this run"),
     }
+    // Redraw the runner's figure with the -250 reference level.
     let png = dir.join("learning_curve.png");
     pfg::plot::line_plot(
         &png,

@@ -5,7 +5,8 @@
 //! and every `checkpoint_every` iterations (and at the end) writes `<dir>/checkpoint.safetensors`
 //! (parameters and Adam moments) plus `<dir>/checkpoint.json` (configs, iteration, learner and
 //! environment state, log). Both files are written to a temporary name and renamed, so a crash
-//! never leaves a half-written checkpoint. [`Runner::resume`] continues bit-for-bit.
+//! never leaves a half-written checkpoint. [`Runner::resume`] continues bit-for-bit. At the end
+//! of [`Runner::train`] the return curves are drawn to `<dir>/learning_curve.png`.
 
 use super::env::{Observations, VecEnv};
 use super::policy::PolicyConfig;
@@ -263,7 +264,42 @@ impl<E: VecEnv> Runner<E> {
             }
         }
         bar.finish();
-        self.save_checkpoint()
+        self.save_checkpoint()?;
+        self.plot_learning_curve()
+    }
+
+    /// `(env steps, mean episode return)` of stream `s` over the logged iterations that finished
+    /// episodes.
+    pub fn return_curve(&self, s: usize) -> Vec<(f64, f64)> {
+        self.history
+            .iter()
+            .filter_map(|r| {
+                r.mean_return
+                    .get(s)
+                    .copied()
+                    .flatten()
+                    .map(|v| (r.env_steps as f64, v))
+            })
+            .collect()
+    }
+
+    /// Writes `<dir>/learning_curve.png`: the mean episode return of every reward stream against
+    /// environment steps.
+    pub fn plot_learning_curve(&self) -> Result<()> {
+        let streams = &self.env.spec().reward_streams;
+        let series: Vec<(&str, Vec<(f64, f64)>)> = streams
+            .iter()
+            .enumerate()
+            .map(|(s, name)| (name.as_str(), self.return_curve(s)))
+            .collect();
+        crate::plot::line_plot(
+            &self.cfg.dir.join("learning_curve.png"),
+            "mean episode return",
+            "environment steps",
+            "return",
+            &series,
+            None,
+        )
     }
 
     /// Writes the checkpoint pair atomically into the run folder.
