@@ -39,6 +39,7 @@ fn step(c: &mut Criterion) {
         advantages: v(b),
         returns: v(b),
         group_log_probs: vec![],
+        history: vec![],
         episode_returns: vec![0.0],
         episodes: 0,
     };

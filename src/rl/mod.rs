@@ -4,6 +4,9 @@
 //! - [`envs::Pendulum`]: gymnasium's Pendulum-v1, vectorised;
 //! - [`gae`]: advantages and returns with terminations and time-outs kept apart;
 //! - [`loss`]: PPO's clipped surrogate and value losses, Gaussian log-probability, entropy, KL;
+//! - [`AdvantageMixing`] and [`RoaConfig`]: the DWBC baselines (advantage mixing, regularized
+//!   online adaptation);
+//! - [`Runner`]: the training loop with logs, checkpoints and exact resume;
 //! - [`RunningNormalizer`]: the observation normaliser that travels with the policy.
 
 mod env;
@@ -14,6 +17,7 @@ mod normalizer;
 pub mod optim;
 mod policy;
 mod ppo;
+pub mod roa;
 mod runner;
 
 pub use self::env::{EnvSpec, Observations, Step, VecEnv};
@@ -21,4 +25,5 @@ pub use self::gae::{GaeInputs, gae};
 pub use self::normalizer::RunningNormalizer;
 pub use self::policy::{ActorCritic, Mlp, PolicyConfig};
 pub use self::ppo::{AdvantageMixing, LrSchedule, Ppo, PpoConfig, Rollout, UpdateStats};
+pub use self::roa::{HistoryBuffer, RoaConfig, RoaNets};
 pub use self::runner::{IterationRecord, Runner, RunnerConfig};

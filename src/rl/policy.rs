@@ -116,8 +116,26 @@ impl ActorCritic {
         value_heads: usize,
         vb: VarBuilder,
     ) -> Result<Self> {
+        Self::with_actor_extra(cfg, actor_obs, 0, critic_obs, actions, value_heads, vb)
+    }
+
+    /// As [`ActorCritic::new`], with `extra` more actor inputs (a latent, for ROA).
+    pub fn with_actor_extra(
+        cfg: &PolicyConfig,
+        actor_obs: usize,
+        extra: usize,
+        critic_obs: usize,
+        actions: usize,
+        value_heads: usize,
+        vb: VarBuilder,
+    ) -> Result<Self> {
         cfg.validate()?;
-        let actor = Mlp::new(actor_obs, &cfg.actor_hidden, actions, vb.pp("actor"))?;
+        let actor = Mlp::new(
+            actor_obs + extra,
+            &cfg.actor_hidden,
+            actions,
+            vb.pp("actor"),
+        )?;
         let critic = Mlp::new(critic_obs, &cfg.critic_hidden, value_heads, vb.pp("critic"))?;
         let log_std =
             vb.get_with_hints(actions, "log_std", Init::Const((cfg.init_std as f64).ln()))?;

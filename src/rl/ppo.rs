@@ -9,10 +9,11 @@ use super::loss;
 use super::normalizer::RunningNormalizer;
 use super::optim::Adam;
 use super::policy::{ActorCritic, PolicyConfig};
+use super::roa::{HistoryBuffer, RoaConfig, RoaNets};
 use crate::error::{Error, Result};
 use crate::math::NnReal;
 use candle_core::{DType, Device, Tensor};
-use candle_nn::{VarBuilder, VarMap};
+use candle_nn::{Module, VarBuilder, VarMap};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -111,6 +112,8 @@ pub struct PpoConfig {
     /// Advantage mixing between a leg and an arm reward stream. Default off (advantages of all
     /// streams are summed).
     pub advantage_mixing: Option<AdvantageMixing>,
+    /// Regularized online adaptation (privileged and history encoders). Default off.
+    pub roa: Option<RoaConfig>,
 }
 
 impl Default for PpoConfig {
@@ -136,6 +139,7 @@ impl Default for PpoConfig {
             weight_decay: 0.0,
             normalize_observations: true,
             advantage_mixing: None,
+            roa: None,
         }
     }
 }
@@ -159,6 +163,8 @@ pub struct Rollout {
     pub advantages: Vec<NnReal>,
     /// `log π_old` of the leg and arm action groups `(T·N, 2)` (advantage mixing only).
     pub group_log_probs: Vec<NnReal>,
+    /// Flattened actor-observation histories `(T·N, H·actor_obs)` (ROA only).
+    pub history: Vec<NnReal>,
     /// Returns `(T·N, heads)`.
     pub returns: Vec<NnReal>,
     /// Mean episode return per stream of the episodes finished during the rollout.
@@ -186,6 +192,10 @@ pub struct UpdateStats {
     pub std: f64,
     /// Minibatch steps skipped because the loss or a gradient was not finite.
     pub skipped_non_finite: usize,
+    /// Mean ROA regularisation term `λ_t ‖z - sg(ẑ)‖²` (0 without ROA).
+    pub roa_regularization: f64,
+    /// Mean history-encoder loss `‖sg(z) - ẑ‖²` of this iteration's adaptation pass (0 when none ran).
+    pub adaptation_loss: f64,
 }
 
 /// The PPO learner: policy, optimiser, normalisers and the sampling RNG.
@@ -200,17 +210,30 @@ pub struct Ppo {
     rng: ChaCha8Rng,
     actions: usize,
     heads: usize,
-    /// The parameters in name order (fixed summation order for the gradient norm).
+    /// The parameters the PPO loss trains, in name order (fixed summation order for the norm).
     vars: Vec<candle_core::Var>,
+    /// Their names.
+    names: Vec<String>,
+    /// ROA encoders, the history encoder's own optimiser and variables, and the histories.
+    roa: Option<RoaState>,
     /// Updates done (drives the advantage-mixing ramp).
     iterations: u64,
+}
+
+struct RoaState {
+    cfg: RoaConfig,
+    nets: RoaNets,
+    opt: Adam,
+    vars: Vec<candle_core::Var>,
+    names: Vec<String>,
+    history: HistoryBuffer,
 }
 
 /// Re-draws every linear layer's weight and bias from `U(-1/√fan_in, 1/√fan_in)` (candle's
 /// default distribution) with a ChaCha generator seeded by `seed`, visiting parameters in name
 /// order: candle's CPU generator cannot be seeded, and this makes initial weights reproducible.
 /// Returns the variables in that order.
-fn deterministic_init(varmap: &VarMap, seed: u64) -> Result<Vec<candle_core::Var>> {
+fn deterministic_init(varmap: &VarMap, seed: u64) -> Result<Vec<(String, candle_core::Var)>> {
     let data = varmap.data().lock().map_err(|_| Error::InvalidArgument {
         what: "policy parameters".into(),
         message: "parameter store is poisoned".into(),
@@ -244,7 +267,7 @@ fn deterministic_init(varmap: &VarMap, seed: u64) -> Result<Vec<candle_core::Var
             &Device::Cpu,
         )?)?;
     }
-    Ok(named.into_iter().map(|(_, v)| v).collect())
+    Ok(named)
 }
 
 fn tensor2(v: &[NnReal], cols: usize) -> Result<Tensor> {
@@ -298,16 +321,48 @@ impl Ppo {
         let varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
         let heads = spec.reward_streams.len().max(1);
-        let net = ActorCritic::new(
+        let latent = cfg.roa.as_ref().map(|r| r.latent_dim).unwrap_or(0);
+        let net = ActorCritic::with_actor_extra(
             policy,
             spec.actor_obs,
+            latent,
             spec.critic_obs,
             spec.actions,
             heads,
-            vb,
+            vb.clone(),
         )?;
-        let vars = deterministic_init(&varmap, seed)?;
+        let roa_nets = match &cfg.roa {
+            Some(r) => {
+                r.validate()?;
+                Some(RoaNets::new(
+                    r,
+                    spec.critic_obs,
+                    spec.actor_obs,
+                    vb.pp("roa"),
+                )?)
+            }
+            None => None,
+        };
+        let (hist, main): (Vec<_>, Vec<_>) = deterministic_init(&varmap, seed)?
+            .into_iter()
+            .partition(|(name, _)| name.starts_with("roa.history."));
+        let (names, vars): (Vec<String>, Vec<candle_core::Var>) = main.into_iter().unzip();
         let opt = Adam::new(vars.clone(), cfg.learning_rate, cfg.weight_decay)?;
+        let roa = match (cfg.roa.clone(), roa_nets) {
+            (Some(rc), Some(nets)) => {
+                let (hnames, hvars): (Vec<String>, Vec<candle_core::Var>) =
+                    hist.into_iter().unzip();
+                Some(RoaState {
+                    opt: Adam::new(hvars.clone(), cfg.learning_rate, 0.0)?,
+                    history: HistoryBuffer::new(spec.num_envs, rc.history_len, spec.actor_obs),
+                    cfg: rc,
+                    nets,
+                    vars: hvars,
+                    names: hnames,
+                })
+            }
+            _ => None,
+        };
         Ok(Ppo {
             lr: cfg.learning_rate,
             cfg,
@@ -320,6 +375,8 @@ impl Ppo {
             actions: spec.actions,
             heads,
             vars,
+            names,
+            roa,
             iterations: 0,
         })
     }
@@ -352,13 +409,18 @@ impl Ppo {
     /// Writes parameters and Adam moments to `tensors` (safetensors, atomically) and returns the
     /// rest of the learner state (learning rate, Adam step, RNG, normalisers) as JSON.
     pub fn save_state(&self, tensors: &std::path::Path) -> Result<serde_json::Value> {
-        let names = self.var_names()?;
         let mut map = std::collections::HashMap::new();
-        let (m, v) = self.opt.moments();
-        for (i, (name, var)) in names.iter().zip(&self.vars).enumerate() {
-            map.insert(format!("param.{name}"), var.as_tensor().clone());
-            map.insert(format!("adam_m.{name}"), m[i].clone());
-            map.insert(format!("adam_v.{name}"), v[i].clone());
+        let mut groups = vec![(&self.names, &self.vars, &self.opt)];
+        if let Some(r) = &self.roa {
+            groups.push((&r.names, &r.vars, &r.opt));
+        }
+        for (names, vars, opt) in groups {
+            let (m, v) = opt.moments();
+            for (i, (name, var)) in names.iter().zip(vars).enumerate() {
+                map.insert(format!("param.{name}"), var.as_tensor().clone());
+                map.insert(format!("adam_m.{name}"), m[i].clone());
+                map.insert(format!("adam_v.{name}"), v[i].clone());
+            }
         }
         let tmp = tensors.with_extension("safetensors.tmp");
         candle_core::safetensors::save(&map, &tmp)?;
@@ -369,6 +431,8 @@ impl Ppo {
         Ok(serde_json::json!({
             "learning_rate": self.lr,
             "adam_step": self.opt.step,
+            "roa_adam_step": self.roa.as_ref().map(|r| r.opt.step),
+            "roa_history": self.roa.as_ref().map(|r| r.history.clone()),
             "iterations": self.iterations,
             "rng": serde_json::to_value(&self.rng).map_err(|e| Error::InvalidArgument { what: "rng state".into(), message: e.to_string() })?,
             "actor_normalizer": serde_json::to_value(&self.actor_norm).map_err(|e| Error::InvalidArgument { what: "normalizer".into(), message: e.to_string() })?,
@@ -393,7 +457,6 @@ impl Ppo {
             });
         }
         let map = candle_core::safetensors::load(tensors, &Device::Cpu)?;
-        let names = self.var_names()?;
         let get = |key: String| {
             map.get(&key)
                 .cloned()
@@ -402,22 +465,28 @@ impl Ppo {
                     message: format!("missing tensor '{key}'"),
                 })
         };
-        let mut m = Vec::new();
-        let mut v = Vec::new();
-        for (name, var) in names.iter().zip(&self.vars) {
-            let p = get(format!("param.{name}"))?;
-            if p.dims() != var.as_tensor().dims() {
-                return Err(Error::Shape {
-                    what: format!("checkpoint parameter '{name}'"),
-                    expected: format!("{:?}", var.as_tensor().dims()),
-                    got: format!("{:?}", p.dims()),
-                });
+        let restore = |names: &[String], vars: &[candle_core::Var], opt: &mut Adam| -> Result<()> {
+            let mut m = Vec::new();
+            let mut v = Vec::new();
+            for (name, var) in names.iter().zip(vars) {
+                let p = get(format!("param.{name}"))?;
+                if p.dims() != var.as_tensor().dims() {
+                    return Err(Error::Shape {
+                        what: format!("checkpoint parameter '{name}'"),
+                        expected: format!("{:?}", var.as_tensor().dims()),
+                        got: format!("{:?}", p.dims()),
+                    });
+                }
+                var.set(&p)?;
+                m.push(get(format!("adam_m.{name}"))?);
+                v.push(get(format!("adam_v.{name}"))?);
             }
-            var.set(&p)?;
-            m.push(get(format!("adam_m.{name}"))?);
-            v.push(get(format!("adam_v.{name}"))?);
+            opt.set_moments(m, v)
+        };
+        restore(&self.names, &self.vars, &mut self.opt)?;
+        if let Some(r) = self.roa.as_mut() {
+            restore(&r.names, &r.vars, &mut r.opt)?;
         }
-        self.opt.set_moments(m, v)?;
         let field = |k: &str| {
             state.get(k).cloned().ok_or_else(|| Error::InvalidArgument {
                 what: "checkpoint state".into(),
@@ -434,6 +503,12 @@ impl Ppo {
         self.opt.step =
             serde_json::from_value(field("adam_step")?).map_err(|e| bad("adam_step", e))?;
         self.rng = serde_json::from_value(field("rng")?).map_err(|e| bad("rng", e))?;
+        if let Some(r) = self.roa.as_mut() {
+            r.opt.step = serde_json::from_value(field("roa_adam_step")?)
+                .map_err(|e| bad("roa_adam_step", e))?;
+            r.history =
+                serde_json::from_value(field("roa_history")?).map_err(|e| bad("roa_history", e))?;
+        }
         self.iterations =
             serde_json::from_value(field("iterations")?).map_err(|e| bad("iterations", e))?;
         self.actor_norm = serde_json::from_value(field("actor_normalizer")?)
@@ -441,20 +516,6 @@ impl Ppo {
         self.critic_norm = serde_json::from_value(field("critic_normalizer")?)
             .map_err(|e| bad("critic_normalizer", e))?;
         Ok(())
-    }
-
-    fn var_names(&self) -> Result<Vec<String>> {
-        let data = self
-            .varmap
-            .data()
-            .lock()
-            .map_err(|_| Error::InvalidArgument {
-                what: "policy parameters".into(),
-                message: "parameter store is poisoned".into(),
-            })?;
-        let mut names: Vec<String> = data.keys().cloned().collect();
-        names.sort();
-        Ok(names)
     }
 
     fn normalized(&self, norm: &RunningNormalizer, x: &[NnReal]) -> Result<Vec<NnReal>> {
@@ -465,8 +526,80 @@ impl Ppo {
         Ok(v)
     }
 
-    /// Deterministic actions (the means) for actor observations `(N, actor_obs)`.
+    /// The actor's input: the observations, with the privileged latent `z = μ(critic obs)`
+    /// appended under ROA.
+    fn actor_input(&self, a_obs: &Tensor, c_obs: &Tensor) -> Result<Tensor> {
+        match &self.roa {
+            Some(roa) => Ok(Tensor::cat(
+                &[a_obs, &roa.nets.privileged.forward(c_obs)?],
+                1,
+            )?),
+            None => Ok(a_obs.clone()),
+        }
+    }
+
+    /// One pass of the history encoder over the rollout on `‖sg(z) - ẑ‖²`; returns its mean.
+    fn adapt(roa: &mut RoaState, r: &Rollout, da: usize, dc: usize, mb: usize) -> Result<f64> {
+        let h = roa.cfg.history_len * da;
+        let total = r.log_probs.len();
+        let (mut sum, mut count) = (0.0, 0usize);
+        for start in (0..total).step_by(mb.max(1)) {
+            let end = (start + mb).min(total);
+            let c = tensor2(&r.critic_obs[start * dc..end * dc], dc)?;
+            let hist = tensor2(&r.history[start * h..end * h], h)?;
+            let z = roa.nets.privileged.forward(&c)?.detach();
+            let loss = (z - roa.nets.history.forward(&hist)?)?
+                .sqr()?
+                .sum(1)?
+                .mean_all()?;
+            let value = loss.to_scalar::<NnReal>()? as f64;
+            if !value.is_finite() {
+                continue;
+            }
+            roa.opt.step(&loss.backward()?)?;
+            sum += value;
+            count += 1;
+        }
+        Ok(sum / count.max(1) as f64)
+    }
+
+    /// Deployed actions under ROA: the actor on `[o_t, φ(history)]`, with `history` the
+    /// normalised last `H` actor observations `(N, H·actor_obs)` (as [`HistoryBuffer::flat`]).
+    pub fn act_with_history(
+        &self,
+        actor_obs: &[NnReal],
+        history: &[NnReal],
+    ) -> Result<Vec<NnReal>> {
+        let Some(roa) = &self.roa else {
+            return Err(Error::InvalidArgument {
+                what: "act_with_history".into(),
+                message: "the learner has no ROA encoders; use act_deterministic".into(),
+            });
+        };
+        let da = self.actor_norm.dim();
+        let x = self.normalized(&self.actor_norm, actor_obs)?;
+        let z_hat = roa
+            .nets
+            .history
+            .forward(&tensor2(history, roa.cfg.history_len * da)?)?;
+        let a_in = Tensor::cat(&[&tensor2(&x, da)?, &z_hat], 1)?;
+        Ok(self.policy.action_mean(&a_in)?.flatten_all()?.to_vec1()?)
+    }
+
+    /// The current observation histories under ROA.
+    pub fn history(&self) -> Option<&HistoryBuffer> {
+        self.roa.as_ref().map(|r| &r.history)
+    }
+
+    /// Deterministic actions (the means) for actor observations `(N, actor_obs)`; errors under
+    /// ROA (use [`Ppo::act_with_history`]).
     pub fn act_deterministic(&self, actor_obs: &[NnReal]) -> Result<Vec<NnReal>> {
+        if self.roa.is_some() {
+            return Err(Error::InvalidArgument {
+                what: "act_deterministic".into(),
+                message: "an ROA policy acts on its history latent; use act_with_history".into(),
+            });
+        }
         let x = self.normalized(&self.actor_norm, actor_obs)?;
         Ok(self
             .policy
@@ -501,11 +634,15 @@ impl Ppo {
             }
             let a_obs = self.normalized(&self.actor_norm, &obs.actor)?;
             let c_obs = self.normalized(&self.critic_norm, &obs.critic)?;
-            let mean: Vec<NnReal> = self
-                .policy
-                .action_mean(&tensor2(&a_obs, spec.actor_obs)?)?
-                .flatten_all()?
-                .to_vec1()?;
+            if let Some(roa) = self.roa.as_mut() {
+                roa.history.push(&a_obs)?;
+                r.history.extend_from_slice(roa.history.flat());
+            }
+            let a_in = self.actor_input(
+                &tensor2(&a_obs, spec.actor_obs)?,
+                &tensor2(&c_obs, spec.critic_obs)?,
+            )?;
+            let mean: Vec<NnReal> = self.policy.action_mean(&a_in)?.flatten_all()?.to_vec1()?;
             let std: Vec<NnReal> = self.policy.std()?.to_vec1()?;
             let mut actions = Vec::with_capacity(n * self.actions);
             for i in 0..n {
@@ -553,6 +690,13 @@ impl Ppo {
                 .zip(&step.truncated)
                 .filter(|(a, b)| **a || **b)
                 .count();
+            if let Some(roa) = self.roa.as_mut() {
+                for (i, (te, tr)) in step.terminated.iter().zip(&step.truncated).enumerate() {
+                    if *te || *tr {
+                        roa.history.clear_env(i);
+                    }
+                }
+            }
             r.actor_obs.extend(a_obs);
             r.critic_obs.extend(c_obs);
             r.actions.extend(actions);
@@ -652,7 +796,9 @@ impl Ppo {
                 let ret = tensor2(&gather(&r.returns, k), k)?;
 
                 let old_std = self.policy.std()?.detach();
-                let mean = self.policy.action_mean(&a_obs)?;
+                let mean = self
+                    .policy
+                    .action_mean(&self.actor_input(&a_obs, &c_obs)?)?;
                 let std = self.policy.std()?;
                 let lp = loss::gaussian_log_prob(&act, &mean, &std)?;
                 let (surr, clip_frac) = match &self.cfg.advantage_mixing {
@@ -702,8 +848,23 @@ impl Ppo {
                 let v = self.policy.values(&c_obs)?;
                 let vloss = loss::clipped_value_loss(&v, &old_v, &ret, self.cfg.value_clip)?;
                 let ent = loss::gaussian_entropy(&std)?;
-                let total_loss =
+                let mut total_loss =
                     ((&surr + (&vloss * self.cfg.value_coef)?)? - (&ent * self.cfg.entropy_coef)?)?;
+                if let Some(roa) = &self.roa {
+                    let coef = roa.cfg.reg_coef(self.iterations);
+                    if coef > 0.0 {
+                        let h = roa.cfg.history_len * da;
+                        let z = roa.nets.privileged.forward(&c_obs)?;
+                        let z_hat = roa
+                            .nets
+                            .history
+                            .forward(&tensor2(&gather(&r.history, h), h)?)?
+                            .detach();
+                        let reg = ((z - z_hat)?.sqr()?.sum(1)?.mean_all()? * coef)?;
+                        stats.roa_regularization += reg.to_scalar::<NnReal>()? as f64;
+                        total_loss = (total_loss + reg)?;
+                    }
+                }
                 let kl = loss::gaussian_kl(&old_mean, &old_std, &mean.detach(), &std.detach())?
                     .mean_all()?
                     .to_scalar::<NnReal>()? as f64;
@@ -750,6 +911,11 @@ impl Ppo {
                 stats.kl += kl;
                 stats.clip_fraction += clip_frac.to_scalar::<NnReal>()? as f64;
                 count += 1;
+            }
+        }
+        if let Some(roa) = self.roa.as_mut() {
+            if self.iterations % roa.cfg.adaptation_every == 0 {
+                stats.adaptation_loss = Self::adapt(roa, r, da, dc, mb)?;
             }
         }
         self.iterations += 1;

@@ -67,6 +67,10 @@ pub struct IterationRecord {
     pub std: f64,
     /// Minibatch steps skipped for non-finite losses or gradients.
     pub skipped_non_finite: usize,
+    /// ROA regularisation term (0 without ROA).
+    pub roa_regularization: f64,
+    /// ROA history-encoder loss of the adaptation pass (0 when none ran).
+    pub adaptation_loss: f64,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -192,7 +196,7 @@ impl<E: VecEnv> Runner<E> {
                 .map(|s| format!("return_{s}"))
                 .collect::<Vec<_>>()
                 .join(",");
-            writeln!(csv, "iteration,env_steps,{streams},episodes,surrogate,value_loss,entropy,kl,learning_rate,std,skipped_non_finite,sim_seconds,update_seconds").map_err(io_err(&csv_path))?;
+            writeln!(csv, "iteration,env_steps,{streams},episodes,surrogate,value_loss,entropy,kl,learning_rate,std,skipped_non_finite,roa_regularization,adaptation_loss,sim_seconds,update_seconds").map_err(io_err(&csv_path))?;
         }
         let bar = if self.cfg.progress {
             indicatif::ProgressBar::new(iterations as u64)
@@ -229,6 +233,8 @@ impl<E: VecEnv> Runner<E> {
                 learning_rate: stats.learning_rate,
                 std: stats.std,
                 skipped_non_finite: stats.skipped_non_finite,
+                roa_regularization: stats.roa_regularization,
+                adaptation_loss: stats.adaptation_loss,
             };
             let rets = rec
                 .mean_return
@@ -238,7 +244,7 @@ impl<E: VecEnv> Runner<E> {
                 .join(",");
             writeln!(
                 csv,
-                "{},{},{rets},{},{},{},{},{},{},{},{},{:.4},{:.4}",
+                "{},{},{rets},{},{},{},{},{},{},{},{},{},{},{:.4},{:.4}",
                 rec.iteration,
                 rec.env_steps,
                 rec.episodes,
@@ -249,6 +255,8 @@ impl<E: VecEnv> Runner<E> {
                 rec.learning_rate,
                 rec.std,
                 rec.skipped_non_finite,
+                rec.roa_regularization,
+                rec.adaptation_loss,
                 (t1 - t0).as_secs_f64(),
                 (t2 - t1).as_secs_f64()
             )
