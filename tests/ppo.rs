@@ -203,6 +203,24 @@ mod resume {
             a.ppo().act_deterministic(&probe).unwrap(),
             c.ppo().act_deterministic(&probe).unwrap()
         );
+        // TensorBoard scalars mirror the log.
+        let ev = std::fs::read_dir(&da)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .find(|p| p.to_string_lossy().contains("tfevents"))
+            .unwrap();
+        let tb: Vec<(i64, f32)> = pfg::rl::tensorboard::read_scalars(&ev)
+            .unwrap()
+            .into_iter()
+            .filter(|(_, t, _)| t == "return/reward")
+            .map(|(s, _, v)| (s, v))
+            .collect();
+        let logged: Vec<(i64, f32)> = a
+            .history()
+            .iter()
+            .filter_map(|r| r.mean_return[0].map(|v| (r.iteration as i64, v as f32)))
+            .collect();
+        assert_eq!(tb, logged);
         // The CSV log continues across the resume: header + 8 rows.
         let csv = std::fs::read_to_string(db.join("log.csv")).unwrap();
         assert_eq!(csv.lines().count(), 9, "{csv}");

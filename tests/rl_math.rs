@@ -200,3 +200,46 @@ mod losses {
         assert!(mean.abs() < 1e-6 && (var - 1.0).abs() < 1e-5);
     }
 }
+
+mod tensorboard {
+    use pfg::rl::tensorboard::{EventWriter, crc32c, read_scalars};
+
+    #[test]
+    fn crc32c_check_value() {
+        // The CRC-32C check value of "123456789" (RFC 3720, appendix B.4).
+        assert_eq!(crc32c(b"123456789"), 0xE306_9283);
+    }
+
+    #[test]
+    fn event_file_round_trips_scalars() {
+        let dir = std::env::temp_dir().join(format!("pfg-tb-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut w = EventWriter::create(&dir).unwrap();
+        w.scalars(
+            3,
+            &[
+                ("return/reward", -123.5),
+                ("policy/kl", 0.01),
+                ("skip", f64::NAN),
+            ],
+        )
+        .unwrap();
+        w.scalars(4, &[("return/reward", -100.25)]).unwrap();
+        let back = read_scalars(w.path()).unwrap();
+        assert_eq!(
+            back,
+            vec![
+                (3, "return/reward".into(), -123.5),
+                (3, "policy/kl".into(), 0.01),
+                (4, "return/reward".into(), -100.25)
+            ]
+        );
+        // Corrupting a byte is detected by the CRC.
+        let mut bytes = std::fs::read(w.path()).unwrap();
+        let n = bytes.len();
+        bytes[n - 6] ^= 0xff;
+        std::fs::write(dir.join("corrupt"), bytes).unwrap();
+        assert!(read_scalars(&dir.join("corrupt")).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

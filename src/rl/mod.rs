@@ -19,6 +19,7 @@ mod policy;
 mod ppo;
 pub mod roa;
 mod runner;
+pub mod tensorboard;
 
 pub use self::env::{EnvSpec, Observations, Step, VecEnv};
 pub use self::gae::{GaeInputs, gae};

@@ -4,7 +4,8 @@
 //! learning rate, std, episodes, time split between simulation and update), shows a progress bar,
 //! and every `checkpoint_every` iterations (and at the end) writes `<dir>/checkpoint.safetensors`
 //! (parameters and Adam moments) plus `<dir>/checkpoint.json` (configs, iteration, learner and
-//! environment state, log). Both files are written to a temporary name and renamed, so a crash
+//! environment state, log), and TensorBoard scalars go to `<dir>/events.out.tfevents.*`. Both
+//! checkpoint files are written to a temporary name and renamed, so a crash
 //! never leaves a half-written checkpoint. [`Runner::resume`] continues bit-for-bit. At the end
 //! of [`Runner::train`] the return curves are drawn to `<dir>/learning_curve.png`.
 
@@ -198,6 +199,7 @@ impl<E: VecEnv> Runner<E> {
                 .join(",");
             writeln!(csv, "iteration,env_steps,{streams},episodes,surrogate,value_loss,entropy,kl,learning_rate,std,skipped_non_finite,roa_regularization,adaptation_loss,sim_seconds,update_seconds").map_err(io_err(&csv_path))?;
         }
+        let mut events = super::tensorboard::EventWriter::create(&self.cfg.dir)?;
         let bar = if self.cfg.progress {
             indicatif::ProgressBar::new(iterations as u64)
         } else {
@@ -265,6 +267,24 @@ impl<E: VecEnv> Runner<E> {
                 / (t1 - t0).as_secs_f64().max(1e-9);
             bar.set_message(format!("return {rets}  lr {:.1e}  kl {:.4}  std {:.3}  value {:.3}  sim {sps:.0} steps/s, update {:.2} s", rec.learning_rate, rec.kl, rec.std, rec.value_loss, (t2 - t1).as_secs_f64()));
             bar.inc(1);
+            let mut scalars: Vec<(String, f64)> = spec
+                .reward_streams
+                .iter()
+                .zip(&rec.mean_return)
+                .filter_map(|(n, r)| r.map(|v| (format!("return/{n}"), v)))
+                .collect();
+            scalars.extend([
+                ("loss/surrogate".to_string(), rec.surrogate),
+                ("loss/value".to_string(), rec.value_loss),
+                ("policy/entropy".to_string(), rec.entropy),
+                ("policy/kl".to_string(), rec.kl),
+                ("policy/learning_rate".to_string(), rec.learning_rate),
+                ("policy/std".to_string(), rec.std),
+                ("time/sim_seconds".to_string(), (t1 - t0).as_secs_f64()),
+                ("time/update_seconds".to_string(), (t2 - t1).as_secs_f64()),
+            ]);
+            let refs: Vec<(&str, f64)> = scalars.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+            events.scalars(rec.iteration as i64, &refs)?;
             self.history.push(rec);
             self.iteration += 1;
             if self.cfg.checkpoint_every > 0 && self.iteration % self.cfg.checkpoint_every == 0 {
