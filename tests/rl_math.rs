@@ -243,3 +243,67 @@ mod tensorboard {
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
+
+mod fused {
+    use candle_core::{DType, Device, Module, Tensor, Var};
+    use candle_nn::{VarBuilder, VarMap};
+    use pfg::rl::Mlp;
+
+    /// The MLP (fused bias+ELU on CPU f32) against the same layers written with candle's ops,
+    /// values and parameter gradients.
+    #[test]
+    fn fused_mlp_matches_unfused_reference() {
+        let dev = Device::Cpu;
+        let vm = VarMap::new();
+        let mlp = Mlp::new(
+            5,
+            &[7, 3],
+            2,
+            VarBuilder::from_varmap(&vm, DType::F32, &dev),
+        )
+        .unwrap();
+        let x = Var::from_tensor(&Tensor::randn(0f32, 2.0, (130, 5), &dev).unwrap()).unwrap();
+        let y = mlp.forward(x.as_tensor()).unwrap();
+        let params = vm.data().lock().unwrap().clone();
+        let p = |n: &str| params.get(n).unwrap().as_tensor().clone();
+        let mut h = x.as_tensor().clone();
+        for (i, last) in [(0, false), (1, false), (2, true)] {
+            h = h
+                .matmul(&p(&format!("l{i}.weight")).t().unwrap())
+                .unwrap()
+                .broadcast_add(&p(&format!("l{i}.bias")))
+                .unwrap();
+            if !last {
+                h = h.elu(1.0).unwrap();
+            }
+        }
+        let (a, b): (Vec<f32>, Vec<f32>) = (
+            y.flatten_all().unwrap().to_vec1().unwrap(),
+            h.flatten_all().unwrap().to_vec1().unwrap(),
+        );
+        for (u, v) in a.iter().zip(&b) {
+            assert!((u - v).abs() < 1e-5 * (1.0 + v.abs()));
+        }
+        let ga = (y.sqr().unwrap().sum_all().unwrap()).backward().unwrap();
+        let gb = (h.sqr().unwrap().sum_all().unwrap()).backward().unwrap();
+        for (name, var) in params.iter() {
+            let u: Vec<f32> = ga
+                .get(var.as_tensor())
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1()
+                .unwrap();
+            let v: Vec<f32> = gb
+                .get(var.as_tensor())
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1()
+                .unwrap();
+            for (s, t) in u.iter().zip(&v) {
+                assert!((s - t).abs() < 1e-4 * (1.0 + t.abs()), "{name}: {s} vs {t}");
+            }
+        }
+    }
+}

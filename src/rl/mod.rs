@@ -11,6 +11,7 @@
 
 mod env;
 pub mod envs;
+mod fused;
 mod gae;
 pub mod loss;
 mod normalizer;

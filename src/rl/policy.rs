@@ -87,10 +87,16 @@ impl Module for Mlp {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let mut h = x.clone();
         for (i, l) in self.layers.iter().enumerate() {
-            h = l.forward(&h)?;
-            if i + 1 < self.layers.len() {
-                h = h.elu(1.0)?;
-            }
+            let z = h.matmul(&l.weight().t()?)?;
+            h = match (l.bias(), i + 1 < self.layers.len()) {
+                (Some(b), true) if z.dtype() == candle_core::DType::F32 && z.device().is_cpu() => {
+                    super::fused::bias_elu(&z, b)?
+                }
+                (Some(b), true) => z.broadcast_add(b)?.elu(1.0)?,
+                (Some(b), false) => z.broadcast_add(b)?,
+                (None, true) => z.elu(1.0)?,
+                (None, false) => z,
+            };
         }
         Ok(h)
     }
