@@ -42,6 +42,7 @@ fn step(c: &mut Criterion) {
         history: vec![],
         episode_returns: vec![0.0],
         episodes: 0,
+        episode_terms: vec![],
     };
     c.bench_function("ppo_train_step_4096", |bch| {
         bch.iter(|| ppo.update(&r).unwrap())

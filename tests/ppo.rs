@@ -203,6 +203,21 @@ mod resume {
             a.ppo().act_deterministic(&probe).unwrap(),
             c.ppo().act_deterministic(&probe).unwrap()
         );
+        // Per-term sums (the pendulum has one term) agree with the stream return the learner
+        // accumulated from the rewards.
+        for rec in a.history().iter().filter(|r| r.mean_return[0].is_some()) {
+            let term = rec
+                .episode_terms
+                .iter()
+                .find(|(n, _)| n == "reward")
+                .unwrap()
+                .1;
+            assert!(
+                (term - rec.mean_return[0].unwrap()).abs() < 1e-3 * (1.0 + term.abs()),
+                "{term} vs {:?}",
+                rec.mean_return
+            );
+        }
         // TensorBoard scalars mirror the log.
         let ev = std::fs::read_dir(&da)
             .unwrap()

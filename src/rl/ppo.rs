@@ -171,6 +171,8 @@ pub struct Rollout {
     pub episode_returns: Vec<NnReal>,
     /// Number of finished episodes.
     pub episodes: usize,
+    /// Mean per-term reward sums of the finished episodes, as the environment reports them.
+    pub episode_terms: Vec<(String, f64)>,
 }
 
 /// Statistics of one update.
@@ -218,6 +220,8 @@ pub struct Ppo {
     roa: Option<RoaState>,
     /// Updates done (drives the advantage-mixing ramp).
     iterations: u64,
+    /// Running episode return of every env and stream `(N, heads)`, carried across rollouts.
+    episode_acc: Vec<f64>,
 }
 
 struct RoaState {
@@ -378,6 +382,7 @@ impl Ppo {
             names,
             roa,
             iterations: 0,
+            episode_acc: vec![0.0; spec.num_envs * heads],
         })
     }
 
@@ -434,6 +439,7 @@ impl Ppo {
             "roa_adam_step": self.roa.as_ref().map(|r| r.opt.step),
             "roa_history": self.roa.as_ref().map(|r| r.history.clone()),
             "iterations": self.iterations,
+            "episode_acc": self.episode_acc,
             "rng": serde_json::to_value(&self.rng).map_err(|e| Error::InvalidArgument { what: "rng state".into(), message: e.to_string() })?,
             "actor_normalizer": serde_json::to_value(&self.actor_norm).map_err(|e| Error::InvalidArgument { what: "normalizer".into(), message: e.to_string() })?,
             "critic_normalizer": serde_json::to_value(&self.critic_norm).map_err(|e| Error::InvalidArgument { what: "normalizer".into(), message: e.to_string() })?,
@@ -511,6 +517,8 @@ impl Ppo {
         }
         self.iterations =
             serde_json::from_value(field("iterations")?).map_err(|e| bad("iterations", e))?;
+        self.episode_acc =
+            serde_json::from_value(field("episode_acc")?).map_err(|e| bad("episode_acc", e))?;
         self.actor_norm = serde_json::from_value(field("actor_normalizer")?)
             .map_err(|e| bad("actor_normalizer", e))?;
         self.critic_norm = serde_json::from_value(field("critic_normalizer")?)
@@ -627,6 +635,8 @@ impl Ppo {
         let mut truncated = Vec::with_capacity(t_len * n);
         let mut finals: Vec<(usize, usize, Vec<NnReal>)> = Vec::new();
         let mut ep_sum = vec![0.0; k];
+        let mut term_sums: std::collections::BTreeMap<String, (f64, usize)> =
+            std::collections::BTreeMap::new();
         for t in 0..t_len {
             if self.cfg.normalize_observations {
                 self.actor_norm.update(&obs.actor)?;
@@ -673,23 +683,32 @@ impl Ppo {
             for (i, v) in step.final_critic_obs {
                 finals.push((t, i, v));
             }
-            for (name, mean_ret) in &step.episode_terms {
-                if let Some(s) = spec.reward_streams.iter().position(|x| x == name) {
-                    ep_sum[s] += *mean_ret as f64
-                        * step
-                            .terminated
-                            .iter()
-                            .zip(&step.truncated)
-                            .filter(|(a, b)| **a || **b)
-                            .count() as f64;
-                }
-            }
-            r.episodes += step
+            let ended: Vec<usize> = step
                 .terminated
                 .iter()
                 .zip(&step.truncated)
-                .filter(|(a, b)| **a || **b)
-                .count();
+                .enumerate()
+                .filter(|(_, (a, b))| **a || **b)
+                .map(|(i, _)| i)
+                .collect();
+            for (acc, rew) in self.episode_acc.iter_mut().zip(&step.rewards) {
+                *acc += *rew as f64;
+            }
+            for &i in &ended {
+                for (sum, acc) in ep_sum
+                    .iter_mut()
+                    .zip(&mut self.episode_acc[i * k..(i + 1) * k])
+                {
+                    *sum += *acc;
+                    *acc = 0.0;
+                }
+            }
+            for (name, mean) in &step.episode_terms {
+                let e = term_sums.entry(name.clone()).or_insert((0.0, 0usize));
+                e.0 += *mean as f64 * ended.len() as f64;
+                e.1 += ended.len();
+            }
+            r.episodes += ended.len();
             if let Some(roa) = self.roa.as_mut() {
                 for (i, (te, tr)) in step.terminated.iter().zip(&step.truncated).enumerate() {
                     if *te || *tr {
@@ -748,6 +767,10 @@ impl Ppo {
                 r.returns[i * k + s] = *rt;
             }
         }
+        r.episode_terms = term_sums
+            .into_iter()
+            .map(|(name, (sum, c))| (name, sum / c.max(1) as f64))
+            .collect();
         r.episode_returns = ep_sum
             .iter()
             .map(|s| {

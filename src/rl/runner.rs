@@ -72,6 +72,9 @@ pub struct IterationRecord {
     pub roa_regularization: f64,
     /// ROA history-encoder loss of the adaptation pass (0 when none ran).
     pub adaptation_loss: f64,
+    /// Mean per-term reward sums of the episodes that finished (`reward_terms/<name>` in
+    /// TensorBoard).
+    pub episode_terms: Vec<(String, f64)>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -237,6 +240,7 @@ impl<E: VecEnv> Runner<E> {
                 skipped_non_finite: stats.skipped_non_finite,
                 roa_regularization: stats.roa_regularization,
                 adaptation_loss: stats.adaptation_loss,
+                episode_terms: rollout.episode_terms.clone(),
             };
             let rets = rec
                 .mean_return
@@ -283,6 +287,11 @@ impl<E: VecEnv> Runner<E> {
                 ("time/sim_seconds".to_string(), (t1 - t0).as_secs_f64()),
                 ("time/update_seconds".to_string(), (t2 - t1).as_secs_f64()),
             ]);
+            scalars.extend(
+                rec.episode_terms
+                    .iter()
+                    .map(|(n, v)| (format!("reward_terms/{n}"), *v)),
+            );
             let refs: Vec<(&str, f64)> = scalars.iter().map(|(k, v)| (k.as_str(), *v)).collect();
             events.scalars(rec.iteration as i64, &refs)?;
             self.history.push(rec);
