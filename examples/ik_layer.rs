@@ -15,7 +15,6 @@ use candle_nn::{AdamW, Module, Optimizer, ParamsAdamW, VarBuilder, VarMap};
 use pfg::diffsim::{IkLayer, TensorChain, lie, poses_to_tensor};
 use pfg::kinematics::{FkTargets, robots};
 use pfg::math::Real;
-use plotters::prelude::*;
 
 fn arg<T: std::str::FromStr>(name: &str, default: T) -> T {
     std::env::args()
@@ -81,6 +80,8 @@ fn run() -> pfg::Result<()> {
     let fk = TensorChain::new(&arm, &dev, DType::F64)?;
     let varmap = VarMap::new();
     let net = Net::new(VarBuilder::from_varmap(&varmap, DType::F64, &dev))?;
+    // candle's CPU generator cannot be seeded: redraw the weights from a seeded generator.
+    pfg::rl::deterministic_init(&varmap, 7)?;
     let mut opt = AdamW::new(
         varmap.all_vars(),
         ParamsAdamW {
@@ -119,38 +120,19 @@ fn run() -> pfg::Result<()> {
     let last: Real = losses.iter().rev().take(10).sum::<Real>() / 10.0;
     println!("loss fell from {first:.5} (first 10 steps) to {last:.5} (last 10 steps)");
 
-    let text = pfg::plot::has_font();
-    let root = BitMapBackend::new(&out, (700, 420)).into_drawing_area();
-    let plot_err = |e: String| pfg::Error::InvalidArgument {
-        what: "plot".into(),
-        message: e,
-    };
-    root.fill(&WHITE).map_err(|e| plot_err(e.to_string()))?;
-    let ymax = losses.iter().cloned().fold(0.0, Real::max) * 1.05;
-    let mut b = ChartBuilder::on(&root);
-    b.margin(20)
-        .x_label_area_size(if text { 40 } else { 10 })
-        .y_label_area_size(if text { 60 } else { 10 });
-    if text {
-        b.caption("Training through the IK layer", ("sans-serif", 20));
-    }
-    let mut chart = b
-        .build_cartesian_2d(0..steps, 0.0..ymax)
-        .map_err(|e| plot_err(e.to_string()))?;
-    let mut mesh = chart.configure_mesh();
-    if text {
-        mesh.x_desc("step").y_desc("mean squared pose error");
-    } else {
-        mesh.disable_x_axis().disable_y_axis();
-    }
-    mesh.draw().map_err(|e| plot_err(e.to_string()))?;
-    chart
-        .draw_series(LineSeries::new(
-            losses.iter().enumerate().map(|(i, l)| (i, *l)),
-            BLUE.stroke_width(2),
-        ))
-        .map_err(|e| plot_err(e.to_string()))?;
-    root.present().map_err(|e| plot_err(e.to_string()))?;
+    let curve: Vec<(f64, f64)> = losses
+        .iter()
+        .enumerate()
+        .map(|(i, l)| (i as f64, *l))
+        .collect();
+    pfg::plot::line_plot(
+        std::path::Path::new(&out),
+        "Training through the IK layer",
+        "step",
+        "mean squared pose error",
+        &[("loss", curve)],
+        None,
+    )?;
     println!("wrote {out}");
     Ok(())
 }

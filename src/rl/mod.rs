@@ -26,6 +26,8 @@ pub use self::env::{EnvSpec, Observations, Step, VecEnv};
 pub use self::gae::{GaeInputs, gae};
 pub use self::normalizer::RunningNormalizer;
 pub use self::policy::{ActorCritic, Mlp, PolicyConfig};
-pub use self::ppo::{AdvantageMixing, LrSchedule, Ppo, PpoConfig, Rollout, UpdateStats};
+pub use self::ppo::{
+    AdvantageMixing, LrSchedule, Ppo, PpoConfig, Rollout, UpdateStats, deterministic_init,
+};
 pub use self::roa::{HistoryBuffer, RoaConfig, RoaNets};
 pub use self::runner::{IterationRecord, Runner, RunnerConfig};

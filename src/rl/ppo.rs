@@ -237,7 +237,7 @@ struct RoaState {
 /// default distribution) with a ChaCha generator seeded by `seed`, visiting parameters in name
 /// order: candle's CPU generator cannot be seeded, and this makes initial weights reproducible.
 /// Returns the variables in that order.
-fn deterministic_init(varmap: &VarMap, seed: u64) -> Result<Vec<(String, candle_core::Var)>> {
+pub fn deterministic_init(varmap: &VarMap, seed: u64) -> Result<Vec<(String, candle_core::Var)>> {
     let data = varmap.data().lock().map_err(|_| Error::InvalidArgument {
         what: "policy parameters".into(),
         message: "parameter store is poisoned".into(),
@@ -265,11 +265,10 @@ fn deterministic_init(varmap: &VarMap, seed: u64) -> Result<Vec<(String, candle_
         let values: Vec<NnReal> = (0..n)
             .map(|_| rng.random_range(-bound..bound) as NnReal)
             .collect();
-        var.set(&Tensor::from_vec(
-            values,
-            var.as_tensor().shape(),
-            &Device::Cpu,
-        )?)?;
+        var.set(
+            &Tensor::from_vec(values, var.as_tensor().shape(), &Device::Cpu)?
+                .to_dtype(var.as_tensor().dtype())?,
+        )?;
     }
     Ok(named)
 }
