@@ -390,3 +390,22 @@ fn feasibility_moves_the_world_target_into_the_arm_base() {
         .unwrap();
     assert!(!r.feasible && r.q_ideal == robots::Z1_HOME);
 }
+
+#[test]
+fn zero_dof_chains_report_their_fixed_pose_error() {
+    let model = robots::z1();
+    let fixed = Chain::from_model(&model, "link00", "link00").unwrap();
+    assert_eq!(fixed.dof(), 0);
+    let targets = [Pose::identity(), Pose::translation(0.3, 0.0, 0.0)];
+    for reports in [
+        ik::solve_batch(&fixed, &targets, &[], &[], &IkOptions::default(), &mut []).unwrap(),
+        ik::minimize_batch(&fixed, &targets, &[], &IkOptions::default(), &mut []).unwrap(),
+    ] {
+        assert!(reports[0].success && reports[0].cost == 0.0);
+        assert!(
+            !reports[1].success && (reports[1].position_error - 0.3).abs() < 1e-12,
+            "{:?}",
+            reports[1]
+        );
+    }
+}

@@ -1,6 +1,8 @@
 //! Physics-constrained output layers: the joint-limit head's guarantee and gradient, and the IK
 //! layer's reach and implicit gradient against central differences.
 
+mod common;
+
 use candle_core::{DType, Device, Tensor, Var};
 use pfg::diffsim::{IkLayer, JointLimitHead, lie, poses_from_tensor};
 use pfg::kinematics::robots;
@@ -21,17 +23,7 @@ fn joint_limit_head_respects_limits_and_has_the_tanh_gradient() {
     for row in qv.chunks(6) {
         assert!(arm.within_limits(row), "{row:?}");
     }
-    let g: Vec<Real> = q
-        .sum_all()
-        .unwrap()
-        .backward()
-        .unwrap()
-        .get(xv.as_tensor())
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
+    let g: Vec<Real> = common::grad_of(&q, &xv);
     for (k, (&xi, &gi)) in x.iter().zip(&g).enumerate() {
         let l = arm.joints()[k % 6].limits;
         let want = 0.5 * (l.upper - l.lower) * (1.0 - xi.tanh().powi(2));

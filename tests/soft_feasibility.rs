@@ -1,6 +1,8 @@
 //! The soft feasibility term: gradients w.r.t. trunk pose and target against central
 //! differences, finiteness at zero error, and its ROC AUC against the binary FS.
 
+mod common;
+
 use candle_core::{DType, Device, Tensor, Var};
 use pfg::diffsim::{SoftFeasibility, lie, poses_to_tensor};
 use pfg::kinematics::{ArmFeasibility, robots, se3};
@@ -285,28 +287,8 @@ fn custom_op_and_tensor_op_paths_agree() {
     let xv = Var::from_tensor(&poses_to_tensor(&poses, &dev, DType::F64).unwrap()).unwrap();
     let a = sf.value_at(xv.as_tensor(), &q_star).unwrap();
     let t = sf.value_at_tensor_ops(xv.as_tensor(), &q_star).unwrap();
-    let ga: Vec<Real> = a
-        .sum_all()
-        .unwrap()
-        .backward()
-        .unwrap()
-        .get(xv.as_tensor())
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
-    let gt: Vec<Real> = t
-        .sum_all()
-        .unwrap()
-        .backward()
-        .unwrap()
-        .get(xv.as_tensor())
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1()
-        .unwrap();
+    let ga: Vec<Real> = common::grad_of(&a, &xv);
+    let gt: Vec<Real> = common::grad_of(&t, &xv);
     let (av, tv): (Vec<Real>, Vec<Real>) = (a.to_vec1().unwrap(), t.to_vec1().unwrap());
     for (x, y) in av.iter().zip(&tv) {
         assert!((x - y).abs() < 1e-12, "{x} vs {y}");

@@ -194,7 +194,7 @@ pub fn solve_into(
         q_real,
         q_out.len(),
     )?;
-    Ok(solve_kernel(chain, target, q_warm, q_real, options, q_out))
+    Ok(kernel(chain, target, q_warm, Some(q_real), options, q_out))
 }
 
 /// Solves `N` independent problems in parallel with rayon. `targets` has `N` poses; `q_warm`,
@@ -210,12 +210,33 @@ pub fn solve_batch(
 ) -> Result<Vec<IkReport>> {
     options.validate()?;
     check_inputs(chain, targets, q_warm, q_real, q_out.len())?;
+    Ok(run_batch(
+        chain,
+        targets,
+        q_warm,
+        Some(q_real),
+        options,
+        q_out,
+    ))
+}
+
+/// The parallel loop behind [`solve_batch`] and [`minimize_batch`]: one sequential kernel call
+/// per problem, so results do not depend on the thread count.
+fn run_batch(
+    chain: &Chain,
+    targets: &[Pose],
+    q_start: &[Real],
+    q_real: Option<&[Real]>,
+    options: &IkOptions,
+    q_out: &mut [Real],
+) -> Vec<IkReport> {
     let n = chain.dof();
     if n == 0 {
-        return Ok(targets
+        let real: Option<&[Real]> = q_real.map(|_| &[][..]);
+        return targets
             .iter()
-            .map(|t| solve_kernel(chain, t, &[], &[], options, &mut []))
-            .collect());
+            .map(|t| kernel(chain, t, &[], real, options, &mut []))
+            .collect();
     }
     let mut reports = vec![IkReport::default(); targets.len()];
     q_out
@@ -225,16 +246,16 @@ pub fn solve_batch(
         .with_min_len(16)
         .for_each(|(k, (out, rep))| {
             let rows = k * n..(k + 1) * n;
-            *rep = solve_kernel(
+            *rep = kernel(
                 chain,
                 &targets[k],
-                &q_warm[rows.clone()],
-                &q_real[rows],
+                &q_start[rows.clone()],
+                q_real.map(|r| &r[rows]),
                 options,
                 out,
             );
         });
-    Ok(reports)
+    reports
 }
 
 fn check_inputs(
@@ -277,18 +298,6 @@ fn check_inputs(
     Ok(())
 }
 
-/// The sequential solver behind every entry point; all buffers live on the stack.
-fn solve_kernel(
-    chain: &Chain,
-    target: &Pose,
-    q_warm: &[Real],
-    q_real: &[Real],
-    o: &IkOptions,
-    q_out: &mut [Real],
-) -> IkReport {
-    kernel(chain, target, q_warm, Some(q_real), o, q_out)
-}
-
 /// Runs the Algorithm-1 iteration as a minimiser of `½ eᵀ W_e e` over the joint box: no early
 /// success exit, all `max_iterations` steps unless a step changes no joint by more than `1e-12`,
 /// and the **final iterate** written to `q_out` (never `q_real`). The report describes that
@@ -322,24 +331,7 @@ pub fn minimize_batch(
 ) -> Result<Vec<IkReport>> {
     options.validate()?;
     check_inputs(chain, targets, q_start, q_start, q_out.len())?;
-    let n = chain.dof().max(1);
-    let mut reports = vec![IkReport::default(); targets.len()];
-    q_out
-        .par_chunks_mut(n)
-        .zip(reports.par_iter_mut())
-        .enumerate()
-        .with_min_len(16)
-        .for_each(|(k, (out, rep))| {
-            *rep = kernel(
-                chain,
-                &targets[k],
-                &q_start[k * n..(k + 1) * n],
-                None,
-                options,
-                out,
-            );
-        });
-    Ok(reports)
+    Ok(run_batch(chain, targets, q_start, None, options, q_out))
 }
 
 fn evaluate(
@@ -362,6 +354,8 @@ fn evaluate(
     }
 }
 
+/// The sequential solver behind every entry point; all buffers live on the stack. With
+/// `q_real` it is Algorithm 1 (early success, `q_real` on failure); without, the minimiser form.
 fn kernel(
     chain: &Chain,
     target: &Pose,

@@ -33,3 +33,16 @@ pub fn percentile(values: &[f64], p: f64) -> f64 {
     let k = ((p / 100.0) * v.len() as f64).ceil() as usize;
     v[k.saturating_sub(1).min(v.len() - 1)]
 }
+
+/// `∂(Σ y)/∂x` as a flat `f64` vector, for a tensor `y` built from the variable `x`.
+pub fn grad_of(y: &candle_core::Tensor, x: &candle_core::Var) -> Vec<f64> {
+    let g = y.sum_all().unwrap().backward().unwrap();
+    g.get(x.as_tensor())
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_dtype(candle_core::DType::F64)
+        .unwrap()
+        .to_vec1()
+        .unwrap()
+}
