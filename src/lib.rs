@@ -8,5 +8,6 @@ pub mod kinematics;
 pub mod math;
 pub mod plot;
 pub mod rl;
+pub mod sim;
 
 pub use error::{Error, Result};

@@ -1,0 +1,72 @@
+//! Control steps per second of the batched rapier simulator (built-in Aliengo + Z1, 4 substeps of
+//! 5 ms per control step, domain randomization and perturbations on, every joint driven by a
+//! slow sinusoid around the stance). One criterion iteration = one batched control step of N
+//! worlds; the throughput column is control steps/s (N per iteration).
+//!
+//! `cargo bench --bench sim`; `RAYON_NUM_THREADS` sets the thread count (2 on the CI machine).
+
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use pfg::math::Real;
+use pfg::sim::{BatchSim, BatchSimOptions, SimOptions, SimRobot};
+use std::time::Duration;
+
+fn wave(sim: &BatchSim, k: usize) -> Vec<Real> {
+    let dof = sim.robot().dof();
+    let q0 = &sim.nominal_state().q;
+    (0..sim.num_envs() * dof)
+        .map(|i| q0[i % dof] + 0.2 * ((k as Real) * 0.1 + (i % dof) as Real).sin())
+        .collect()
+}
+
+fn bench_batch(c: &mut Criterion, name: &str, sim_options: SimOptions, sizes: &[usize]) {
+    let mut group = c.benchmark_group(name);
+    group
+        .sample_size(10)
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(4));
+    for &n in sizes {
+        let options = BatchSimOptions {
+            num_envs: n,
+            seed: 1,
+            sim: sim_options.clone(),
+            ..Default::default()
+        };
+        let mut sim = match BatchSim::new(SimRobot::aliengo_z1(), options) {
+            Ok(s) => s,
+            Err(e) => panic!("building the batch failed: {e}"),
+        };
+        group.throughput(Throughput::Elements(n as u64));
+        let mut k = 0;
+        group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+            b.iter(|| {
+                let t = wave(&sim, k);
+                k += 1;
+                sim.step(&t).map(|r| r.diverged.len()).unwrap_or(usize::MAX)
+            })
+        });
+    }
+    group.finish();
+}
+
+fn sim_benches(c: &mut Criterion) {
+    bench_batch(
+        c,
+        "sim_control_step",
+        SimOptions::default(),
+        &[1, 64, 256, 1024],
+    );
+    // The same 50 Hz control with half the substeps (dt 0.01 × 2): what coarser physics buys.
+    let coarse = SimOptions {
+        dt: 0.01,
+        decimation: 2,
+        ..SimOptions::default()
+    };
+    bench_batch(c, "sim_control_step_dt10ms_x2", coarse, &[256]);
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().without_plots();
+    targets = sim_benches
+}
+criterion_main!(benches);

@@ -1,0 +1,30 @@
+//! The rapier3d simulator of the legged manipulator.
+//!
+//! - [`SimRobot`]: a [`crate::kinematics::RobotModel`] prepared for simulation (links merged
+//!   across fixed joints, actuated joints in model order, feet, EE, collision classes);
+//! - [`World`]: one rapier world (floating multibody, explicit PD, contacts, readouts);
+//! - [`BatchSim`]: N independent worlds stepped in parallel with rayon, with domain
+//!   randomization, perturbations, resets and divergence handling;
+//! - options: [`SimOptions`], [`RandomizationOptions`], [`PerturbationOptions`].
+//!
+//! Units: SI; frames: z up, the trunk frame as in the URDF (x forward, y left). Joint vectors
+//! follow [`SimRobot::joints`] (for the built-in Aliengo+Z1: the 12 leg joints FR, FL, RR, RL ×
+//! hip, thigh, calf, then the arm's `joint1`…`joint6`).
+
+mod batch;
+mod convert;
+mod options;
+mod randomization;
+mod robot;
+mod state;
+mod world;
+
+pub use batch::{BatchSim, BatchSimOptions, ResetNoise, StepReport};
+pub use convert::{from_gpose, to_gpose};
+pub use options::{ExplosionLimits, Gains, PdOptions, SimOptions};
+pub use randomization::{
+    Disturbance, EnvParams, PerturbationOptions, PerturbationState, RandomizationOptions, Range,
+};
+pub use robot::{BodyClass, RobotOptions, SimBody, SimFoot, SimJoint, SimRobot};
+pub use state::{CollisionCounts, EnvState, FootReadout, Readout};
+pub use world::{Divergence, World};

@@ -1,0 +1,765 @@
+//! One rapier world holding one legged manipulator on flat ground.
+//!
+//! The robot is a reduced-coordinate multibody (floating trunk, one revolute/prismatic DoF per
+//! actuated joint) driven by an explicit PD torque each substep, applied as an equal and
+//! opposite torque pair on child and parent (the multibody projects it through `Jᵀ`, so it is
+//! exactly `τ` on the DoF). Settings from the prototype recorded in
+//! `shared/reference/rust-feasibility.md`: 1 solver iteration, 4 internal PGS iterations,
+//! armature 0.01, contacts between jointed neighbours off.
+
+use super::convert::{from_gpose, from_gvec, to_gmat, to_gpose, to_gvec};
+use super::options::SimOptions;
+use super::randomization::{Disturbance, EnvParams};
+use super::robot::{BodyClass, SimRobot};
+use super::state::{CollisionCounts, EnvState, FootReadout, Readout};
+use crate::kinematics::Shape;
+use crate::math::{Pose, Real, Vec3};
+use rapier3d::prelude::*;
+use std::sync::Arc;
+
+/// Collision group bits.
+const G_GROUND: Group = Group::GROUP_1;
+const G_TRUNK: Group = Group::GROUP_2;
+const G_LEG: Group = Group::GROUP_3;
+const G_ARM: Group = Group::GROUP_4;
+const G_FOOT: Group = Group::GROUP_5;
+
+/// Collider tag stored in `user_data`: `body + 1` in the low bits, then the flags.
+const TAG_FOOT: u128 = 1 << 64;
+const TAG_GROUND: u128 = 1 << 65;
+
+/// Why a world was declared diverged.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Divergence {
+    /// A state entry is NaN or infinite.
+    NonFinite(&'static str),
+    /// A speed or distance passed its [`super::ExplosionLimits`] bound.
+    Limit {
+        /// What passed its bound.
+        what: &'static str,
+        /// The value.
+        value: Real,
+        /// The bound.
+        limit: Real,
+    },
+}
+
+impl std::fmt::Display for Divergence {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Divergence::NonFinite(w) => write!(f, "non-finite {w}"),
+            Divergence::Limit { what, value, limit } => {
+                write!(f, "{what} = {value:.3} exceeds {limit}")
+            }
+        }
+    }
+}
+
+/// Per-foot bookkeeping across control steps.
+#[derive(Clone, Copy, Debug, Default)]
+struct FootMemory {
+    contact: bool,
+    air_time: Real,
+    contact_time: Real,
+}
+
+/// One simulated robot in its own rapier world.
+pub struct World {
+    robot: Arc<SimRobot>,
+    options: Arc<SimOptions>,
+    params: EnvParams,
+    physics: PhysicsWorld,
+    bodies: Vec<RigidBodyHandle>,
+    ground: ColliderHandle,
+    foot_colliders: Vec<ColliderHandle>,
+    multibody: MultibodyIndex,
+    /// Multibody link id of each actuated joint's child body.
+    link_ids: Vec<usize>,
+    /// `(Kp, Kd, τ_max)` per joint, motor strength folded in.
+    gains: Vec<(Real, Real, Real)>,
+    targets: Vec<Real>,
+    tau: Vec<Real>,
+    feet_memory: Vec<FootMemory>,
+    readout: Readout,
+    reset_position: Vec3,
+    steps: u64,
+}
+
+impl World {
+    /// Builds a world in `state` with parameters `params`.
+    pub fn new(
+        robot: Arc<SimRobot>,
+        options: Arc<SimOptions>,
+        params: EnvParams,
+        state: &EnvState,
+    ) -> crate::Result<World> {
+        options.validate()?;
+        state.validate(robot.dof())?;
+        if params.mass_scale.len() != robot.bodies.len() {
+            return Err(crate::Error::len_mismatch(
+                "EnvParams.mass_scale (one per body)",
+                robot.bodies.len(),
+                params.mass_scale.len(),
+            ));
+        }
+        let mut physics = PhysicsWorld::new();
+        physics.gravity = Vector::new(0.0, 0.0, -options.gravity as f32);
+        let ip = &mut physics.integration_parameters;
+        ip.dt = options.dt as f32;
+        ip.num_solver_iterations = options.solver_iterations;
+        ip.num_internal_pgs_iterations = options.pgs_iterations;
+
+        let ground = physics.insert_collider(
+            ColliderBuilder::cuboid(500.0, 500.0, 0.5)
+                .translation(Vector::new(0.0, 0.0, -0.5))
+                .friction(params.friction as f32)
+                .friction_combine_rule(CoefficientCombineRule::Multiply)
+                .collision_groups(InteractionGroups::new(
+                    G_GROUND,
+                    G_TRUNK | G_LEG | G_ARM | G_FOOT,
+                    InteractionTestMode::And,
+                ))
+                .user_data(TAG_GROUND)
+                .enabled(options.ground),
+            None,
+        );
+
+        // Bodies at their q = 0 poses relative to the trunk; the joint displacements are
+        // applied afterwards (a multibody's coordinates are zero where its bodies start).
+        let zero = vec![0.0; robot.dof()];
+        let poses0 = robot.body_poses(&zero);
+        let mut bodies = Vec::with_capacity(robot.bodies.len());
+        let mut foot_colliders = vec![ColliderHandle::invalid(); robot.feet.len()];
+        for (k, b) in robot.bodies.iter().enumerate() {
+            let s = params.mass_scale[k];
+            let i = &b.inertial;
+            let mprops = MassProperties::with_inertia_matrix(
+                to_gvec(&i.com),
+                (i.mass * s) as f32,
+                to_gmat(&(i.inertia * s)),
+            );
+            let pose = state.trunk_pose * poses0[k];
+            let h = physics.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .pose(to_gpose(&pose))
+                    .additional_mass_properties(mprops)
+                    .can_sleep(false),
+            );
+            bodies.push(h);
+            let (member, filter) = match b.class {
+                BodyClass::Trunk => (G_TRUNK, G_GROUND | G_ARM),
+                BodyClass::Leg => (G_LEG, G_GROUND | G_ARM),
+                BodyClass::Arm => (G_ARM, G_GROUND | G_TRUNK | G_LEG),
+            };
+            for (ci, (_, c)) in b.collisions.iter().enumerate() {
+                let foot = robot
+                    .feet
+                    .iter()
+                    .position(|f| f.body == k && f.collision == ci);
+                let (m, f, tag) = match foot {
+                    Some(_) => (G_FOOT, G_GROUND, TAG_FOOT | (k as u128 + 1)),
+                    None => (member, filter, k as u128 + 1),
+                };
+                let (shape, fix) = collider_for(&c.shape);
+                let builder = shape
+                    .position(to_gpose(&(c.origin * fix)))
+                    .density(0.0)
+                    .friction(1.0)
+                    .friction_combine_rule(CoefficientCombineRule::Multiply)
+                    .collision_groups(InteractionGroups::new(m, f, InteractionTestMode::And))
+                    .user_data(tag);
+                let ch = physics.insert_collider(builder, Some(h));
+                if let Some(fi) = foot {
+                    foot_colliders[fi] = ch;
+                }
+            }
+        }
+
+        // Joints, parents before children.
+        let mut joint_handles = vec![None; robot.dof()];
+        for (k, b) in robot.bodies.iter().enumerate().skip(1) {
+            let Some(ji) = b.joint else { continue };
+            let j = &robot.joints[ji];
+            let align = align_x_to(&j.axis);
+            let frame1 = j.origin * align;
+            let (locked, axis) = if j.prismatic {
+                (JointAxesMask::LOCKED_PRISMATIC_AXES, JointAxis::LinX)
+            } else {
+                (JointAxesMask::LOCKED_REVOLUTE_AXES, JointAxis::AngX)
+            };
+            let mut builder = GenericJointBuilder::new(locked)
+                .local_frame1(to_gpose(&frame1))
+                .local_frame2(to_gpose(&align))
+                .contacts_enabled(false);
+            if j.limits.lower.is_finite() && j.limits.upper.is_finite() {
+                builder = builder.limits(axis, [j.limits.lower as f32, j.limits.upper as f32]);
+            }
+            let h = physics.insert_multibody_joint(bodies[j.parent], bodies[k], builder.build());
+            match h {
+                Some(h) => joint_handles[ji] = Some(h),
+                None => {
+                    return Err(crate::Error::InvalidModel {
+                        model: robot.name.clone(),
+                        message: format!("rapier refused the multibody joint '{}'", j.name),
+                    });
+                }
+            }
+        }
+        let multibody = match physics.multibody_joints.rigid_body_link(bodies[0]) {
+            Some(l) => l.multibody,
+            None => {
+                return Err(crate::Error::InvalidModel {
+                    model: robot.name.clone(),
+                    message: "the robot has no actuated joint; nothing to simulate".into(),
+                });
+            }
+        };
+        let link_ids: Vec<usize> = robot
+            .joints
+            .iter()
+            .map(|j| {
+                physics
+                    .multibody_joints
+                    .rigid_body_link(bodies[j.child])
+                    .map(|l| l.id)
+                    .unwrap_or(0)
+            })
+            .collect();
+
+        let gains = robot
+            .joints
+            .iter()
+            .map(|j| {
+                let g = options
+                    .pd
+                    .overrides
+                    .get(&j.name)
+                    .copied()
+                    .unwrap_or(if j.is_arm {
+                        options.pd.arm
+                    } else {
+                        options.pd.leg
+                    });
+                let m = params.motor_strength;
+                (g.kp * m, g.kd * m, j.effort * options.pd.effort_scale * m)
+            })
+            .collect();
+
+        let mut world = World {
+            robot,
+            options,
+            params,
+            physics,
+            bodies,
+            ground,
+            foot_colliders,
+            multibody,
+            link_ids,
+            gains,
+            targets: state.q.clone(),
+            tau: vec![0.0; state.q.len()],
+            feet_memory: Vec::new(),
+            readout: Readout::default(),
+            reset_position: state.trunk_pose.translation.vector,
+            steps: 0,
+        };
+        world.set_coordinates(state);
+        world.readout = world.read(&Disturbance::default(), None);
+        world.feet_memory = world
+            .readout
+            .feet
+            .iter()
+            .map(|f| FootMemory {
+                contact: f.clearance <= 1e-3,
+                ..Default::default()
+            })
+            .collect();
+        Ok(world)
+    }
+
+    /// Writes joint coordinates and velocities of `state` into the multibody.
+    fn set_coordinates(&mut self, state: &EnvState) {
+        let robot = self.robot.clone();
+        let Some(mb) = self
+            .physics
+            .multibody_joints
+            .get_multibody_mut(self.multibody)
+        else {
+            return;
+        };
+        let mut disp = vec![0.0f32; mb.ndofs()];
+        for (k, &lid) in self.link_ids.iter().enumerate() {
+            if let Some(link) = mb.link(lid) {
+                disp[link.assembly_id()] = state.q[k] as f32;
+            }
+        }
+        mb.apply_displacements(&disp);
+        for i in 6..mb.ndofs() {
+            mb.armature_mut()[i] = self.options.armature as f32;
+        }
+        // Root velocity: rapier's free joint takes the COM's linear velocity.
+        let com = state.trunk_pose * nalgebra::Point3::from(robot.bodies[0].inertial.com);
+        let v_com = state.trunk_lin_vel
+            + state
+                .trunk_ang_vel
+                .cross(&(com.coords - state.trunk_pose.translation.vector));
+        {
+            let mut vel = mb.generalized_velocity_mut();
+            for a in 0..3 {
+                vel[a] = v_com[a] as f32;
+                vel[3 + a] = state.trunk_ang_vel[a] as f32;
+            }
+        }
+        let assembly: Vec<usize> = self
+            .link_ids
+            .iter()
+            .map(|&lid| mb.link(lid).map(|l| l.assembly_id()).unwrap_or(0))
+            .collect();
+        {
+            let mut vel = mb.generalized_velocity_mut();
+            for (k, &a) in assembly.iter().enumerate() {
+                vel[a] = state.qd[k] as f32;
+            }
+        }
+        mb.forward_kinematics(&self.physics.bodies, true);
+        mb.update_rigid_bodies(&mut self.physics.bodies, true);
+    }
+
+    /// The robot description.
+    pub fn robot(&self) -> &SimRobot {
+        &self.robot
+    }
+
+    /// The parameters this world was built with.
+    pub fn params(&self) -> &EnvParams {
+        &self.params
+    }
+
+    /// The readout of the last control step (or of the build).
+    pub fn readout(&self) -> &Readout {
+        &self.readout
+    }
+
+    /// Control steps since the build.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// The current PD targets.
+    pub fn targets(&self) -> &[Real] {
+        &self.targets
+    }
+
+    /// The pose of a simulated body's frame (rapier's own), by body index.
+    pub fn body_pose(&self, body: usize) -> Pose {
+        from_gpose(self.physics.bodies[self.bodies[body]].position())
+    }
+
+    /// Masses of every body as simulated (randomization applied) [kg], body order.
+    pub fn body_masses(&self) -> Vec<Real> {
+        self.robot
+            .bodies
+            .iter()
+            .zip(&self.params.mass_scale)
+            .map(|(b, s)| b.inertial.mass * s)
+            .collect()
+    }
+
+    /// Masses of the arm bodies [kg] (the paper's critic observes them).
+    pub fn arm_link_masses(&self) -> Vec<Real> {
+        let m = self.body_masses();
+        self.robot
+            .bodies
+            .iter()
+            .zip(m)
+            .filter(|(b, _)| b.class == BodyClass::Arm)
+            .map(|(_, m)| m)
+            .collect()
+    }
+
+    /// Centre of mass of the whole robot, world frame \[m\], and its velocity \[m/s\].
+    pub fn center_of_mass(&self) -> (Vec3, Vec3) {
+        let (mut m, mut c, mut v) = (0.0, Vec3::zeros(), Vec3::zeros());
+        for ((b, &h), mi) in self
+            .robot
+            .bodies
+            .iter()
+            .zip(&self.bodies)
+            .zip(self.body_masses())
+        {
+            let rb = &self.physics.bodies[h];
+            let ci = from_gpose(rb.position()) * nalgebra::Point3::from(b.inertial.com);
+            m += mi;
+            c += ci.coords * mi;
+            v += from_gvec(rb.velocity_at_point(to_gvec(&ci.coords))) * mi;
+        }
+        (c / m, v / m)
+    }
+
+    /// Rapier's pose of the end-effector link frame (body pose × fixed offset).
+    pub fn ee_pose_rapier(&self) -> Pose {
+        self.body_pose(self.robot.ee_body) * self.robot.ee_offset
+    }
+
+    /// The current state (trunk, joints), e.g. to rebuild an identical world later.
+    pub fn state(&self) -> EnvState {
+        let r = &self.readout;
+        EnvState {
+            trunk_pose: r.trunk_pose,
+            trunk_lin_vel: r.trunk_lin_vel,
+            trunk_ang_vel: r.trunk_ang_vel,
+            q: r.q.clone(),
+            qd: r.qd.clone(),
+        }
+    }
+
+    fn joint_state(&self) -> (Vec<Real>, Vec<Real>) {
+        let n = self.link_ids.len();
+        let mut q = vec![0.0; n];
+        let mut qd = vec![0.0; n];
+        if let Some(mb) = self.physics.multibody_joints.get_multibody(self.multibody) {
+            let vel = mb.generalized_velocity();
+            for (k, &lid) in self.link_ids.iter().enumerate() {
+                if let Some(link) = mb.link(lid) {
+                    let c = link.joint.coords();
+                    q[k] = if self.robot.joints[k].prismatic {
+                        c[0]
+                    } else {
+                        c[3]
+                    } as Real;
+                    qd[k] = vel[link.assembly_id()] as Real;
+                }
+            }
+        }
+        (q, qd)
+    }
+
+    /// Advances one control step (`decimation` substeps) toward PD `targets` under
+    /// `disturbance`; returns the readout, or why the world diverged (its state is then
+    /// unusable and the caller resets it).
+    pub fn step(
+        &mut self,
+        targets: &[Real],
+        disturbance: &Disturbance,
+    ) -> std::result::Result<&Readout, Divergence> {
+        if targets.iter().any(|t| !t.is_finite()) {
+            return Err(Divergence::NonFinite("PD target"));
+        }
+        if !disturbance.is_finite() {
+            return Err(Divergence::NonFinite("disturbance"));
+        }
+        self.targets.clear();
+        self.targets.extend_from_slice(targets);
+        let nfeet = self.robot.feet.len();
+        let mut impulse = vec![0.0; nfeet];
+        let robot = self.robot.clone();
+        for _ in 0..self.options.decimation {
+            let (q, qd) = self.joint_state();
+            for k in 0..q.len() {
+                let (kp, kd, tmax) = self.gains[k];
+                let t = kp * (self.targets[k] - q[k]) - kd * qd[k];
+                self.tau[k] = t.clamp(-tmax, tmax);
+            }
+            for &h in &self.bodies {
+                let b = &mut self.physics.bodies[h];
+                b.reset_forces(false);
+                b.reset_torques(false);
+            }
+            for (k, j) in robot.joints.iter().enumerate() {
+                let (ph, ch) = (self.bodies[j.parent], self.bodies[j.child]);
+                let child = &self.physics.bodies[ch];
+                let axis_w = *child.rotation() * to_gvec(&j.axis);
+                let tau = self.tau[k] as f32;
+                if j.prismatic {
+                    let at = child.position().translation;
+                    self.physics.bodies[ch].add_force_at_point(axis_w * tau, at, false);
+                    self.physics.bodies[ph].add_force_at_point(-axis_w * tau, at, false);
+                } else {
+                    self.physics.bodies[ch].add_torque(axis_w * tau, false);
+                    self.physics.bodies[ph].add_torque(-axis_w * tau, false);
+                }
+            }
+            self.apply_disturbance(disturbance);
+            self.physics.step();
+            for (fi, &c) in self.foot_colliders.iter().enumerate() {
+                if let Some(pair) = self.physics.narrow_phase.contact_pair(self.ground, c) {
+                    for m in pair.manifolds() {
+                        for p in &m.points {
+                            impulse[fi] += p.data.impulse as Real;
+                        }
+                    }
+                }
+            }
+        }
+        self.steps += 1;
+        let readout = self.read(disturbance, Some(&impulse));
+        self.check(&readout)?;
+        self.readout = readout;
+        Ok(&self.readout)
+    }
+
+    fn apply_disturbance(&mut self, d: &Disturbance) {
+        if *d == Disturbance::default() {
+            return;
+        }
+        let trunk = self.bodies[0];
+        let origin = self.physics.bodies[trunk].position().translation;
+        let b = &mut self.physics.bodies[trunk];
+        b.add_force_at_point(to_gvec(&d.trunk_force), origin, false);
+        b.add_torque(to_gvec(&d.trunk_torque), false);
+        let ee = self.ee_pose_rapier().translation.vector;
+        let b = &mut self.physics.bodies[self.bodies[self.robot.ee_body]];
+        b.add_force_at_point(to_gvec(&d.ee_force), to_gvec(&ee), false);
+        b.add_torque(to_gvec(&d.ee_torque), false);
+    }
+
+    fn read(&mut self, disturbance: &Disturbance, impulse: Option<&[Real]>) -> Readout {
+        let cdt = self.options.control_dt();
+        let robot = self.robot.clone();
+        let (q, qd) = self.joint_state();
+        let trunk_rb = &self.physics.bodies[self.bodies[0]];
+        let trunk_pose = from_gpose(trunk_rb.position());
+        let origin = trunk_pose.translation.vector;
+        let trunk_ang_vel = from_gvec(trunk_rb.angvel());
+        let trunk_lin_vel = from_gvec(trunk_rb.velocity_at_point(to_gvec(&origin)));
+        let rt = trunk_pose.rotation.inverse();
+        let projected_gravity = rt * Vec3::new(0.0, 0.0, -1.0);
+        let (roll, pitch, _) = trunk_pose.rotation.euler_angles();
+
+        let prev = &self.readout;
+        let first = impulse.is_none();
+        let qdd = if first {
+            vec![0.0; q.len()]
+        } else {
+            qd.iter()
+                .zip(&prev.qd)
+                .map(|(a, b)| (a - b) / cdt)
+                .collect()
+        };
+        let tau_dot = if first {
+            vec![0.0; q.len()]
+        } else {
+            self.tau
+                .iter()
+                .zip(&prev.tau)
+                .map(|(a, b)| (a - b) / cdt)
+                .collect()
+        };
+
+        let qc: Vec<Real> = robot.ee_chain_joints.iter().map(|&k| q[k]).collect();
+        let ee_pose_body = robot.ee_chain.forward_unchecked(&qc);
+        let ee_pose = trunk_pose * ee_pose_body;
+        let ee_rb = &self.physics.bodies[self.bodies[robot.ee_body]];
+        let ee_ang_vel = from_gvec(ee_rb.angvel());
+        let ee_lin_vel = from_gvec(ee_rb.velocity_at_point(to_gvec(&ee_pose.translation.vector)));
+
+        let mut feet = Vec::with_capacity(robot.feet.len());
+        for (fi, f) in robot.feet.iter().enumerate() {
+            let rb = &self.physics.bodies[self.bodies[f.body]];
+            let centre = from_gpose(rb.position()) * nalgebra::Point3::from(f.center);
+            let v = from_gvec(rb.velocity_at_point(to_gvec(&centre.coords)));
+            let mut touching = false;
+            if let Some(pair) = self
+                .physics
+                .narrow_phase
+                .contact_pair(self.ground, self.foot_colliders[fi])
+            {
+                touching = pair.manifolds().iter().any(|m| {
+                    m.points
+                        .iter()
+                        .any(|p| p.dist <= 1e-3 || p.data.impulse > 0.0)
+                });
+            }
+            let imp = impulse.map(|i| i[fi]).unwrap_or(0.0);
+            let mem = self.feet_memory.get(fi).copied().unwrap_or_default();
+            let mut out = FootReadout {
+                contact: touching,
+                normal_force: imp / cdt,
+                position: centre.coords,
+                clearance: centre.z - f.radius,
+                ..Default::default()
+            };
+            if !first {
+                let mut m = mem;
+                if touching {
+                    if !mem.contact {
+                        out.touchdown_impulse = imp;
+                        out.touchdown_air_time = mem.air_time + cdt;
+                        m.contact_time = 0.0;
+                    }
+                    m.contact_time += cdt;
+                    m.air_time = 0.0;
+                    out.slip_speed = (v.x * v.x + v.y * v.y).sqrt();
+                } else {
+                    m.air_time += cdt;
+                    m.contact_time = 0.0;
+                }
+                m.contact = touching;
+                out.air_time = m.air_time;
+                out.contact_time = m.contact_time;
+                if let Some(slot) = self.feet_memory.get_mut(fi) {
+                    *slot = m;
+                }
+            }
+            feet.push(out);
+        }
+
+        Readout {
+            trunk_pose,
+            trunk_lin_vel,
+            trunk_ang_vel,
+            trunk_lin_vel_body: rt * trunk_lin_vel,
+            trunk_ang_vel_body: rt * trunk_ang_vel,
+            projected_gravity,
+            roll,
+            pitch,
+            q,
+            qd,
+            qdd,
+            tau: self.tau.clone(),
+            tau_dot,
+            ee_pose,
+            ee_pose_body,
+            ee_lin_vel,
+            ee_ang_vel,
+            feet,
+            collisions: self.collisions(),
+            disturbance: *disturbance,
+        }
+    }
+
+    fn collisions(&self) -> CollisionCounts {
+        let depth = self.options.collision_depth as f32;
+        let class = |c: ColliderHandle| -> Option<(bool, bool, BodyClass)> {
+            let tag = self.physics.colliders.get(c)?.user_data;
+            if tag & TAG_GROUND != 0 {
+                return Some((true, false, BodyClass::Trunk));
+            }
+            let body = (tag & 0xffff_ffff) as usize;
+            let cls = self.robot.bodies.get(body.checked_sub(1)?)?.class;
+            Some((false, tag & TAG_FOOT != 0, cls))
+        };
+        let mut counts = CollisionCounts::default();
+        for pair in self.physics.narrow_phase.contact_pairs() {
+            let n: u32 = pair
+                .manifolds()
+                .iter()
+                .map(|m| {
+                    m.points
+                        .iter()
+                        .filter(|p| p.dist < -depth || p.data.impulse > 0.0)
+                        .count() as u32
+                })
+                .sum();
+            if n == 0 {
+                continue;
+            }
+            let (Some(a), Some(b)) = (class(pair.collider1), class(pair.collider2)) else {
+                continue;
+            };
+            let (ground_a, foot_a, ca) = a;
+            let (ground_b, foot_b, cb) = b;
+            if foot_a || foot_b {
+                continue;
+            }
+            if ground_a || ground_b {
+                let other = if ground_a { cb } else { ca };
+                if other == BodyClass::Trunk {
+                    counts.trunk_ground += n;
+                } else {
+                    counts.link_ground += n;
+                }
+            } else if ca == BodyClass::Arm || cb == BodyClass::Arm {
+                counts.arm_body += n;
+            }
+        }
+        counts
+    }
+
+    fn check(&self, r: &Readout) -> std::result::Result<(), Divergence> {
+        let finite = |v: &[Real]| v.iter().all(|x| x.is_finite());
+        if !r.trunk_pose.to_homogeneous().iter().all(|x| x.is_finite()) {
+            return Err(Divergence::NonFinite("trunk pose"));
+        }
+        if !finite(r.trunk_lin_vel.as_slice()) || !finite(r.trunk_ang_vel.as_slice()) {
+            return Err(Divergence::NonFinite("trunk velocity"));
+        }
+        if !finite(&r.q) || !finite(&r.qd) {
+            return Err(Divergence::NonFinite("joint state"));
+        }
+        if !finite(&r.tau) {
+            return Err(Divergence::NonFinite("joint torque"));
+        }
+        let lim = &self.options.explosion;
+        let v = r.trunk_lin_vel.norm();
+        if v > lim.max_linear_speed {
+            return Err(Divergence::Limit {
+                what: "trunk linear speed",
+                value: v,
+                limit: lim.max_linear_speed,
+            });
+        }
+        let w = r.trunk_ang_vel.norm();
+        if w > lim.max_angular_speed {
+            return Err(Divergence::Limit {
+                what: "trunk angular speed",
+                value: w,
+                limit: lim.max_angular_speed,
+            });
+        }
+        let qd = r.qd.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        if qd > lim.max_joint_speed {
+            return Err(Divergence::Limit {
+                what: "joint speed",
+                value: qd,
+                limit: lim.max_joint_speed,
+            });
+        }
+        let d = (r.trunk_pose.translation.vector - self.reset_position).norm();
+        if d > lim.max_distance {
+            return Err(Divergence::Limit {
+                what: "trunk distance from its reset position",
+                value: d,
+                limit: lim.max_distance,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// A rapier collider for a primitive and the pose correction to compose on the right of the
+/// shape's origin: URDF cylinders and capsules lie along local z, rapier's cylinder along y.
+fn collider_for(shape: &Shape) -> (ColliderBuilder, Pose) {
+    let id = Pose::identity();
+    match *shape {
+        Shape::Box { size } => (
+            ColliderBuilder::cuboid(
+                size.x as f32 / 2.0,
+                size.y as f32 / 2.0,
+                size.z as f32 / 2.0,
+            ),
+            id,
+        ),
+        Shape::Sphere { radius } => (ColliderBuilder::ball(radius as f32), id),
+        Shape::Capsule { radius, length } => (
+            ColliderBuilder::capsule_z(length as f32 / 2.0, radius as f32),
+            id,
+        ),
+        Shape::Cylinder { radius, length } => (
+            ColliderBuilder::cylinder(length as f32 / 2.0, radius as f32),
+            // Rx(+90°) takes y to z.
+            crate::math::pose_from_xyz_rpy([0.0; 3], [std::f64::consts::FRAC_PI_2, 0.0, 0.0]),
+        ),
+        // Meshes were dropped when the robot was prepared.
+        Shape::Mesh { .. } => (ColliderBuilder::ball(0.0), id),
+    }
+}
+
+/// A rotation taking the x axis to `axis` (the joint frame rapier's revolute DoF uses).
+fn align_x_to(axis: &Vec3) -> Pose {
+    let x = Vec3::x();
+    let r = nalgebra::Rotation3::rotation_between(&x, axis).unwrap_or_else(|| {
+        nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::z_axis(), std::f64::consts::PI)
+    });
+    Pose::from_parts(nalgebra::Translation3::identity(), r)
+}

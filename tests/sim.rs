@@ -1,0 +1,333 @@
+//! The rapier simulator: stance, contact forces, PD tracking, free fall, EE agreement with the
+//! kinematics, determinism, divergence handling and input errors.
+
+mod common;
+
+use pfg::kinematics::RobotModel;
+use pfg::math::Real;
+use pfg::sim::*;
+
+fn quiet(num_envs: usize) -> BatchSimOptions {
+    BatchSimOptions {
+        num_envs,
+        randomization: RandomizationOptions::disabled(),
+        perturbation: PerturbationOptions::disabled(),
+        reset_noise: ResetNoise::none(),
+        ..Default::default()
+    }
+}
+
+/// Steps env 0 holding `targets` for `seconds`, returning (time, readout) after each step.
+fn hold(sim: &mut BatchSim, targets: &[Real], seconds: Real) -> Vec<(Real, Readout)> {
+    let cdt = sim.options().sim.control_dt();
+    let n = (seconds / cdt).round() as usize;
+    let all: Vec<Real> = (0..sim.num_envs()).flat_map(|_| targets.to_vec()).collect();
+    (0..n)
+        .map(|k| {
+            let rep = sim.step(&all).unwrap();
+            assert!(rep.diverged.is_empty(), "diverged: {:?}", rep.diverged);
+            ((k + 1) as Real * cdt, sim.readout(0).clone())
+        })
+        .collect()
+}
+
+#[test]
+fn stands_ten_seconds_with_feet_carrying_mg() {
+    let mut sim = BatchSim::new(SimRobot::aliengo_z1(), quiet(1)).unwrap();
+    let q0 = sim.nominal_state().q.clone();
+    let trace = hold(&mut sim, &q0, 10.0);
+    let late: Vec<&Readout> = trace
+        .iter()
+        .filter(|(t, _)| *t > 5.0)
+        .map(|(_, r)| r)
+        .collect();
+    let z: Vec<Real> = late.iter().map(|r| r.trunk_pose.translation.z).collect();
+    let dz =
+        z.iter().cloned().fold(Real::MIN, Real::max) - z.iter().cloned().fold(Real::MAX, Real::min);
+    let p0 = late[0].trunk_pose.translation.vector;
+    let dxy = late
+        .iter()
+        .map(|r| (r.trunk_pose.translation.vector - p0).xy().norm())
+        .fold(0.0, Real::max);
+    assert!(dz <= 0.01, "trunk height drift {dz} m over the last 5 s");
+    assert!(dxy <= 0.02, "horizontal drift {dxy} m over the last 5 s");
+    assert!(z[0] > 0.25, "trunk sagged to {} m", z[0]);
+    let last = &trace.last().unwrap().1;
+    let mg = sim.robot().total_mass * 9.81;
+    let f: Real = last.feet.iter().map(|f| f.normal_force).sum();
+    assert!(
+        (f - mg).abs() <= 0.05 * mg,
+        "Σ foot normal force {f} N vs m·g {mg} N"
+    );
+    assert!(last.feet.iter().all(|f| f.contact && f.slip_speed < 0.01));
+    assert_eq!(last.collisions.total(), 0, "{:?}", last.collisions);
+    assert!(last.projected_gravity.z < -0.99);
+}
+
+#[test]
+fn arm_joint_pd_reaches_a_step_target() {
+    let mut sim = BatchSim::new(SimRobot::aliengo_z1(), quiet(1)).unwrap();
+    let mut q = sim.nominal_state().q.clone();
+    let j1 = sim.robot().joint_index("joint1").unwrap();
+    let j5 = sim.robot().joint_index("joint5").unwrap();
+    q[j1] += 0.5;
+    q[j5] += 0.4;
+    let trace = hold(&mut sim, &q, 1.5);
+    let r = &trace.last().unwrap().1;
+    // Joint 1 (yaw) carries no gravity load: the PD settles to within 0.02 rad; joint 5 carries
+    // the wrist's small load, Kp 40: within 0.05 rad.
+    assert!(
+        (r.q[j1] - q[j1]).abs() < 0.02,
+        "joint1 {} vs {}",
+        r.q[j1],
+        q[j1]
+    );
+    assert!(
+        (r.q[j5] - q[j5]).abs() < 0.05,
+        "joint5 {} vs {}",
+        r.q[j5],
+        q[j5]
+    );
+    assert!(r.qd[j1].abs() < 0.05);
+    // The applied torque is the PD law on the read state, within the effort limit.
+    let limit = sim.robot().joints[j1].effort;
+    assert!(r.tau[j1].abs() <= limit + 1e-9);
+}
+
+#[test]
+fn free_fall_follows_gravity() {
+    let mut opts = quiet(1);
+    opts.sim.ground = false;
+    let mut sim = BatchSim::new(SimRobot::aliengo_z1(), opts).unwrap();
+    let q0 = sim.nominal_state().q.clone();
+    let (c0, v0) = sim.world(0).center_of_mass();
+    assert!(v0.norm() < 1e-9, "v0 {v0:?}");
+    let trace = hold(&mut sim, &q0, 0.5);
+    let (c, v) = sim.world(0).center_of_mass();
+    let t = trace.last().unwrap().0;
+    let g = 9.81;
+    // The COM of the whole robot falls freely whatever the joints do. rapier's velocity
+    // readout lags one substep behind (v = −g (t − dt) measured), and the position carries the
+    // first-order integration error: both within one substep's worth.
+    let dt = sim.options().sim.dt;
+    assert!(
+        (v.z + g * t).abs() <= g * dt + 1e-4,
+        "v_z {} vs {}",
+        v.z,
+        -g * t
+    );
+    let dz = c.z - c0.z;
+    assert!(
+        (dz + 0.5 * g * t * t).abs() <= g * dt * t + 1e-4,
+        "fell {dz} m, expected {}",
+        -0.5 * g * t * t
+    );
+    assert!((c.xy() - c0.xy()).norm() < 1e-4);
+}
+
+#[test]
+fn ee_pose_from_kinematics_matches_rapier_link() {
+    let mut sim = BatchSim::new(SimRobot::aliengo_z1(), quiet(1)).unwrap();
+    let q0 = sim.nominal_state().q.clone();
+    let arm = sim.robot().arm_joint_indices();
+    assert_eq!(arm.len(), 6);
+    let mut worst: Real = 0.0;
+    for k in 0..100 {
+        let mut q = q0.clone();
+        let t = k as Real * 0.02;
+        for (i, &j) in arm.iter().enumerate() {
+            q[j] += 0.4 * (1.7 * t + i as Real).sin();
+        }
+        let all = q.clone();
+        sim.step(&all).unwrap();
+        let r = sim.readout(0);
+        let rapier = sim.world(0).ee_pose_rapier();
+        let dp = (rapier.translation.vector - r.ee_pose.translation.vector).norm();
+        let dr = (rapier.rotation.matrix() - r.ee_pose.rotation.matrix()).norm();
+        worst = worst.max(dp).max(dr);
+    }
+    assert!(worst < 1e-4, "EE pose mismatch {worst}");
+}
+
+fn run_random(sim: &mut BatchSim, steps: usize) -> Vec<Vec<Real>> {
+    let dof = sim.robot().dof();
+    let q0 = sim.nominal_state().q.clone();
+    let mut out = Vec::new();
+    for k in 0..steps {
+        let targets: Vec<Real> = (0..sim.num_envs() * dof)
+            .map(|i| q0[i % dof] + 0.3 * ((k * 7 + i * 13) as Real * 0.37).sin())
+            .collect();
+        sim.step(&targets).unwrap();
+        for r in sim.readouts() {
+            let mut v = r.q.clone();
+            v.extend(r.trunk_pose.translation.vector.iter());
+            v.extend(r.tau.iter());
+            v.extend(r.disturbance.trunk_force.iter());
+            out.push(v);
+        }
+    }
+    out
+}
+
+#[test]
+fn same_seed_same_trajectory_for_any_thread_count() {
+    let opts = BatchSimOptions {
+        num_envs: 4,
+        seed: 7,
+        ..Default::default()
+    };
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let two = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let a = one.install(|| {
+        let mut s = BatchSim::new(SimRobot::aliengo_z1(), opts.clone()).unwrap();
+        run_random(&mut s, 60)
+    });
+    let b = two.install(|| {
+        let mut s = BatchSim::new(SimRobot::aliengo_z1(), opts.clone()).unwrap();
+        run_random(&mut s, 60)
+    });
+    assert_eq!(a, b, "same seed must give bit-identical trajectories");
+    let mut other = opts.clone();
+    other.seed = 8;
+    let c = two.install(|| {
+        let mut s = BatchSim::new(SimRobot::aliengo_z1(), other).unwrap();
+        run_random(&mut s, 60)
+    });
+    assert_ne!(a, c, "another seed must change the randomization");
+}
+
+#[test]
+fn huge_force_resets_the_env_with_a_report() {
+    let mut sim = BatchSim::new(SimRobot::aliengo_z1(), quiet(2)).unwrap();
+    let q0 = sim.nominal_state().q.clone();
+    let kick = Disturbance {
+        trunk_force: pfg::math::Vec3::new(1e9, 0.0, 1e9),
+        ..Default::default()
+    };
+    let d = sim.step_one_with(0, &q0, &kick).unwrap();
+    assert!(
+        d.is_some(),
+        "a 1e9 N force must be reported as a divergence"
+    );
+    let r = sim.readout(0);
+    let ok = |v: &[Real]| v.iter().all(|x| x.is_finite());
+    assert!(ok(&r.q) && ok(&r.qd) && ok(r.trunk_pose.translation.vector.as_slice()));
+    let z0 = sim.nominal_state().trunk_pose.translation.z;
+    assert!(
+        (r.trunk_pose.translation.z - z0).abs() < 1e-5,
+        "env 0 was not reset"
+    );
+    assert_eq!(sim.world(0).steps(), 0);
+    // The batch keeps stepping; the other env is untouched.
+    let all: Vec<Real> = q0.iter().chain(q0.iter()).cloned().collect();
+    assert!(sim.step(&all).unwrap().diverged.is_empty());
+    // NaN targets are bad input, reported with the env and joint.
+    let mut bad = all.clone();
+    bad[q0.len() + 3] = Real::NAN;
+    let e = sim.step(&bad).unwrap_err().to_string();
+    assert!(e.contains("env 1") && e.contains("FL_hip_joint"), "{e}");
+    let e = sim.step(&all[..5]).unwrap_err().to_string();
+    assert!(e.contains("PD targets"), "{e}");
+}
+
+#[test]
+fn trunk_on_the_ground_counts_as_a_collision() {
+    let mut sim = BatchSim::new(SimRobot::aliengo_z1(), quiet(1)).unwrap();
+    let mut s = sim.nominal_state().clone();
+    // Legs folded flat and the trunk lowered into the ground.
+    s.trunk_pose.translation.z = 0.04;
+    sim.reset_to(0, &s).unwrap();
+    let q0 = s.q.clone();
+    sim.step(&q0).unwrap();
+    assert!(sim.readout(0).collisions.trunk_ground + sim.readout(0).collisions.link_ground > 0);
+}
+
+#[test]
+fn randomization_and_perturbations_are_applied_and_exposed() {
+    let opts = BatchSimOptions {
+        num_envs: 3,
+        seed: 3,
+        ..Default::default()
+    };
+    let mut sim = BatchSim::new(SimRobot::aliengo_z1(), opts).unwrap();
+    let nominal = SimRobot::aliengo_z1();
+    let m = sim.world(0).arm_link_masses();
+    assert_eq!(m.len(), 6);
+    let arm_nominal: Vec<Real> = nominal
+        .bodies
+        .iter()
+        .filter(|b| b.class == BodyClass::Arm)
+        .map(|b| b.inertial.mass)
+        .collect();
+    assert!(
+        m.iter()
+            .zip(&arm_nominal)
+            .any(|(a, b)| (a - b).abs() > 1e-3)
+    );
+    let f = sim.world(0).params().friction;
+    assert!((0.5..=1.25).contains(&f));
+    let q0 = sim.nominal_state().q.clone();
+    let all: Vec<Real> = (0..3).flat_map(|_| q0.clone()).collect();
+    sim.step(&all).unwrap();
+    let d = sim.readout(0).disturbance;
+    assert!(d.ee_force.norm() > 0.0 && d.ee_force.norm() <= 10.0);
+    assert!(d.trunk_torque.norm() <= 4.0);
+}
+
+#[test]
+fn vendor_urdf_builds_and_stands() {
+    let Some(path) = common::vendor_file(
+        "aliengo_z1/aliengo_z1_nomesh.urdf",
+        "vendor_urdf_builds_and_stands",
+    ) else {
+        return;
+    };
+    let model = RobotModel::from_urdf_file(&path).unwrap();
+    let robot = SimRobot::new(&model, &RobotOptions::default()).unwrap();
+    assert_eq!(robot.dof(), 18);
+    assert_eq!(robot.arm_joint_indices().len(), 6);
+    let builtin = SimRobot::aliengo_z1();
+    assert!(
+        (robot.total_mass - builtin.total_mass).abs() < 0.05,
+        "{} vs {}",
+        robot.total_mass,
+        builtin.total_mass
+    );
+    let mut sim = BatchSim::new(robot, quiet(1)).unwrap();
+    let q0 = sim.nominal_state().q.clone();
+    let trace = hold(&mut sim, &q0, 2.0);
+    let r = &trace.last().unwrap().1;
+    assert!(r.trunk_pose.translation.z > 0.25 && r.projected_gravity.z < -0.98);
+}
+
+#[test]
+fn bad_robot_options_are_named() {
+    let model = pfg::kinematics::robots::aliengo_z1();
+    let mut o = RobotOptions::default();
+    o.feet[0] = "FR_toe".into();
+    let e = SimRobot::new(&model, &o).unwrap_err().to_string();
+    assert!(e.contains("FR_toe"), "{e}");
+    let mut o = RobotOptions::default();
+    o.feet[0] = "FR_calf".into();
+    let e = SimRobot::new(&model, &o).unwrap_err().to_string();
+    assert!(e.contains("sphere"), "{e}");
+    let mut opts = quiet(1);
+    opts.sim.dt = -1.0;
+    assert!(
+        BatchSim::new(SimRobot::aliengo_z1(), opts)
+            .err()
+            .unwrap()
+            .to_string()
+            .contains("dt")
+    );
+    let toml_err = toml::from_str::<SimOptions>("dt = 0.005\nsubsteps = 3")
+        .unwrap_err()
+        .to_string();
+    assert!(toml_err.contains("substeps"), "{toml_err}");
+}
