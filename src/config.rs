@@ -31,6 +31,8 @@ use std::path::Path;
 pub enum TaskName {
     /// Gymnasium's Pendulum-v1, vectorised (the trainer's reference task).
     Pendulum,
+    /// The paper's whole-body loco-manipulation task on the Aliengo + Z1 (`[env]` section).
+    LocoManip,
 }
 
 /// The `[task]` section.
@@ -68,6 +70,8 @@ pub struct TrainConfig {
     pub policy: PolicyConfig,
     /// Output folder, checkpoints, seed.
     pub runner: RunnerConfig,
+    /// The loco-manipulation task (used when `task.name = "loco_manip"`).
+    pub env: crate::task::LocoManipConfig,
 }
 
 fn parse_err(origin: &str, e: impl std::fmt::Display) -> Error {

@@ -9,5 +9,6 @@ pub mod math;
 pub mod plot;
 pub mod rl;
 pub mod sim;
+pub mod task;
 
 pub use error::{Error, Result};

@@ -3,12 +3,15 @@
 //! ```text
 //! pfg train --config configs/pendulum.toml [--set ppo.learning_rate=3e-4 ...] [--resume]
 //! pfg config                      # print the default configuration as TOML
+//! pfg eval --run runs/aac_pfg [--targets 5000 --commands 1000]   # the paper's metrics
+//! pfg play --run runs/aac_pfg [--command 0.5,0,0]                # watch the tracking errors
+//! pfg ablate --configs configs/aac.toml,configs/aac_pfg.toml,configs/roa.toml,configs/roa_am.toml
 //! ```
 
 use clap::{Parser, Subcommand};
 use pfg::config::{TaskName, TrainConfig};
-use pfg::rl::Runner;
 use pfg::rl::envs::Pendulum;
+use pfg::rl::{Runner, VecEnv};
 use std::path::PathBuf;
 
 #[derive(Parser)]
@@ -37,6 +40,68 @@ enum Command {
     },
     /// Print the default configuration as TOML.
     Config,
+    /// Evaluate a trained loco-manipulation run (the paper's metrics): writes eval.json,
+    /// eval.md and workspace_map.png into the run folder (or --out) and prints the table.
+    Eval {
+        /// The run folder (its config.toml and checkpoint).
+        #[arg(long)]
+        run: PathBuf,
+        /// Target poses (paper: 5000).
+        #[arg(long, default_value_t = 5000)]
+        targets: usize,
+        /// Velocity commands (paper: 1000).
+        #[arg(long, default_value_t = 1000)]
+        commands: usize,
+        /// Parallel envs for the evaluation.
+        #[arg(long, default_value_t = 256)]
+        num_envs: usize,
+        /// Output folder (default: the run folder).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Name in the table (default: the run folder's name).
+        #[arg(long)]
+        name: Option<String>,
+    },
+    /// Run a trained policy on a few envs and print its tracking errors as it goes.
+    Play {
+        /// The run folder.
+        #[arg(long)]
+        run: PathBuf,
+        /// Seconds to simulate.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Parallel envs.
+        #[arg(long, default_value_t = 4)]
+        num_envs: usize,
+        /// Fixed velocity command `vx,vy,wz` for every env (default: the task's random ones).
+        #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+        command: Option<Vec<f64>>,
+    },
+    /// Train and evaluate several configurations with the same budget and seed (the paper's
+    /// ablation: AAC, AAC+PFG, ROA, ROA+AM); writes the Fig. 5 curves and the Table III table.
+    Ablate {
+        /// Configuration files, one per method (the file stem names the method).
+        #[arg(long, value_delimiter = ',', required = true)]
+        configs: Vec<PathBuf>,
+        /// Training iterations of every method.
+        #[arg(long)]
+        iterations: Option<usize>,
+        /// Parallel envs of every method (default: each config's).
+        #[arg(long)]
+        num_envs: Option<usize>,
+        /// Output folder (runs go to <out>/<method>).
+        #[arg(long, default_value = "runs/ablation")]
+        out: PathBuf,
+        /// Evaluation targets per method.
+        #[arg(long, default_value_t = 1000)]
+        targets: usize,
+        /// Evaluation commands per method.
+        #[arg(long, default_value_t = 200)]
+        commands: usize,
+        /// Extra overrides applied to every configuration (`KEY=VALUE`, repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+    },
 }
 
 fn run(cli: Cli) -> pfg::Result<()> {
@@ -44,6 +109,53 @@ fn run(cli: Cli) -> pfg::Result<()> {
         Command::Config => {
             print!("{}", TrainConfig::default().to_toml()?);
             Ok(())
+        }
+        Command::Eval {
+            run,
+            targets,
+            commands,
+            num_envs,
+            out,
+            name,
+        } => {
+            let options = pfg::task::EvalOptions {
+                targets,
+                commands,
+                ..Default::default()
+            };
+            let name = name.unwrap_or_else(|| {
+                run.file_name()
+                    .and_then(|s| s.to_str())
+                    .unwrap_or("run")
+                    .to_string()
+            });
+            let report = evaluate(&run, &name, &options, num_envs)?;
+            let out = out.unwrap_or_else(|| run.clone());
+            io(&out, std::fs::create_dir_all(&out))?;
+            report.workspace_map(&out.join("workspace_map.png"), 0.3)?;
+            write_report(&out, &[report])
+        }
+        Command::Play {
+            run,
+            seconds,
+            num_envs,
+            command,
+        } => play(&run, seconds, num_envs, command),
+        Command::Ablate {
+            configs,
+            iterations,
+            num_envs,
+            out,
+            targets,
+            commands,
+            overrides,
+        } => {
+            let options = pfg::task::EvalOptions {
+                targets,
+                commands,
+                ..Default::default()
+            };
+            ablate(&configs, iterations, num_envs, &out, &options, &overrides)
         }
         Command::Train {
             config,
@@ -64,42 +176,296 @@ fn run(cli: Cli) -> pfg::Result<()> {
                 source,
             })?;
             match cfg.task.name {
-                TaskName::Pendulum => {
-                    let env = Pendulum::new(cfg.task.num_envs);
-                    let mut runner = if resume {
-                        Runner::resume(&cfg.runner.dir, env)?
-                    } else {
-                        Runner::new(env, cfg.ppo.clone(), cfg.policy.clone(), cfg.runner.clone())?
-                    };
-                    runner.train(cfg.task.iterations)?;
-                    let curve: Vec<(f64, f64)> = runner
-                        .history()
-                        .iter()
-                        .filter_map(|r| r.mean_return[0].map(|v| (r.env_steps as f64, v)))
-                        .collect();
-                    let png = cfg.runner.dir.join("learning_curve.png");
-                    pfg::plot::line_plot(
-                        &png,
-                        "mean episode return",
-                        "environment steps",
-                        "return",
-                        &[("return", curve.clone())],
-                        None,
-                    )?;
-                    if let Some((s, r)) = curve.last() {
-                        println!("final mean episode return {r:.1} after {s:.0} environment steps");
-                    }
-                    println!(
-                        "log {}, checkpoint {}, curve {}",
-                        cfg.runner.dir.join("log.csv").display(),
-                        cfg.runner.dir.join("checkpoint.json").display(),
-                        png.display()
-                    );
-                }
+                TaskName::Pendulum => train(Pendulum::new(cfg.task.num_envs), &cfg, resume),
+                TaskName::LocoManip => train(
+                    pfg::task::LocoManip::new(cfg.env.clone(), cfg.task.num_envs)?,
+                    &cfg,
+                    resume,
+                ),
             }
-            Ok(())
         }
     }
+}
+
+fn io<T>(path: &std::path::Path, r: std::io::Result<T>) -> pfg::Result<T> {
+    r.map_err(|source| pfg::Error::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+fn run_config(run: &std::path::Path) -> pfg::Result<TrainConfig> {
+    let cfg = TrainConfig::load(&run.join("config.toml"), &[])?;
+    if cfg.task.name != TaskName::LocoManip {
+        return Err(pfg::Error::InvalidArgument {
+            what: run.join("config.toml").display().to_string(),
+            message: "eval and play need a loco_manip run".into(),
+        });
+    }
+    Ok(cfg)
+}
+
+fn evaluate(
+    run: &std::path::Path,
+    name: &str,
+    options: &pfg::task::EvalOptions,
+    num_envs: usize,
+) -> pfg::Result<pfg::task::EvalReport> {
+    let cfg = run_config(run)?;
+    let mut env = pfg::task::LocoManip::new(eval_env(&cfg), num_envs)?;
+    let saved = pfg::rl::load_run(run, env.spec())?;
+    let mut policy = pfg::rl::DeployedPolicy::new(&saved.ppo, num_envs, env.spec().actor_obs);
+    let started = std::time::Instant::now();
+    let pose = pfg::task::evaluate_pose_tracking(&mut env, &mut policy, options)?;
+    let velocity = pfg::task::evaluate_velocity_tracking(&mut env, &mut policy, options)?;
+    eprintln!(
+        "evaluated {name} in {:.0} s",
+        started.elapsed().as_secs_f64()
+    );
+    Ok(pfg::task::EvalReport {
+        name: name.to_string(),
+        iterations: saved.iteration,
+        env_steps: saved.env_steps,
+        pose,
+        velocity,
+        options: options.clone(),
+    })
+}
+
+/// The training env with what the evaluation controls by hand taken out of the env's hands:
+/// no episode time-out and no command resampling (the evaluation sets both).
+fn eval_env(cfg: &TrainConfig) -> pfg::task::LocoManipConfig {
+    let mut e = cfg.env.clone();
+    e.episode_length_s = 1e6;
+    e.commands.resample_s = 1e9;
+    e
+}
+
+fn write_report(out: &std::path::Path, reports: &[pfg::task::EvalReport]) -> pfg::Result<()> {
+    io(out, std::fs::create_dir_all(out))?;
+    let json = out.join("eval.json");
+    let text = serde_json::to_string_pretty(reports).map_err(|e| pfg::Error::InvalidArgument {
+        what: "eval report".into(),
+        message: e.to_string(),
+    })?;
+    io(&json, std::fs::write(&json, text))?;
+    let md = out.join("eval.md");
+    let table = pfg::task::EvalReport::markdown_table(reports);
+    io(&md, std::fs::write(&md, &table))?;
+    print!("{table}");
+    println!("wrote {} and {}", json.display(), md.display());
+    Ok(())
+}
+
+fn play(
+    run: &std::path::Path,
+    seconds: f64,
+    num_envs: usize,
+    command: Option<Vec<f64>>,
+) -> pfg::Result<()> {
+    let cfg = run_config(run)?;
+    if let Some(c) = &command {
+        if c.len() != 3 {
+            return Err(pfg::Error::len_mismatch("--command vx,vy,wz", 3, c.len()));
+        }
+    }
+    let mut env_cfg = cfg.env.clone();
+    if command.is_some() {
+        env_cfg.commands.resample_s = 1e9;
+    }
+    let mut env = pfg::task::LocoManip::new(env_cfg, num_envs)?;
+    let saved = pfg::rl::load_run(run, env.spec())?;
+    let mut policy = pfg::rl::DeployedPolicy::new(&saved.ppo, num_envs, env.spec().actor_obs);
+    let mut obs = env.reset(cfg.runner.seed.wrapping_add(99))?;
+    if let Some(c) = &command {
+        for i in 0..num_envs {
+            let cmd = pfg::task::VelocityCommand {
+                vx: c[0],
+                vy: c[1],
+                wz: c[2],
+            };
+            env.set_command(i, cmd, 1e9);
+        }
+        obs = env.observations()?;
+    }
+    println!(
+        "policy of {} ({} iterations, {} env steps); env 0 every 0.5 s, errors averaged over all envs",
+        run.display(),
+        saved.iteration,
+        saved.env_steps
+    );
+    println!(
+        "   t [s]   cmd vx   vy    wz  |  v_x   v_y   w_z  |  mean LVTE  AVTE  EE pos err  FS  falls"
+    );
+    let cdt = env.sim().options().sim.control_dt();
+    let steps = (seconds / cdt).round() as usize;
+    let mut falls = 0;
+    for k in 0..steps {
+        let a = policy.act(&obs.actor)?;
+        let step = env.step(&a)?;
+        let ended: Vec<usize> = (0..num_envs)
+            .filter(|&i| step.terminated[i] || step.truncated[i])
+            .collect();
+        falls += (0..num_envs).filter(|&i| step.terminated[i]).count();
+        policy.reset_envs(&ended);
+        obs = step.obs;
+        if let (Some(c), false) = (&command, ended.is_empty()) {
+            // A reset draws a new random command; keep the requested one.
+            for &i in &ended {
+                let cmd = pfg::task::VelocityCommand {
+                    vx: c[0],
+                    vy: c[1],
+                    wz: c[2],
+                };
+                env.set_command(i, cmd, 1e9);
+            }
+            obs = env.observations()?;
+        }
+        if (k + 1) % 25 == 0 {
+            let (mut lv, mut av, mut ee, mut fs) = (0.0, 0.0, 0.0, 0);
+            for i in 0..num_envs {
+                let r = env.sim().readout(i);
+                let c = env.command(i);
+                let v = r.trunk_lin_vel_body;
+                lv += ((v.x - c.vx).powi(2) + (v.y - c.vy).powi(2)).sqrt();
+                av += (r.trunk_ang_vel_body.z - c.wz).abs();
+                let (t, f) = env.ee_target(i);
+                ee += (t.translation.vector - r.ee_pose.translation.vector).norm();
+                fs += usize::from(f);
+            }
+            let m = num_envs as f64;
+            let r = env.sim().readout(0);
+            let c = env.command(0);
+            println!(
+                "{:8.2}  {:6.2} {:5.2} {:5.2} | {:5.2} {:5.2} {:5.2} |  {:9.3} {:5.3} {:10.3} {:3} {:5}",
+                (k + 1) as f64 * cdt,
+                c.vx,
+                c.vy,
+                c.wz,
+                r.trunk_lin_vel_body.x,
+                r.trunk_lin_vel_body.y,
+                r.trunk_ang_vel_body.z,
+                lv / m,
+                av / m,
+                ee / m,
+                fs,
+                falls
+            );
+        }
+    }
+    Ok(())
+}
+
+fn ablate(
+    configs: &[PathBuf],
+    iterations: Option<usize>,
+    num_envs: Option<usize>,
+    out: &std::path::Path,
+    options: &pfg::task::EvalOptions,
+    overrides: &[String],
+) -> pfg::Result<()> {
+    let mut reports = Vec::new();
+    let mut ik_curves = Vec::new();
+    let mut vel_curves = Vec::new();
+    for path in configs {
+        let name = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("method")
+            .to_string();
+        let dir = out.join(&name);
+        let mut sets = overrides.to_vec();
+        sets.push(format!("runner.dir=\"{}\"", dir.display()));
+        if let Some(i) = iterations {
+            sets.push(format!("task.iterations={i}"));
+        }
+        if let Some(n) = num_envs {
+            sets.push(format!("task.num_envs={n}"));
+        }
+        let cfg = TrainConfig::load(path, &sets)?;
+        if cfg.task.name != TaskName::LocoManip {
+            return Err(pfg::Error::InvalidArgument {
+                what: path.display().to_string(),
+                message: "the ablation compares loco_manip configurations".into(),
+            });
+        }
+        io(&dir, std::fs::create_dir_all(&dir))?;
+        let cfg_path = dir.join("config.toml");
+        io(&cfg_path, std::fs::write(&cfg_path, cfg.to_toml()?))?;
+        println!(
+            "== {name}: {} iterations × {} envs",
+            cfg.task.iterations, cfg.task.num_envs
+        );
+        let env = pfg::task::LocoManip::new(cfg.env.clone(), cfg.task.num_envs)?;
+        let mut runner = Runner::new(env, cfg.ppo.clone(), cfg.policy.clone(), cfg.runner.clone())?;
+        runner.train(cfg.task.iterations)?;
+        let curve = |key: &str| -> Vec<(f64, f64)> {
+            runner
+                .history()
+                .iter()
+                .filter_map(|r| {
+                    r.episode_terms
+                        .iter()
+                        .find(|(n, _)| n == key)
+                        .map(|(_, v)| (r.iteration as f64, *v))
+                })
+                .collect()
+        };
+        ik_curves.push((name.clone(), curve("ik_solution_rate")));
+        vel_curves.push((name.clone(), curve("velocity_tracking_reward")));
+        reports.push(evaluate(&dir, &name, options, cfg.task.num_envs)?);
+    }
+    fn series(c: &[(String, Vec<(f64, f64)>)]) -> Vec<(&str, Vec<(f64, f64)>)> {
+        c.iter().map(|(n, v)| (n.as_str(), v.clone())).collect()
+    }
+    pfg::plot::line_plot(
+        &out.join("fig5_ik_solution_rate.png"),
+        "IK solution rate (fraction of steps with FS = 1, per episode)",
+        "iteration",
+        "IK solution rate",
+        &series(&ik_curves),
+        None,
+    )?;
+    pfg::plot::line_plot(
+        &out.join("fig5_velocity_tracking_reward.png"),
+        "velocity-tracking reward exp(-|v_cmd - v|/sigma), per-episode mean",
+        "iteration",
+        "reward",
+        &series(&vel_curves),
+        None,
+    )?;
+    write_report(out, &reports)
+}
+
+fn train<E: VecEnv>(env: E, cfg: &TrainConfig, resume: bool) -> pfg::Result<()> {
+    let mut runner = if resume {
+        Runner::resume(&cfg.runner.dir, env)?
+    } else {
+        Runner::new(env, cfg.ppo.clone(), cfg.policy.clone(), cfg.runner.clone())?
+    };
+    // A resumed run trains `task.iterations` more.
+    runner.train(cfg.task.iterations)?;
+    for (s, name) in runner
+        .env()
+        .spec()
+        .reward_streams
+        .clone()
+        .iter()
+        .enumerate()
+    {
+        if let Some((steps, r)) = runner.return_curve(s).last() {
+            println!(
+                "final mean episode return ({name}) {r:.2} after {steps:.0} environment steps"
+            );
+        }
+    }
+    println!(
+        "log {}, checkpoint {}, curve {}",
+        cfg.runner.dir.join("log.csv").display(),
+        cfg.runner.dir.join("checkpoint.json").display(),
+        cfg.runner.dir.join("learning_curve.png").display()
+    );
+    Ok(())
 }
 
 fn main() {

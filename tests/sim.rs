@@ -249,6 +249,63 @@ fn trunk_on_the_ground_counts_as_a_collision() {
 }
 
 #[test]
+fn a_drop_reports_clearance_air_time_and_touchdown_impulse() {
+    let mut opts = quiet(1);
+    opts.drop_height = 0.05;
+    let mut sim = BatchSim::new(SimRobot::aliengo_z1(), opts).unwrap();
+    let q0 = sim.nominal_state().q.clone();
+    let start = sim.readout(0).clone();
+    for f in &start.feet {
+        assert!(
+            (f.clearance - 0.05).abs() < 1e-4,
+            "clearance {}",
+            f.clearance
+        );
+        assert!(!f.contact);
+    }
+    let trace = hold(&mut sim, &q0, 1.0);
+    let mut touchdown = vec![None; 4];
+    for (t, r) in &trace {
+        for (i, f) in r.feet.iter().enumerate() {
+            if f.touchdown_impulse > 0.0 && touchdown[i].is_none() {
+                touchdown[i] = Some((*t, f.touchdown_impulse, f.touchdown_air_time));
+            }
+        }
+    }
+    // Free fall of 5 cm takes √(2h/g) ≈ 0.10 s; each foot lands once with a positive impulse
+    // and reports the swing time it ended.
+    for (i, td) in touchdown.iter().enumerate() {
+        let (t, impulse, air) = td.unwrap_or_else(|| panic!("foot {i} never touched down"));
+        assert!((0.06..=0.2).contains(&t), "foot {i} touched down at {t} s");
+        assert!(impulse > 0.0);
+        assert!((air - t).abs() < 1e-9, "air time {air} vs {t}");
+    }
+    let last = &trace.last().unwrap().1;
+    assert!(
+        last.feet
+            .iter()
+            .all(|f| f.contact && f.air_time == 0.0 && f.contact_time > 0.5)
+    );
+}
+
+#[test]
+fn arm_folded_onto_the_trunk_counts_as_a_collision() {
+    let mut sim = BatchSim::new(SimRobot::aliengo_z1(), quiet(1)).unwrap();
+    let arm = sim.robot().arm_joint_indices();
+    let mut s = sim.nominal_state().clone();
+    // Shoulder pitched fully forward-down with the elbow straight: the upper arm lies across
+    // the trunk's front (found by a sweep; the home pose touches nothing).
+    s.q[arm[1]] = 2.9;
+    s.q[arm[2]] = 0.0;
+    sim.reset_to(0, &s).unwrap();
+    let q = s.q.clone();
+    sim.step(&q).unwrap();
+    let c = sim.readout(0).collisions;
+    assert!(c.arm_body > 0, "{c:?}");
+    assert_eq!(c.trunk_ground + c.link_ground, 0, "{c:?}");
+}
+
+#[test]
 fn randomization_and_perturbations_are_applied_and_exposed() {
     let opts = BatchSimOptions {
         num_envs: 3,

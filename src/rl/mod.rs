@@ -9,6 +9,7 @@
 //! - [`Runner`]: the training loop with logs, checkpoints and exact resume;
 //! - [`RunningNormalizer`]: the observation normaliser that travels with the policy.
 
+mod deploy;
 mod env;
 pub mod envs;
 mod fused;
@@ -22,6 +23,7 @@ pub mod roa;
 mod runner;
 pub mod tensorboard;
 
+pub use self::deploy::DeployedPolicy;
 pub use self::env::{EnvSpec, Observations, Step, VecEnv};
 pub use self::gae::{GaeInputs, gae};
 pub use self::normalizer::RunningNormalizer;
@@ -30,4 +32,4 @@ pub use self::ppo::{
     AdvantageMixing, LrSchedule, Ppo, PpoConfig, Rollout, UpdateStats, deterministic_init,
 };
 pub use self::roa::{HistoryBuffer, RoaConfig, RoaNets};
-pub use self::runner::{IterationRecord, Runner, RunnerConfig};
+pub use self::runner::{IterationRecord, Runner, RunnerConfig, SavedRun, load_run};

@@ -593,6 +593,12 @@ impl Ppo {
         Ok(self.policy.action_mean(&a_in)?.flatten_all()?.to_vec1()?)
     }
 
+    /// Actor observations `(N, actor_obs)` through the running normaliser (as the policy sees
+    /// them).
+    pub fn normalize_actor(&self, actor_obs: &[NnReal]) -> Result<Vec<NnReal>> {
+        self.normalized(&self.actor_norm, actor_obs)
+    }
+
     /// The current observation histories under ROA.
     pub fn history(&self) -> Option<&HistoryBuffer> {
         self.roa.as_ref().map(|r| &r.history)

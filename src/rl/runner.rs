@@ -91,6 +91,38 @@ struct CheckpointMeta {
     history: Vec<IterationRecord>,
 }
 
+/// A trained learner read back from a run folder (for evaluation and deployment).
+pub struct SavedRun {
+    /// The learner (policy, normalisers, ROA encoders) as checkpointed.
+    pub ppo: Ppo,
+    /// Iterations trained.
+    pub iteration: usize,
+    /// Environment steps trained.
+    pub env_steps: usize,
+    /// The logged iterations.
+    pub history: Vec<IterationRecord>,
+}
+
+/// Loads the learner checkpointed in `dir` (`checkpoint.json` + `checkpoint.safetensors`) for
+/// an environment of `spec`'s sizes (the number of envs may differ from training). A missing or
+/// mismatched checkpoint is an error naming the file.
+pub fn load_run(dir: &Path, spec: &super::EnvSpec) -> Result<SavedRun> {
+    let meta_path = dir.join("checkpoint.json");
+    let text = std::fs::read_to_string(&meta_path).map_err(io_err(&meta_path))?;
+    let meta: CheckpointMeta = serde_json::from_str(&text).map_err(|e| Error::InvalidArgument {
+        what: meta_path.display().to_string(),
+        message: e.to_string(),
+    })?;
+    let mut ppo = Ppo::new(meta.ppo.clone(), &meta.policy, spec, meta.runner.seed)?;
+    ppo.load_state(&dir.join("checkpoint.safetensors"), &meta.learner)?;
+    Ok(SavedRun {
+        ppo,
+        iteration: meta.iteration,
+        env_steps: meta.env_steps,
+        history: meta.history,
+    })
+}
+
 /// PPO on one environment.
 pub struct Runner<E: VecEnv> {
     env: E,

@@ -110,6 +110,19 @@ pub struct StepReport {
     pub diverged: Vec<(usize, Divergence)>,
 }
 
+/// Everything needed to rebuild one world where it was (see [`BatchSim::snapshot`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WorldSnapshot {
+    /// Trunk and joint state.
+    pub state: EnvState,
+    /// Physical parameters.
+    pub params: EnvParams,
+    /// The world's random stream.
+    pub rng: ChaCha8Rng,
+    /// The perturbation process.
+    pub perturbation: PerturbationState,
+}
+
 struct Slot {
     world: World,
     rng: ChaCha8Rng,
@@ -202,6 +215,48 @@ impl BatchSim {
     /// Every readout, env order.
     pub fn readouts(&self) -> impl Iterator<Item = &Readout> {
         self.slots.iter().map(|s| s.world.readout())
+    }
+
+    /// The state of every world, for checkpoints. Restoring rebuilds each world in its saved
+    /// state with its parameters and random streams; rapier's contact caches and the previous
+    /// step's q̇/τ (for q̈, τ̇) start afresh, so a restored run continues from the same state but
+    /// is not bit-identical to the uninterrupted one.
+    pub fn snapshot(&self) -> Vec<WorldSnapshot> {
+        self.slots
+            .iter()
+            .map(|s| WorldSnapshot {
+                state: s.world.state(),
+                params: s.world.params().clone(),
+                rng: s.rng.clone(),
+                perturbation: s.perturbation.clone(),
+            })
+            .collect()
+    }
+
+    /// Rebuilds every world from [`BatchSim::snapshot`]'s output.
+    pub fn restore(&mut self, snapshots: &[WorldSnapshot]) -> Result<()> {
+        if snapshots.len() != self.slots.len() {
+            return Err(Error::len_mismatch(
+                "world snapshots (one per env)",
+                self.slots.len(),
+                snapshots.len(),
+            ));
+        }
+        let (robot, sim) = (&self.robot, &self.sim);
+        let slots = snapshots
+            .par_iter()
+            .map(|w| {
+                let world = World::new(robot.clone(), sim.clone(), w.params.clone(), &w.state)?;
+                Ok(Slot {
+                    world,
+                    rng: w.rng.clone(),
+                    perturbation: w.perturbation.clone(),
+                    disturbance: Disturbance::default(),
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        self.slots = slots;
+        Ok(())
     }
 
     /// Resets the listed worlds with fresh draws of parameters and reset noise.

@@ -19,7 +19,7 @@ mod robot;
 mod state;
 mod world;
 
-pub use batch::{BatchSim, BatchSimOptions, ResetNoise, StepReport};
+pub use batch::{BatchSim, BatchSimOptions, ResetNoise, StepReport, WorldSnapshot};
 pub use convert::{from_gpose, to_gpose};
 pub use options::{ExplosionLimits, Gains, PdOptions, SimOptions};
 pub use randomization::{

@@ -1,0 +1,739 @@
+//! The whole-body loco-manipulation task as a [`VecEnv`]: the simulator, the command planner,
+//! the feasible-state check (Algorithm 1 IK warm-started every control step for every env), the
+//! Table I observations and the Table II rewards.
+
+use super::config::LocoManipConfig;
+use super::observations::{ACTOR_ITEMS, CRITIC_ITEMS, ObsWriter, layout_dim};
+use super::planner::{EeTrajectory, proj_frame, sample_end_pose, uniform_in};
+use super::rewards::{RewardContext, Stream, Term, VelocityCommand, builtin_terms};
+use crate::error::{Error, Result};
+use crate::kinematics::{ArmFeasibility, so3};
+use crate::math::{NnReal, Pose, Real, Vec3};
+use crate::rl::{EnvSpec, Observations, Step, VecEnv};
+use crate::sim::{BatchSim, Readout, SimRobot};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use std::collections::VecDeque;
+
+/// Sensor part of the actor observation (roll/pitch … EE pose), the part latency delays.
+const SENSOR_DIM: usize = 2 + 18 + 18 + 6 + 6;
+
+/// Per-env task state.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+struct EnvTask {
+    rng: ChaCha8Rng,
+    command: VelocityCommand,
+    command_timer: Real,
+    trajectory: EeTrajectory,
+    trajectory_t: Real,
+    hold_s: Real,
+    ee_target: Pose,
+    q_ideal: Vec<Real>,
+    feasible: bool,
+    last_actions: [Vec<Real>; 2],
+    sensors: VecDeque<Vec<Real>>,
+    latency: usize,
+    steps: usize,
+    term_sums: Vec<Real>,
+    feasible_steps: usize,
+}
+
+/// What one env's step produced.
+struct EnvOutcome {
+    rewards: [Real; 2],
+    terms: Vec<Real>,
+    terminated: bool,
+    truncated: bool,
+}
+
+/// The loco-manipulation environment.
+pub struct LocoManip {
+    cfg: LocoManipConfig,
+    spec: EnvSpec,
+    sim: BatchSim,
+    robot: SimRobot,
+    fs: ArmFeasibility,
+    terms: Vec<Term>,
+    tasks: Vec<EnvTask>,
+    q_nominal: Vec<Real>,
+    arm: Vec<usize>,
+    seed: u64,
+}
+
+impl LocoManip {
+    /// Builds `num_envs` envs of the built-in Aliengo + Z1.
+    pub fn new(cfg: LocoManipConfig, num_envs: usize) -> Result<Self> {
+        Self::with_robot(
+            cfg,
+            num_envs,
+            SimRobot::aliengo_z1(),
+            ArmFeasibility::aliengo_z1(),
+        )
+    }
+
+    /// Builds the task on another robot: `fs` must be the arm chain from the arm base to the
+    /// simulator's EE link with its mount in the trunk frame.
+    pub fn with_robot(
+        cfg: LocoManipConfig,
+        num_envs: usize,
+        robot: SimRobot,
+        fs: ArmFeasibility,
+    ) -> Result<Self> {
+        let arm = robot.arm_joint_indices();
+        if robot.dof() != 18 || arm.len() != 6 || fs.chain().dof() != 6 {
+            return Err(Error::InvalidModel {
+                model: robot.name.clone(),
+                message: format!(
+                    "the task (Table I) needs 12 leg + 6 arm joints and a 6-DoF arm chain; got {} \
+                     actuated joints, {} arm joints, a {}-DoF chain",
+                    robot.dof(),
+                    arm.len(),
+                    fs.chain().dof()
+                ),
+            });
+        }
+        if cfg.episode_length_s <= 0.0 || cfg.action_scale <= 0.0 {
+            return Err(Error::InvalidArgument {
+                what: "env".into(),
+                message: "episode_length_s and action_scale must be positive".into(),
+            });
+        }
+        let terms = builtin_terms(&cfg.rewards.weights)?;
+        let mut sim_cfg = cfg.sim.clone();
+        sim_cfg.num_envs = num_envs;
+        let sim = BatchSim::new(robot.clone(), sim_cfg)?;
+        let q_nominal = sim.nominal_state().q.clone();
+        let max_steps = (cfg.episode_length_s / sim.options().sim.control_dt()).round() as usize;
+        let streams = if cfg.rewards.split_streams {
+            vec!["legs".to_string(), "arm".to_string()]
+        } else {
+            vec!["total".to_string()]
+        };
+        let spec = EnvSpec {
+            num_envs,
+            actor_obs: layout_dim(&ACTOR_ITEMS),
+            critic_obs: layout_dim(&CRITIC_ITEMS),
+            actions: 18,
+            reward_streams: streams,
+            max_episode_steps: max_steps,
+        };
+        let mut env = LocoManip {
+            cfg,
+            spec,
+            sim,
+            robot,
+            fs,
+            terms,
+            tasks: Vec::new(),
+            q_nominal,
+            arm,
+            seed: 0,
+        };
+        env.init_tasks(0)?;
+        Ok(env)
+    }
+
+    /// Adds a reward term (prototype new shaping): logged under `name`, weighted by `weight`,
+    /// feeding `stream`. Errors if the name is taken.
+    pub fn add_reward_term(
+        &mut self,
+        name: &str,
+        weight: Real,
+        stream: Stream,
+        f: impl Fn(&RewardContext) -> Real + Send + Sync + 'static,
+    ) -> Result<()> {
+        if self.terms.iter().any(|t| t.name == name) {
+            return Err(Error::InvalidArgument {
+                what: format!("reward term '{name}'"),
+                message: "a term of that name exists".into(),
+            });
+        }
+        self.terms.push(Term {
+            name: name.to_string(),
+            weight,
+            stream,
+            f: std::sync::Arc::new(f),
+        });
+        Ok(())
+    }
+
+    /// The terms, in log order.
+    pub fn reward_terms(&self) -> &[Term] {
+        &self.terms
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &LocoManipConfig {
+        &self.cfg
+    }
+
+    /// The simulator.
+    pub fn sim(&self) -> &BatchSim {
+        &self.sim
+    }
+
+    /// The nominal joint positions the actions are offsets from.
+    pub fn q_nominal(&self) -> &[Real] {
+        &self.q_nominal
+    }
+
+    /// The current velocity command of env `i`.
+    pub fn command(&self, i: usize) -> VelocityCommand {
+        self.tasks[i].command
+    }
+
+    /// The planned EE pose of env `i` (world frame) and whether it is feasible (FS).
+    pub fn ee_target(&self, i: usize) -> (Pose, bool) {
+        (self.tasks[i].ee_target, self.tasks[i].feasible)
+    }
+
+    /// Overrides env `i`'s velocity command; `hold_s` keeps it for that long.
+    pub fn set_command(&mut self, i: usize, command: VelocityCommand, hold_s: Real) {
+        let t = &mut self.tasks[i];
+        t.command = command;
+        t.command_timer = hold_s;
+    }
+
+    /// Starts a trajectory of env `i` from the current EE pose to `end` (in {Proj}) lasting
+    /// `duration` seconds, then holding it for `hold` seconds.
+    pub fn set_ee_goal(&mut self, i: usize, end: Pose, duration: Real, hold: Real) {
+        let r = self.sim.readout(i);
+        let init = proj_frame(&r.trunk_pose).inverse() * r.ee_pose;
+        let t = &mut self.tasks[i];
+        t.trajectory = EeTrajectory::new(init, end, duration);
+        t.trajectory_t = 0.0;
+        t.hold_s = hold;
+    }
+
+    /// Makes env `i` hold its current EE pose in {Proj} for `hold` seconds.
+    pub fn hold_ee(&mut self, i: usize, hold: Real) {
+        let r = self.sim.readout(i);
+        let init = proj_frame(&r.trunk_pose).inverse() * r.ee_pose;
+        let t = &mut self.tasks[i];
+        t.trajectory = EeTrajectory::hold(init);
+        t.trajectory_t = 0.0;
+        t.hold_s = hold;
+    }
+
+    /// The observations of every env in the current state (after goals or commands were set
+    /// by hand; draws observation noise).
+    pub fn observations(&mut self) -> Result<Observations> {
+        self.update_targets_and_ik()?;
+        self.observe()
+    }
+
+    fn init_tasks(&mut self, seed: u64) -> Result<()> {
+        self.seed = seed;
+        let mut sim_cfg = self.sim.options().clone();
+        sim_cfg.seed = seed;
+        self.sim = BatchSim::new(self.robot.clone(), sim_cfg)?;
+        let n = self.spec.num_envs;
+        self.tasks = (0..n)
+            .map(|i| {
+                let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7a5c_0000_0000_0001);
+                rng.set_stream(i as u64);
+                self.fresh_task(i, rng)
+            })
+            .collect();
+        Ok(())
+    }
+
+    fn fresh_task(&self, i: usize, mut rng: ChaCha8Rng) -> EnvTask {
+        let r = self.sim.readout(i);
+        let command = sample_command(&self.cfg, &mut rng);
+        let proj = proj_frame(&r.trunk_pose);
+        let init = proj.inverse() * r.ee_pose;
+        let body = proj.inverse() * r.trunk_pose.translation.vector;
+        let end = sample_end_pose(&mut rng, &body, &self.cfg.planner);
+        let duration = uniform_in(&mut rng, self.cfg.planner.duration_s);
+        let hold_s = uniform_in(&mut rng, self.cfg.planner.hold_s);
+        let latency = if self.cfg.latency_steps[1] > self.cfg.latency_steps[0] {
+            rng.random_range(self.cfg.latency_steps[0]..=self.cfg.latency_steps[1])
+        } else {
+            self.cfg.latency_steps[0]
+        };
+        let q_arm: Vec<Real> = self.arm.iter().map(|&j| r.q[j]).collect();
+        EnvTask {
+            command,
+            command_timer: self.cfg.commands.resample_s,
+            trajectory: EeTrajectory::new(init, end, duration),
+            trajectory_t: 0.0,
+            hold_s,
+            ee_target: r.ee_pose,
+            q_ideal: q_arm,
+            feasible: false,
+            last_actions: [vec![0.0; 18], vec![0.0; 18]],
+            sensors: VecDeque::new(),
+            latency,
+            steps: 0,
+            term_sums: vec![0.0; self.terms.len()],
+            feasible_steps: 0,
+            rng,
+        }
+    }
+
+    /// Writes the observations of every env.
+    fn observe(&mut self) -> Result<Observations> {
+        let n = self.spec.num_envs;
+        let sim = &self.sim;
+        let (cfg, arm, q_nom, fs) = (&self.cfg, &self.arm, &self.q_nominal, &self.fs);
+        let rows: Vec<Result<(Vec<NnReal>, Vec<NnReal>)>> = self
+            .tasks
+            .par_iter_mut()
+            .enumerate()
+            .map(|(i, t)| observe_one(cfg, sim.readout(i), sim, i, t, arm, q_nom, fs))
+            .collect();
+        let mut obs = Observations {
+            actor: Vec::with_capacity(n * self.spec.actor_obs),
+            critic: Vec::with_capacity(n * self.spec.critic_obs),
+        };
+        for r in rows {
+            let (a, c) = r?;
+            obs.actor.extend(a);
+            obs.critic.extend(c);
+        }
+        Ok(obs)
+    }
+}
+
+fn sample_command<R: Rng + ?Sized>(cfg: &LocoManipConfig, rng: &mut R) -> VelocityCommand {
+    let c = &cfg.commands;
+    if rng.random::<Real>() < c.zero_probability {
+        return VelocityCommand::default();
+    }
+    VelocityCommand {
+        vx: uniform_in(rng, c.vx),
+        vy: uniform_in(rng, c.vy),
+        wz: uniform_in(rng, c.wz),
+    }
+}
+
+fn pose6(p: &Pose) -> [Real; 6] {
+    let t = p.translation.vector;
+    let w = so3::log(&p.rotation);
+    [t.x, t.y, t.z, w.x, w.y, w.z]
+}
+
+fn gauss<R: Rng + ?Sized>(rng: &mut R, sigma: Real) -> Real {
+    if sigma > 0.0 {
+        // Box–Muller.
+        let u1: Real = 1.0 - rng.random::<Real>();
+        let u2: Real = rng.random();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos() * sigma
+    } else {
+        0.0
+    }
+}
+
+fn body(r: &Readout, v: &Vec3) -> Vec3 {
+    r.trunk_pose.rotation.inverse() * v
+}
+
+#[allow(clippy::too_many_arguments)]
+fn observe_one(
+    cfg: &LocoManipConfig,
+    r: &Readout,
+    sim: &BatchSim,
+    i: usize,
+    t: &mut EnvTask,
+    arm: &[usize],
+    q_nom: &[Real],
+    fs: &ArmFeasibility,
+) -> Result<(Vec<NnReal>, Vec<NnReal>)> {
+    let trunk_inv = r.trunk_pose.inverse();
+    let target_body = trunk_inv * t.ee_target;
+    let mut command = vec![t.command.vx, t.command.vy, t.command.wz];
+    command.extend(pose6(&target_body));
+
+    // Sensors with noise, then latency.
+    let nz = &cfg.noise;
+    let on = nz.enabled;
+    let mut s = Vec::with_capacity(SENSOR_DIM);
+    let rng = &mut t.rng;
+    let mut noisy = |x: Real, sigma: Real| if on { x + gauss(rng, sigma) } else { x };
+    s.push(noisy(r.roll, nz.roll_pitch));
+    s.push(noisy(r.pitch, nz.roll_pitch));
+    for (q, q0) in r.q.iter().zip(q_nom) {
+        s.push(noisy(q - q0, nz.joint_pos));
+    }
+    for qd in &r.qd {
+        s.push(noisy(*qd, nz.joint_vel));
+    }
+    for v in r.trunk_lin_vel_body.iter() {
+        s.push(noisy(*v, nz.lin_vel));
+    }
+    for w in r.trunk_ang_vel_body.iter() {
+        s.push(noisy(*w, nz.ang_vel));
+    }
+    for x in pose6(&r.ee_pose_body) {
+        s.push(noisy(x, nz.ee_pose));
+    }
+    if t.sensors.is_empty() {
+        for _ in 0..=t.latency {
+            t.sensors.push_back(s.clone());
+        }
+    } else {
+        t.sensors.push_back(s);
+    }
+    while t.sensors.len() > t.latency + 1 {
+        t.sensors.pop_front();
+    }
+    let delayed = t.sensors.front().cloned().unwrap_or_default();
+
+    let mut actor = Vec::with_capacity(layout_dim(&ACTOR_ITEMS));
+    let mut w = ObsWriter::new(&ACTOR_ITEMS, &mut actor);
+    w.push("command", &command)?;
+    let mut k = 0;
+    for item in &ACTOR_ITEMS[1..6] {
+        w.push(item.name, &delayed[k..k + item.dim])?;
+        k += item.dim;
+    }
+    w.push("last_action", &t.last_actions[0])?;
+    w.finish()?;
+
+    let mut critic = Vec::with_capacity(layout_dim(&CRITIC_ITEMS));
+    let mut w = ObsWriter::new(&CRITIC_ITEMS, &mut critic);
+    w.push("command", &command)?;
+    let mut joints = Vec::with_capacity(72);
+    joints.extend(r.q.iter().zip(q_nom).map(|(q, q0)| q - q0));
+    joints.extend(&r.qd);
+    joints.extend(&r.tau);
+    joints.extend(&r.tau_dot);
+    w.push("joint_states", &joints)?;
+    let tw = t.trajectory.body_twist(t.trajectory_t);
+    w.push("planned_ee_twist", tw.as_slice())?;
+    w.push("desired_arm_q", &t.q_ideal)?;
+    w.push("ik_status", &[if t.feasible { 1.0 } else { 0.0 }])?;
+    let mut twist = r.trunk_lin_vel_body.as_slice().to_vec();
+    twist.extend(r.trunk_ang_vel_body.iter());
+    w.push("trunk_twist", &twist)?;
+    let mut hist = t.last_actions[0].clone();
+    hist.extend(&t.last_actions[1]);
+    w.push("action_history", &hist)?;
+    w.push(
+        "foot_clearance",
+        &r.feet.iter().map(|f| f.clearance).collect::<Vec<_>>(),
+    )?;
+    w.push(
+        "foot_period",
+        &r.feet
+            .iter()
+            .map(|f| f.air_time - f.contact_time)
+            .collect::<Vec<_>>(),
+    )?;
+    let mut feet = Vec::with_capacity(12);
+    for f in &r.feet {
+        let p = trunk_inv * nalgebra::Point3::from(f.position);
+        feet.extend(p.coords.iter());
+    }
+    w.push("foot_position", &feet)?;
+    w.push(
+        "foot_slip",
+        &r.feet.iter().map(|f| f.slip_speed).collect::<Vec<_>>(),
+    )?;
+    w.push(
+        "foot_touchdown_impulse",
+        &r.feet
+            .iter()
+            .map(|f| f.touchdown_impulse)
+            .collect::<Vec<_>>(),
+    )?;
+    let d = &r.disturbance;
+    let mut td = body(r, &d.trunk_force).as_slice().to_vec();
+    td.extend(body(r, &d.trunk_torque).iter());
+    w.push("trunk_disturbance", &td)?;
+    w.push("ee_pose_body", &pose6(&r.ee_pose_body))?;
+    let mut et = body(r, &r.ee_lin_vel).as_slice().to_vec();
+    et.extend(body(r, &r.ee_ang_vel).iter());
+    w.push("ee_twist", &et)?;
+    let mut ed = body(r, &d.ee_force).as_slice().to_vec();
+    ed.extend(body(r, &d.ee_torque).iter());
+    w.push("ee_disturbance", &ed)?;
+    w.push("arm_link_masses", &sim.world(i).arm_link_masses())?;
+    let q_arm: Vec<Real> = arm.iter().map(|&j| r.q[j]).collect();
+    let jac = fs.chain().space_jacobian(&q_arm)?;
+    let mut jv = Vec::with_capacity(36);
+    for row in 0..6 {
+        for col in 0..6 {
+            jv.push(jac[(row, col)]);
+        }
+    }
+    w.push("arm_jacobian", &jv)?;
+    w.finish()?;
+    Ok((actor, critic))
+}
+
+impl VecEnv for LocoManip {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    /// The worlds (state, parameters, random streams) and the task state of every env. A
+    /// restored run continues from the saved states; see [`BatchSim::snapshot`] for why it is
+    /// not bit-identical to an uninterrupted one (the learner's part of a checkpoint is).
+    fn save_state(&self) -> Result<serde_json::Value> {
+        self.snapshot_json()
+    }
+
+    fn load_state(&mut self, state: &serde_json::Value) -> Result<()> {
+        self.restore_json(state)
+    }
+
+    fn reset(&mut self, seed: u64) -> Result<Observations> {
+        self.init_tasks(seed)?;
+        self.update_targets_and_ik()?;
+        self.observe()
+    }
+
+    fn step(&mut self, actions: &[NnReal]) -> Result<Step> {
+        let n = self.spec.num_envs;
+        let na = self.spec.actions;
+        if actions.len() != n * na {
+            return Err(Error::len_mismatch(
+                "actions (row-major num_envs × 18)",
+                n * na,
+                actions.len(),
+            ));
+        }
+        if let Some(k) = actions.iter().position(|a| !a.is_finite()) {
+            return Err(Error::NonFinite {
+                what: format!("action {} of env {}", k % na, k / na),
+                value: actions[k].to_string(),
+            });
+        }
+        let clip = self.cfg.action_clip;
+        let scale = self.cfg.action_scale;
+        let mut targets = Vec::with_capacity(n * na);
+        for (e, t) in self.tasks.iter_mut().enumerate() {
+            let a: Vec<Real> = actions[e * na..(e + 1) * na]
+                .iter()
+                .map(|&x| (x as Real).clamp(-clip, clip))
+                .collect();
+            targets.extend(a.iter().zip(&self.q_nominal).map(|(a, q0)| q0 + scale * a));
+            t.last_actions.swap(0, 1);
+            t.last_actions[0] = a;
+        }
+        let report = self.sim.step(&targets)?;
+        let diverged: Vec<usize> = report.diverged.iter().map(|(i, _)| *i).collect();
+        for (i, d) in &report.diverged {
+            eprintln!("env {i}: simulator diverged ({d}); the env was reset");
+        }
+        self.advance_commands_and_planner();
+        self.update_targets_and_ik()?;
+
+        // Rewards and terminations.
+        let split = self.cfg.rewards.split_streams;
+        let cdt = self.sim.options().sim.control_dt();
+        let max_steps = self.spec.max_episode_steps;
+        let (sim, terms, robot, arm, cfg) =
+            (&self.sim, &self.terms, &self.robot, &self.arm, &self.cfg);
+        let outcomes: Vec<EnvOutcome> = self
+            .tasks
+            .par_iter_mut()
+            .enumerate()
+            .map(|(i, t)| {
+                let r = sim.readout(i);
+                let ctx = RewardContext {
+                    readout: r,
+                    robot,
+                    command: &t.command,
+                    ee_target: &t.ee_target,
+                    feasible: t.feasible,
+                    q_ideal_arm: &t.q_ideal,
+                    arm_joints: arm,
+                    params: &cfg.rewards.params,
+                };
+                let mut rewards = [0.0; 2];
+                let mut values = Vec::with_capacity(terms.len());
+                for (k, term) in terms.iter().enumerate() {
+                    let v = (term.f)(&ctx);
+                    let wv = if v.is_finite() { term.weight * v } else { 0.0 };
+                    t.term_sums[k] += wv;
+                    values.push(wv);
+                    let s = if split && term.stream == Stream::Arm {
+                        1
+                    } else {
+                        0
+                    };
+                    rewards[s] += wv;
+                }
+                t.steps += 1;
+                if t.feasible {
+                    t.feasible_steps += 1;
+                }
+                let tc = &cfg.termination;
+                let fell = r.roll.abs() > tc.max_roll
+                    || r.pitch.abs() > tc.max_pitch
+                    || r.trunk_pose.translation.z < tc.min_height
+                    || (tc.trunk_contact && r.collisions.trunk_ground > 0);
+                let _ = cdt;
+                EnvOutcome {
+                    rewards,
+                    terms: values,
+                    terminated: fell,
+                    truncated: !fell && max_steps > 0 && t.steps >= max_steps,
+                }
+            })
+            .collect();
+
+        let streams = self.spec.reward_streams.len();
+        let mut step = Step {
+            rewards: Vec::with_capacity(n * streams),
+            terminated: Vec::with_capacity(n),
+            truncated: Vec::with_capacity(n),
+            ..Default::default()
+        };
+        let mut done = Vec::new();
+        for (i, o) in outcomes.iter().enumerate() {
+            let term = o.terminated || diverged.contains(&i);
+            for s in 0..streams {
+                step.rewards.push(o.rewards[s] as NnReal);
+            }
+            step.terminated.push(term);
+            step.truncated.push(!term && o.truncated);
+            if term || o.truncated {
+                done.push(i);
+            }
+            let _ = &o.terms;
+        }
+        if !done.is_empty() {
+            // Final critic observations before the reset (for time-out bootstrapping).
+            let obs = self.observe()?;
+            let c = self.spec.critic_obs;
+            for &i in &done {
+                step.final_critic_obs
+                    .push((i, obs.critic[i * c..(i + 1) * c].to_vec()));
+            }
+            let mut sums = vec![0.0; self.terms.len()];
+            let (mut rate, mut vel) = (0.0, 0.0);
+            let lin = self.terms.iter().position(|t| t.name == "linear_velocity");
+            for &i in &done {
+                let t = &self.tasks[i];
+                for (k, v) in t.term_sums.iter().enumerate() {
+                    sums[k] += v;
+                }
+                rate += t.feasible_steps as Real / t.steps.max(1) as Real;
+                if let Some(l) = lin {
+                    let w = self.terms[l].weight;
+                    if w != 0.0 {
+                        vel += t.term_sums[l] / w / t.steps.max(1) as Real;
+                    }
+                }
+            }
+            let m = done.len() as Real;
+            step.episode_terms = self
+                .terms
+                .iter()
+                .zip(&sums)
+                .map(|(t, s)| (t.name.clone(), (s / m) as NnReal))
+                .collect();
+            step.episode_terms
+                .push(("ik_solution_rate".into(), (rate / m) as NnReal));
+            step.episode_terms
+                .push(("velocity_tracking_reward".into(), (vel / m) as NnReal));
+            self.sim.reset(&done)?;
+            for &i in &done {
+                let rng = self.tasks[i].rng.clone();
+                self.tasks[i] = self.fresh_task(i, rng);
+            }
+            self.update_targets_and_ik()?;
+        }
+        step.obs = self.observe()?;
+        Ok(step)
+    }
+}
+
+impl LocoManip {
+    fn snapshot_json(&self) -> Result<serde_json::Value> {
+        let v = serde_json::json!({
+            "kind": "loco_manip",
+            "seed": self.seed,
+            "worlds": self.sim.snapshot(),
+            "tasks": self.tasks,
+        });
+        Ok(v)
+    }
+
+    fn restore_json(&mut self, v: &serde_json::Value) -> Result<()> {
+        let bad = |m: String| Error::InvalidArgument {
+            what: "loco_manip checkpoint".into(),
+            message: m,
+        };
+        if v.get("kind").and_then(|k| k.as_str()) != Some("loco_manip") {
+            return Err(bad("not a loco_manip environment state".into()));
+        }
+        let worlds: Vec<crate::sim::WorldSnapshot> =
+            serde_json::from_value(v["worlds"].clone()).map_err(|e| bad(e.to_string()))?;
+        let tasks: Vec<EnvTask> =
+            serde_json::from_value(v["tasks"].clone()).map_err(|e| bad(e.to_string()))?;
+        if tasks.len() != self.spec.num_envs {
+            return Err(Error::len_mismatch(
+                "loco_manip checkpoint envs",
+                self.spec.num_envs,
+                tasks.len(),
+            ));
+        }
+        if tasks.iter().any(|t| t.term_sums.len() != self.terms.len()) {
+            return Err(bad(format!(
+                "the checkpoint logs a different set of reward terms (this env has {})",
+                self.terms.len()
+            )));
+        }
+        self.sim.restore(&worlds)?;
+        self.tasks = tasks;
+        self.seed = v["seed"].as_u64().unwrap_or(0);
+        Ok(())
+    }
+
+    /// Advances command timers and trajectories by one control step; resamples what expired.
+    fn advance_commands_and_planner(&mut self) {
+        let cdt = self.sim.options().sim.control_dt();
+        let cfg = &self.cfg;
+        for (i, t) in self.tasks.iter_mut().enumerate() {
+            t.command_timer -= cdt;
+            if t.command_timer <= 0.0 {
+                t.command = sample_command(cfg, &mut t.rng);
+                t.command_timer = cfg.commands.resample_s;
+            }
+            t.trajectory_t += cdt;
+            if t.trajectory_t >= t.trajectory.duration + t.hold_s {
+                let r = self.sim.readout(i);
+                let proj = proj_frame(&r.trunk_pose);
+                let init = proj.inverse() * r.ee_pose;
+                let body = proj.inverse() * r.trunk_pose.translation.vector;
+                let end = sample_end_pose(&mut t.rng, &body, &cfg.planner);
+                let duration = uniform_in(&mut t.rng, cfg.planner.duration_s);
+                t.hold_s = uniform_in(&mut t.rng, cfg.planner.hold_s);
+                t.trajectory = EeTrajectory::new(init, end, duration);
+                t.trajectory_t = 0.0;
+            }
+        }
+    }
+
+    /// World-frame EE targets from the planner and `FS` by Algorithm 1 for every env, warm
+    /// started from each env's previous `^{ideal}q`.
+    fn update_targets_and_ik(&mut self) -> Result<()> {
+        let n = self.spec.num_envs;
+        let mut trunks = Vec::with_capacity(n);
+        let mut targets = Vec::with_capacity(n);
+        let mut q_ideal = Vec::with_capacity(n * 6);
+        let mut q_real = Vec::with_capacity(n * 6);
+        for (i, t) in self.tasks.iter_mut().enumerate() {
+            let r = self.sim.readout(i);
+            t.ee_target = proj_frame(&r.trunk_pose) * t.trajectory.pose(t.trajectory_t);
+            trunks.push(r.trunk_pose);
+            targets.push(t.ee_target);
+            q_ideal.extend(&t.q_ideal);
+            q_real.extend(self.arm.iter().map(|&j| r.q[j]));
+        }
+        let reports = self
+            .fs
+            .check_batch(&trunks, &targets, &mut q_ideal, &q_real)?;
+        for (i, t) in self.tasks.iter_mut().enumerate() {
+            t.feasible = reports[i].success;
+            t.q_ideal.copy_from_slice(&q_ideal[i * 6..(i + 1) * 6]);
+        }
+        Ok(())
+    }
+}

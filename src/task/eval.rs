@@ -1,0 +1,356 @@
+//! The paper's evaluation (Sec. IV): target pose tracking at the 60th percentile over random
+//! FK targets, velocity tracking errors over random commands, and the workspace map of tracking
+//! accuracy (Fig. 6). Fixed seeds; results as JSON and as a markdown table.
+
+use super::env::LocoManip;
+use super::planner::proj_frame;
+use super::rewards::VelocityCommand;
+use crate::error::Result;
+use crate::kinematics::so3;
+use crate::math::{NnReal, Pose, Real};
+use crate::rl::{DeployedPolicy, VecEnv};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// What the evaluation runs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalOptions {
+    /// Target poses (paper: 5000), FK of uniform random arm configurations placed on the
+    /// nominal trunk.
+    pub targets: usize,
+    /// Velocity commands (paper: 1000), uniform in `±command_range` on vx, vy, ω_z.
+    pub commands: usize,
+    /// Command range (paper: 1.3 m/s and rad/s).
+    pub command_range: Real,
+    /// Trajectory time to each target \[s\] (default 2).
+    pub target_duration_s: Real,
+    /// Time held at the target before measuring \[s\] (default 1).
+    pub target_hold_s: Real,
+    /// Time each command is run \[s\] (default 3).
+    pub command_s: Real,
+    /// Final part of that time over which the errors are averaged \[s\] (default 1.5).
+    pub measure_s: Real,
+    /// Seed of the env and of the draws (default 2024).
+    pub seed: u64,
+}
+
+impl Default for EvalOptions {
+    fn default() -> Self {
+        EvalOptions {
+            targets: 5000,
+            commands: 1000,
+            command_range: 1.3,
+            target_duration_s: 2.0,
+            target_hold_s: 1.0,
+            command_s: 3.0,
+            measure_s: 1.5,
+            seed: 2024,
+        }
+    }
+}
+
+/// One target of the pose-tracking evaluation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TargetResult {
+    /// Target position in the nominal trunk frame \[m\].
+    pub position_body: [Real; 3],
+    /// Final position error \[m\] (infinite if the robot fell).
+    pub position_error: Real,
+    /// Final rotation error (SO(3) geodesic) \[rad\] (infinite if the robot fell).
+    pub rotation_error: Real,
+}
+
+/// Pose-tracking summary.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PoseTracking {
+    /// Targets evaluated.
+    pub targets: usize,
+    /// 60th-percentile position error \[m\].
+    pub position_p60: Real,
+    /// 60th-percentile rotation error \[rad\].
+    pub rotation_p60: Real,
+    /// Fraction of control steps with FS = 1 for the current target.
+    pub ik_solution_rate: Real,
+    /// Episodes that ended (falls) during a target.
+    pub falls: usize,
+    /// Every target.
+    pub samples: Vec<TargetResult>,
+}
+
+/// Velocity-tracking summary (LVTE, AVTE: mean ± std over commands).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct VelocityTracking {
+    /// Commands evaluated (falls excluded from the errors).
+    pub commands: usize,
+    /// Mean linear velocity tracking error ‖v_xy − v_cmd‖ [m/s].
+    pub lvte_mean: Real,
+    /// Its standard deviation.
+    pub lvte_std: Real,
+    /// Mean angular velocity tracking error |ω_z − ω_cmd| [rad/s].
+    pub avte_mean: Real,
+    /// Its standard deviation.
+    pub avte_std: Real,
+    /// Mean linear-velocity reward term value `exp(−‖e‖/σ)` over the measured steps.
+    pub velocity_reward: Real,
+    /// Commands during which the robot fell.
+    pub falls: usize,
+}
+
+/// Both evaluations of one policy.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalReport {
+    /// Name (method or run).
+    pub name: String,
+    /// Iterations the policy was trained.
+    pub iterations: usize,
+    /// Environment steps it was trained.
+    pub env_steps: usize,
+    /// Target pose tracking.
+    pub pose: PoseTracking,
+    /// Velocity tracking.
+    pub velocity: VelocityTracking,
+    /// The options used.
+    pub options: EvalOptions,
+}
+
+/// The 60th percentile by nearest rank (infinite values count as the largest).
+pub fn percentile(values: &[Real], p: Real) -> Real {
+    if values.is_empty() {
+        return Real::NAN;
+    }
+    let mut v = values.to_vec();
+    v.sort_by(|a, b| a.total_cmp(b));
+    let k = ((p / 100.0) * v.len() as Real).ceil() as usize;
+    v[k.saturating_sub(1).min(v.len() - 1)]
+}
+
+fn mean_std(v: &[Real]) -> (Real, Real) {
+    if v.is_empty() {
+        return (Real::NAN, Real::NAN);
+    }
+    let m = v.iter().sum::<Real>() / v.len() as Real;
+    let var = v.iter().map(|x| (x - m).powi(2)).sum::<Real>() / v.len() as Real;
+    (m, var.sqrt())
+}
+
+fn run_round(
+    env: &mut LocoManip,
+    policy: &mut DeployedPolicy,
+    steps: usize,
+    mut each_step: impl FnMut(&LocoManip, usize),
+) -> Result<Vec<bool>> {
+    let n = env.spec().num_envs;
+    let mut fell = vec![false; n];
+    let mut obs = env.observations()?;
+    for s in 0..steps {
+        let a: Vec<NnReal> = policy.act(&obs.actor)?;
+        let step = env.step(&a)?;
+        let ended: Vec<usize> = (0..n)
+            .filter(|&i| step.terminated[i] || step.truncated[i])
+            .collect();
+        for &i in &ended {
+            fell[i] = true;
+        }
+        policy.reset_envs(&ended);
+        each_step(env, s);
+        obs = step.obs;
+    }
+    Ok(fell)
+}
+
+/// Target pose tracking: for each target (in {Proj}, FK of a random arm configuration on the
+/// nominal trunk), zero velocity command, a `target_duration_s` trajectory and `target_hold_s`
+/// hold; the errors are measured at the end.
+pub fn evaluate_pose_tracking(
+    env: &mut LocoManip,
+    policy: &mut DeployedPolicy,
+    options: &EvalOptions,
+) -> Result<PoseTracking> {
+    let n = env.spec().num_envs;
+    let cdt = env.sim().options().sim.control_dt();
+    let mut rng = ChaCha8Rng::seed_from_u64(options.seed ^ 0x7a11);
+    env.reset(options.seed)?;
+    let nominal = env.sim().nominal_state().trunk_pose;
+    let fs = crate::kinematics::ArmFeasibility::aliengo_z1();
+    let chain = fs.chain().clone();
+    let mount = *fs.mount();
+    let proj_trunk = proj_frame(&nominal).inverse() * nominal;
+    let targets: Vec<Pose> = (0..options.targets)
+        .map(|_| {
+            let q = chain.sample_uniform(&mut rng);
+            proj_trunk * mount * chain.forward_unchecked(&q)
+        })
+        .collect();
+    let steps = ((options.target_duration_s + options.target_hold_s) / cdt).round() as usize;
+    let mut samples = Vec::with_capacity(targets.len());
+    let (mut feasible, mut counted, mut falls) = (0usize, 0usize, 0usize);
+    for chunk in targets.chunks(n) {
+        for i in 0..n {
+            env.set_command(i, VelocityCommand::default(), 1e9);
+            match chunk.get(i) {
+                Some(t) => env.set_ee_goal(i, *t, options.target_duration_s, 1e9),
+                None => env.hold_ee(i, 1e9),
+            }
+        }
+        let active = chunk.len();
+        let fell = run_round(env, policy, steps, |e, _| {
+            for i in 0..active {
+                counted += 1;
+                if e.ee_target(i).1 {
+                    feasible += 1;
+                }
+            }
+        })?;
+        for (i, t) in chunk.iter().enumerate() {
+            let p = (proj_trunk.inverse() * t).translation.vector;
+            if fell[i] {
+                falls += 1;
+                samples.push(TargetResult {
+                    position_body: [p.x, p.y, p.z],
+                    position_error: Real::INFINITY,
+                    rotation_error: Real::INFINITY,
+                });
+                continue;
+            }
+            let r = env.sim().readout(i);
+            let world = proj_frame(&r.trunk_pose) * t;
+            samples.push(TargetResult {
+                position_body: [p.x, p.y, p.z],
+                position_error: (world.translation.vector - r.ee_pose.translation.vector).norm(),
+                rotation_error: so3::geodesic_distance(&world.rotation, &r.ee_pose.rotation),
+            });
+        }
+    }
+    let pos: Vec<Real> = samples.iter().map(|s| s.position_error).collect();
+    let rot: Vec<Real> = samples.iter().map(|s| s.rotation_error).collect();
+    Ok(PoseTracking {
+        targets: samples.len(),
+        position_p60: percentile(&pos, 60.0),
+        rotation_p60: percentile(&rot, 60.0),
+        ik_solution_rate: feasible as Real / counted.max(1) as Real,
+        falls,
+        samples,
+    })
+}
+
+/// Velocity tracking: each command (uniform in `±command_range` on vx, vy, ω_z) is run for
+/// `command_s` with the arm holding its pose; errors are averaged over the last `measure_s`.
+pub fn evaluate_velocity_tracking(
+    env: &mut LocoManip,
+    policy: &mut DeployedPolicy,
+    options: &EvalOptions,
+) -> Result<VelocityTracking> {
+    let n = env.spec().num_envs;
+    let cdt = env.sim().options().sim.control_dt();
+    let sigma = env.config().rewards.params.lin_vel_sigma;
+    let mut rng = ChaCha8Rng::seed_from_u64(options.seed ^ 0x7e10);
+    env.reset(options.seed.wrapping_add(1))?;
+    let c = options.command_range;
+    let commands: Vec<VelocityCommand> = (0..options.commands)
+        .map(|_| VelocityCommand {
+            vx: rng.random_range(-c..=c),
+            vy: rng.random_range(-c..=c),
+            wz: rng.random_range(-c..=c),
+        })
+        .collect();
+    let steps = (options.command_s / cdt).round() as usize;
+    let measure_from = steps.saturating_sub((options.measure_s / cdt).round() as usize);
+    let (mut lin, mut ang, mut rew) = (Vec::new(), Vec::new(), Vec::new());
+    let mut falls = 0;
+    for chunk in commands.chunks(n) {
+        for i in 0..n {
+            let cmd = chunk.get(i).copied().unwrap_or_default();
+            env.set_command(i, cmd, 1e9);
+            env.hold_ee(i, 1e9);
+        }
+        let active = chunk.len();
+        let mut acc = vec![(0.0, 0.0, 0.0, 0usize); active];
+        let fell = run_round(env, policy, steps, |e, s| {
+            if s < measure_from {
+                return;
+            }
+            for (i, a) in acc.iter_mut().enumerate() {
+                let r = e.sim().readout(i);
+                let cmd = e.command(i);
+                let v = r.trunk_lin_vel_body;
+                let el = ((v.x - cmd.vx).powi(2) + (v.y - cmd.vy).powi(2)).sqrt();
+                let ea = (r.trunk_ang_vel_body.z - cmd.wz).abs();
+                *a = (a.0 + el, a.1 + ea, a.2 + (-el / sigma).exp(), a.3 + 1);
+            }
+        })?;
+        for (i, a) in acc.iter().enumerate() {
+            if fell[i] {
+                falls += 1;
+                continue;
+            }
+            let k = a.3.max(1) as Real;
+            lin.push(a.0 / k);
+            ang.push(a.1 / k);
+            rew.push(a.2 / k);
+        }
+    }
+    let (lm, ls) = mean_std(&lin);
+    let (am, as_) = mean_std(&ang);
+    Ok(VelocityTracking {
+        commands: commands.len(),
+        lvte_mean: lm,
+        lvte_std: ls,
+        avte_mean: am,
+        avte_std: as_,
+        velocity_reward: mean_std(&rew).0,
+        falls,
+    })
+}
+
+impl EvalReport {
+    /// A markdown table of reports (the paper's Table III columns).
+    pub fn markdown_table(reports: &[EvalReport]) -> String {
+        let mut s = String::from(
+            "| method | iterations | env steps | IK solution rate | pos. error p60 [m] | rot. error p60 [rad] | falls (pose) | LVTE [m/s] | AVTE [rad/s] | falls (vel.) |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        );
+        for r in reports {
+            s.push_str(&format!(
+                "| {} | {} | {} | {:.3} | {:.3} | {:.3} | {}/{} | {:.3} ± {:.3} | {:.3} ± {:.3} | {}/{} |\n",
+                r.name,
+                r.iterations,
+                r.env_steps,
+                r.pose.ik_solution_rate,
+                r.pose.position_p60,
+                r.pose.rotation_p60,
+                r.pose.falls,
+                r.pose.targets,
+                r.velocity.lvte_mean,
+                r.velocity.lvte_std,
+                r.velocity.avte_mean,
+                r.velocity.avte_std,
+                r.velocity.falls,
+                r.velocity.commands
+            ));
+        }
+        s
+    }
+
+    /// The workspace map (Fig. 6): target positions in the trunk's x–z plane coloured by the
+    /// final position error (0 → `vmax` m).
+    pub fn workspace_map(&self, path: &std::path::Path, vmax: Real) -> Result<()> {
+        let pts: Vec<(f64, f64, f64)> = self
+            .pose
+            .samples
+            .iter()
+            .map(|s| (s.position_body[0], s.position_body[2], s.position_error))
+            .collect();
+        crate::plot::scatter_map(
+            path,
+            &format!(
+                "{}: EE position error over the targets (blue 0 → red ≥ {vmax} m, black: fell)",
+                self.name
+            ),
+            "target x in the trunk frame [m]",
+            "target z [m]",
+            &pts,
+            vmax,
+        )
+    }
+}

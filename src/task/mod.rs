@@ -1,0 +1,23 @@
+//! The paper's task: whole-body loco-manipulation of a quadruped with an arm, trained as one
+//! policy with the physical-feasibility-guided (PFG) reward.
+//!
+//! - [`planner`]: the {Proj} frame and cubic SE(3) reference trajectories (Sec. III-D);
+//! - [`observations`]: Table I as named items ([`ACTOR_ITEMS`], [`CRITIC_ITEMS`]);
+//! - [`rewards`]: Table II as named pure functions with their weights;
+//! - [`LocoManip`]: the [`crate::rl::VecEnv`] tying simulator, planner, FS and rewards;
+//! - [`LocoManipConfig`]: its configuration.
+
+mod config;
+mod env;
+pub mod eval;
+pub mod observations;
+pub mod planner;
+pub mod rewards;
+
+pub use config::{
+    CommandOptions, LocoManipConfig, NoiseOptions, RewardOptions, TerminationOptions,
+};
+pub use env::LocoManip;
+pub use eval::{EvalOptions, EvalReport, evaluate_pose_tracking, evaluate_velocity_tracking};
+pub use observations::{ACTOR_ITEMS, CRITIC_ITEMS, ObsItem};
+pub use rewards::{RewardContext, RewardParams, Stream, VelocityCommand};

@@ -1,0 +1,164 @@
+//! The observation groups of the paper's Table I, as named items with fixed dimensions.
+//!
+//! An observation vector is written item by item through an [`ObsWriter`], which checks every
+//! item's name and length against the layout, so nothing is sliced by magic offsets; readers
+//! find an item with [`item_range`].
+
+use crate::error::{Error, Result};
+use crate::math::{NnReal, Real};
+
+/// One named observation item.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ObsItem {
+    /// Name, as in Table I.
+    pub name: &'static str,
+    /// Dimension.
+    pub dim: usize,
+}
+
+const fn item(name: &'static str, dim: usize) -> ObsItem {
+    ObsItem { name, dim }
+}
+
+/// The actor's observations (Table I, 77 values; noise and latency applied).
+pub const ACTOR_ITEMS: [ObsItem; 7] = [
+    item("command", 9),
+    item("roll_pitch", 2),
+    item("joint_pos", 18),
+    item("joint_vel", 18),
+    item("trunk_twist", 6),
+    item("ee_pose_body", 6),
+    item("last_action", 18),
+];
+
+/// The critic's privileged observations (Table I, 230 values; exact, no noise or latency).
+pub const CRITIC_ITEMS: [ObsItem; 18] = [
+    item("command", 9),
+    item("joint_states", 72),
+    item("planned_ee_twist", 6),
+    item("desired_arm_q", 6),
+    item("ik_status", 1),
+    item("trunk_twist", 6),
+    item("action_history", 36),
+    item("foot_clearance", 4),
+    item("foot_period", 4),
+    item("foot_position", 12),
+    item("foot_slip", 4),
+    item("foot_touchdown_impulse", 4),
+    item("trunk_disturbance", 6),
+    item("ee_pose_body", 6),
+    item("ee_twist", 6),
+    item("ee_disturbance", 6),
+    item("arm_link_masses", 6),
+    item("arm_jacobian", 36),
+];
+
+/// Total dimension of a layout.
+pub const fn layout_dim(items: &[ObsItem]) -> usize {
+    let mut n = 0;
+    let mut i = 0;
+    while i < items.len() {
+        n += items[i].dim;
+        i += 1;
+    }
+    n
+}
+
+/// The index range of item `name` in a layout.
+pub fn item_range(items: &[ObsItem], name: &str) -> Option<std::ops::Range<usize>> {
+    let mut start = 0;
+    for it in items {
+        if it.name == name {
+            return Some(start..start + it.dim);
+        }
+        start += it.dim;
+    }
+    None
+}
+
+/// Appends the items of one layout, in order, to an observation buffer.
+pub struct ObsWriter<'a> {
+    items: &'static [ObsItem],
+    out: &'a mut Vec<NnReal>,
+    next: usize,
+    start_len: usize,
+}
+
+impl<'a> ObsWriter<'a> {
+    /// A writer appending to `out`.
+    pub fn new(items: &'static [ObsItem], out: &'a mut Vec<NnReal>) -> Self {
+        let start_len = out.len();
+        ObsWriter {
+            items,
+            out,
+            next: 0,
+            start_len,
+        }
+    }
+
+    /// Writes the next item; its name and length must match the layout.
+    pub fn push(&mut self, name: &str, values: &[Real]) -> Result<()> {
+        let Some(expected) = self.items.get(self.next) else {
+            return Err(Error::InvalidArgument {
+                what: format!("observation item '{name}'"),
+                message: "the layout has no more items".into(),
+            });
+        };
+        if expected.name != name {
+            return Err(Error::InvalidArgument {
+                what: format!("observation item '{name}'"),
+                message: format!("the layout expects '{}' here", expected.name),
+            });
+        }
+        if values.len() != expected.dim {
+            return Err(Error::len_mismatch(
+                format!("observation item '{name}'"),
+                expected.dim,
+                values.len(),
+            ));
+        }
+        self.out.extend(values.iter().map(|&v| v as NnReal));
+        self.next += 1;
+        Ok(())
+    }
+
+    /// Checks that every item was written.
+    pub fn finish(self) -> Result<()> {
+        if self.next != self.items.len() {
+            return Err(Error::InvalidArgument {
+                what: "observation".into(),
+                message: format!(
+                    "only {} of {} items written (next: '{}')",
+                    self.next,
+                    self.items.len(),
+                    self.items[self.next].name
+                ),
+            });
+        }
+        debug_assert_eq!(self.out.len() - self.start_len, layout_dim(self.items));
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn table_one_dimensions() {
+        assert_eq!(layout_dim(&ACTOR_ITEMS), 77);
+        assert_eq!(layout_dim(&CRITIC_ITEMS), 230);
+        assert_eq!(item_range(&ACTOR_ITEMS, "last_action"), Some(59..77));
+        assert_eq!(item_range(&CRITIC_ITEMS, "arm_jacobian"), Some(194..230));
+    }
+
+    #[test]
+    fn writer_checks_names_and_lengths() {
+        let mut v = Vec::new();
+        let mut w = ObsWriter::new(&ACTOR_ITEMS, &mut v);
+        assert!(w.push("roll_pitch", &[0.0; 2]).is_err());
+        assert!(w.push("command", &[0.0; 8]).is_err());
+        w.push("command", &[0.0; 9]).unwrap();
+        assert!(w.finish().is_err());
+    }
+}

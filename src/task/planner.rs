@@ -1,0 +1,174 @@
+//! The command planner of the paper (Sec. III-D): end-effector reference trajectories as cubic
+//! polynomials on SE(3) in the body-projected frame {Proj}.
+//!
+//! `{Proj}` is the trunk frame projected onto the ground: origin on the ground under the trunk
+//! origin, yaw aligned with the trunk, roll and pitch zero ([`proj_frame`]). A trajectory runs
+//! from `T_init` (the EE pose in {Proj} when it starts) to `T_end` (position uniform in a ball of
+//! radius 1.0 m around the body-frame origin, orientation uniform on SO(3)):
+//!
+//! ```text
+//! T_ref(t) = T_init ⊕ (s(t) ΔT),   ΔT = T_end ⊖ T_init = log(T_init⁻¹ T_end),
+//! s(t) = 3 t²/t_total² − 2 t³/t_total³   (s(0) = 0, s(t_total) = 1, ṡ = 0 at both ends)
+//! ```
+//!
+//! and its body twist (in the frame of `T_ref(t)`) is `ṡ(t) ΔT`, since `exp(sΔ)` commutes
+//! with `Δ`.
+
+use crate::kinematics::se3;
+use crate::math::{Pose, Real, Rot3, Twist, Vec3};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// `{Proj}` of a trunk pose: `(x, y, 0)` with the trunk's yaw.
+pub fn proj_frame(trunk_world: &Pose) -> Pose {
+    let r = trunk_world.rotation.matrix();
+    // Yaw of the trunk x axis projected on the ground plane.
+    let yaw = r[(1, 0)].atan2(r[(0, 0)]);
+    let t = trunk_world.translation.vector;
+    Pose::from_parts(
+        nalgebra::Translation3::new(t.x, t.y, 0.0),
+        Rot3::from_axis_angle(&Vec3::z_axis(), yaw),
+    )
+}
+
+/// The cubic time scaling `s(τ) = 3τ² − 2τ³` of `τ = t / t_total` (clamped to `[0, 1]`) and
+/// its time derivative `ṡ = (6τ − 6τ²) / t_total` \[1/s\].
+pub fn cubic_scaling(t: Real, total: Real) -> (Real, Real) {
+    if total <= 0.0 {
+        return (1.0, 0.0);
+    }
+    let tau = (t / total).clamp(0.0, 1.0);
+    let s = 3.0 * tau * tau - 2.0 * tau * tau * tau;
+    let sd = if (0.0..1.0).contains(&tau) {
+        (6.0 * tau - 6.0 * tau * tau) / total
+    } else {
+        0.0
+    };
+    (s, sd)
+}
+
+/// One reference trajectory in {Proj}.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EeTrajectory {
+    /// Start pose `T_init` in {Proj}.
+    pub init: Pose,
+    /// End pose `T_end` in {Proj}.
+    pub end: Pose,
+    /// `ΔT = T_end ⊖ T_init` (twist `(ω, v)`).
+    pub delta: Twist,
+    /// `t_total` \[s\].
+    pub duration: Real,
+}
+
+impl EeTrajectory {
+    /// The trajectory from `init` to `end` in `duration` seconds.
+    pub fn new(init: Pose, end: Pose, duration: Real) -> Self {
+        EeTrajectory {
+            init,
+            end,
+            delta: se3::ominus(&end, &init),
+            duration,
+        }
+    }
+
+    /// A trajectory that holds `pose`.
+    pub fn hold(pose: Pose) -> Self {
+        EeTrajectory::new(pose, pose, 0.0)
+    }
+
+    /// `T_ref(t)` in {Proj}.
+    pub fn pose(&self, t: Real) -> Pose {
+        let (s, _) = cubic_scaling(t, self.duration);
+        se3::oplus(&self.init, &(self.delta * s))
+    }
+
+    /// The planned body twist `ṡ(t) ΔT` (in the frame of `T_ref(t)`), `(ω, v)`.
+    pub fn body_twist(&self, t: Real) -> Twist {
+        let (_, sd) = cubic_scaling(t, self.duration);
+        self.delta * sd
+    }
+
+    /// The planned twist in {Proj} axes at the reference point: `Ad_{T_ref} (ṡ ΔT)` with the
+    /// linear part taken at the EE origin (rotated body twist).
+    pub fn proj_twist(&self, t: Real) -> Twist {
+        let b = self.body_twist(t);
+        let r = self.pose(t).rotation;
+        se3::twist(&(r * se3::angular(&b)), &(r * se3::linear(&b)))
+    }
+}
+
+/// Where and how trajectories are sampled.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlannerOptions {
+    /// Radius of the target ball around the body-frame origin \[m\] (paper: 1.0).
+    pub radius: Real,
+    /// Lowest allowed target height above the ground \[m\] (default 0.05; the paper does not
+    /// say; targets under the ground are redrawn).
+    pub min_height: Real,
+    /// `t_total` range \[s\] (default [2, 4]; not given in the paper).
+    pub duration_s: [Real; 2],
+    /// Hold time at `T_end` before the next trajectory \[s\] (default [0.5, 1.5]).
+    pub hold_s: [Real; 2],
+}
+
+impl Default for PlannerOptions {
+    fn default() -> Self {
+        PlannerOptions {
+            radius: 1.0,
+            min_height: 0.05,
+            duration_s: [2.0, 4.0],
+            hold_s: [0.5, 1.5],
+        }
+    }
+}
+
+/// A rotation uniform on SO(3) (Shoemake's method: a uniform unit quaternion).
+pub fn uniform_rotation<R: Rng + ?Sized>(rng: &mut R) -> Rot3 {
+    let (u1, u2, u3): (Real, Real, Real) = (rng.random(), rng.random(), rng.random());
+    let tau = std::f64::consts::TAU;
+    let (a, b) = ((1.0 - u1).sqrt(), u1.sqrt());
+    let q = nalgebra::Quaternion::new(
+        b * (tau * u3).cos(),
+        a * (tau * u2).sin(),
+        a * (tau * u2).cos(),
+        b * (tau * u3).sin(),
+    );
+    nalgebra::UnitQuaternion::from_quaternion(q).to_rotation_matrix()
+}
+
+/// `T_end` in {Proj}: position uniform in the ball of `options.radius` around `body_origin`
+/// (the trunk origin in {Proj}), redrawn below `min_height`; orientation uniform on SO(3).
+pub fn sample_end_pose<R: Rng + ?Sized>(
+    rng: &mut R,
+    body_origin: &Vec3,
+    options: &PlannerOptions,
+) -> Pose {
+    let r = options.radius.max(0.0);
+    let mut p = *body_origin;
+    for _ in 0..1000 {
+        let v = Vec3::new(
+            rng.random_range(-1.0..=1.0),
+            rng.random_range(-1.0..=1.0),
+            rng.random_range(-1.0..=1.0),
+        );
+        if v.norm_squared() > 1.0 {
+            continue;
+        }
+        let c = body_origin + v * r;
+        if c.z >= options.min_height {
+            p = c;
+            break;
+        }
+    }
+    Pose::from_parts(nalgebra::Translation3::from(p), uniform_rotation(rng))
+}
+
+/// Uniform draw in `[lo, hi]` (returns `lo` when `hi ≤ lo`).
+pub fn uniform_in<R: Rng + ?Sized>(rng: &mut R, range: [Real; 2]) -> Real {
+    if range[1] > range[0] {
+        rng.random_range(range[0]..=range[1])
+    } else {
+        range[0]
+    }
+}

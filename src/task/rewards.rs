@@ -1,0 +1,369 @@
+//! The reward terms of the paper's Table II, each a named pure function of a [`RewardContext`],
+//! weighted from the configuration and logged per term.
+//!
+//! `r = Σ_i w_i r_i` per control step (the weights are the paper's; no `dt` scaling). Two
+//! reading choices, documented here and in the config:
+//!
+//! - **Tracking terms decay.** Table II prints `e^{‖v_cmd − v‖}`, `e^{(ω_cmd − ω)²}` and
+//!   `e^{‖T_cmd ⊖ T‖}`; with positive weights these must be *decaying* exponentials of the
+//!   errors, so the library uses `exp(−‖e‖/σ)` (linear velocity, pose) and `exp(−e²/σ)` (yaw
+//!   rate), the error forms of the table, with scales `σ` in [`RewardParams`].
+//! - **Feasible-state reward** `max(exp(−Σ|q_ideal,i − q_i|), 0.2)`, given iff `FS = 1` (the
+//!   table prints `e^{+Σ}`, which is ≥ 1 and would make the floor 0.2 meaningless).
+//! - **Clearance** `Σ_i min(d_i, h)` over feet in the air (the paper's `Σ d_i` with a cap
+//!   `h = clearance_target`, so a foot is not rewarded for going arbitrarily high), and **lift
+//!   time** `Σ_i (t_air,i − t_target)` on each touchdown (legged_gym's `feet_air_time` form of
+//!   the paper's `Σ t_i`); both only while the velocity command is non-zero.
+//! - **Joint limit** counts joints outside the central 96 % of their range (`0.96 q_min/max`
+//!   of the table read as the soft limits of legged_gym, which also work for asymmetric ranges).
+
+use crate::math::{Pose, Real};
+use crate::sim::{Readout, SimRobot};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Which value head a term feeds when rewards are split (advantage mixing).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stream {
+    /// Locomotion (velocity tracking, gait and whole-body regularization).
+    Legs,
+    /// Manipulation (pose tracking, feasibility).
+    Arm,
+}
+
+/// The velocity command `(v_x, v_y, ω_z)` in the trunk's heading frame [m/s, rad/s].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct VelocityCommand {
+    /// Forward speed.
+    pub vx: Real,
+    /// Lateral speed.
+    pub vy: Real,
+    /// Yaw rate.
+    pub wz: Real,
+}
+
+impl VelocityCommand {
+    /// Whether the command asks the robot to move (norm above 0.1).
+    pub fn is_moving(&self) -> bool {
+        (self.vx * self.vx + self.vy * self.vy + self.wz * self.wz).sqrt() > 0.1
+    }
+}
+
+/// Shape parameters of the terms (the paper leaves them open).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RewardParams {
+    /// `σ` of `exp(−‖v_cmd − v‖/σ)` \[m/s\] (default 0.25).
+    pub lin_vel_sigma: Real,
+    /// `σ` of `exp(−(ω_cmd − ω)²/σ)` [rad²/s²] (default 0.25).
+    pub ang_vel_sigma: Real,
+    /// `σ` of `exp(−‖T_cmd ⊖ T‖/σ)` (default 0.5; the twist norm mixes rad and m).
+    pub pose_sigma: Real,
+    /// Floor of the feasible-state reward (paper: 0.2).
+    pub kinematics_floor: Real,
+    /// Clearance cap `h` \[m\] (default 0.08).
+    pub clearance_target: Real,
+    /// Air-time target of the lift-time term \[s\] (default 0.3).
+    pub air_time_target: Real,
+    /// Soft joint-limit fraction (paper: 0.96).
+    pub soft_limit: Real,
+}
+
+impl Default for RewardParams {
+    fn default() -> Self {
+        RewardParams {
+            lin_vel_sigma: 0.25,
+            ang_vel_sigma: 0.25,
+            pose_sigma: 0.5,
+            kinematics_floor: 0.2,
+            clearance_target: 0.08,
+            air_time_target: 0.3,
+            soft_limit: 0.96,
+        }
+    }
+}
+
+/// Everything a reward term may read for one env at one control step.
+pub struct RewardContext<'a> {
+    /// The simulator readout after the step.
+    pub readout: &'a Readout,
+    /// The robot (joint limits, arm indices).
+    pub robot: &'a SimRobot,
+    /// The velocity command.
+    pub command: &'a VelocityCommand,
+    /// The planned EE pose `T_cmd` (world frame).
+    pub ee_target: &'a Pose,
+    /// `FS(s_torso, ᵂT)` for the planned pose.
+    pub feasible: bool,
+    /// `^{ideal}q` of the arm joints from the IK.
+    pub q_ideal_arm: &'a [Real],
+    /// Indices of the arm joints in the joint vectors.
+    pub arm_joints: &'a [usize],
+    /// Shape parameters.
+    pub params: &'a RewardParams,
+}
+
+/// A reward term: name, value head and the pure function.
+#[derive(Clone, Copy)]
+pub struct BuiltinTerm {
+    /// Name used in the config and the logs.
+    pub name: &'static str,
+    /// Paper weight (Table II).
+    pub weight: Real,
+    /// Value head.
+    pub stream: Stream,
+    /// `r_i(context)`.
+    pub f: fn(&RewardContext) -> Real,
+}
+
+/// `max(exp(−Σ|q_ideal,i − q_i|), floor)` if FS = 1, else 0.
+pub fn kinematics(c: &RewardContext) -> Real {
+    if !c.feasible {
+        return 0.0;
+    }
+    let d: Real = c
+        .arm_joints
+        .iter()
+        .zip(c.q_ideal_arm)
+        .map(|(&j, qi)| (qi - c.readout.q[j]).abs())
+        .sum();
+    (-d).exp().max(c.params.kinematics_floor)
+}
+
+/// `exp(−‖v_cmd − v_xy‖/σ)`, `v` in the trunk frame.
+pub fn linear_velocity(c: &RewardContext) -> Real {
+    let v = c.readout.trunk_lin_vel_body;
+    let e = ((c.command.vx - v.x).powi(2) + (c.command.vy - v.y).powi(2)).sqrt();
+    (-e / c.params.lin_vel_sigma).exp()
+}
+
+/// `exp(−(ω_cmd − ω_z)²/σ)`, `ω_z` in the trunk frame.
+pub fn angular_velocity(c: &RewardContext) -> Real {
+    let e = c.command.wz - c.readout.trunk_ang_vel_body.z;
+    (-(e * e) / c.params.ang_vel_sigma).exp()
+}
+
+/// `exp(−‖T_cmd ⊖ T‖/σ)` with the EE pose `T` from the kinematics.
+pub fn pose_tracking(c: &RewardContext) -> Real {
+    let e = crate::kinematics::se3::ominus(c.ee_target, &c.readout.ee_pose);
+    (-e.norm() / c.params.pose_sigma).exp()
+}
+
+/// `Σ τ_i²` [N²·m²].
+pub fn torque(c: &RewardContext) -> Real {
+    c.readout.tau.iter().map(|t| t * t).sum()
+}
+
+/// `√(Σ τ̇_i²)` [N·m/s].
+pub fn torque_smooth(c: &RewardContext) -> Real {
+    c.readout.tau_dot.iter().map(|t| t * t).sum::<Real>().sqrt()
+}
+
+/// `Σ q̈_i²` [rad²/s⁴].
+pub fn joint_acceleration(c: &RewardContext) -> Real {
+    c.readout.qdd.iter().map(|a| a * a).sum()
+}
+
+/// Number of joints outside the central `soft_limit` fraction of their range.
+pub fn joint_limit(c: &RewardContext) -> Real {
+    c.robot
+        .joints
+        .iter()
+        .zip(&c.readout.q)
+        .filter(|(j, q)| {
+            let (lo, hi) = (j.limits.lower, j.limits.upper);
+            if !(lo.is_finite() && hi.is_finite()) {
+                return false;
+            }
+            let mid = 0.5 * (lo + hi);
+            let half = 0.5 * (hi - lo) * c.params.soft_limit;
+            **q < mid - half || **q > mid + half
+        })
+        .count() as Real
+}
+
+/// Non-foot contact points (arm–body, trunk–ground, link–ground).
+pub fn collision(c: &RewardContext) -> Real {
+    c.readout.collisions.total() as Real
+}
+
+/// `Σ min(d_i, h)` over feet in the air, while the command moves.
+pub fn clearance(c: &RewardContext) -> Real {
+    if !c.command.is_moving() {
+        return 0.0;
+    }
+    c.readout
+        .feet
+        .iter()
+        .filter(|f| !f.contact)
+        .map(|f| f.clearance.clamp(0.0, c.params.clearance_target))
+        .sum()
+}
+
+/// `Σ (t_air,i − t_target)` over feet touching down this step, while the command moves.
+pub fn lift_time(c: &RewardContext) -> Real {
+    if !c.command.is_moving() {
+        return 0.0;
+    }
+    c.readout
+        .feet
+        .iter()
+        .filter(|f| f.touchdown_air_time > 0.0)
+        .map(|f| f.touchdown_air_time - c.params.air_time_target)
+        .sum()
+}
+
+/// `Σ s_i`: horizontal speed of the feet in contact \[m/s\].
+pub fn slip(c: &RewardContext) -> Real {
+    c.readout.feet.iter().map(|f| f.slip_speed).sum()
+}
+
+/// Every term of Table II with the paper's weight (X20-Z1 column) and its value head.
+pub const TABLE_II: [BuiltinTerm; 12] = [
+    BuiltinTerm {
+        name: "kinematics",
+        weight: 0.16,
+        stream: Stream::Arm,
+        f: kinematics,
+    },
+    BuiltinTerm {
+        name: "linear_velocity",
+        weight: 0.5,
+        stream: Stream::Legs,
+        f: linear_velocity,
+    },
+    BuiltinTerm {
+        name: "angular_velocity",
+        weight: 0.3,
+        stream: Stream::Legs,
+        f: angular_velocity,
+    },
+    BuiltinTerm {
+        name: "pose_tracking",
+        weight: 0.6,
+        stream: Stream::Arm,
+        f: pose_tracking,
+    },
+    BuiltinTerm {
+        name: "torque",
+        weight: -1.2e-5,
+        stream: Stream::Legs,
+        f: torque,
+    },
+    BuiltinTerm {
+        name: "torque_smooth",
+        weight: -1.5e-6,
+        stream: Stream::Legs,
+        f: torque_smooth,
+    },
+    BuiltinTerm {
+        name: "joint_acceleration",
+        weight: -1.0e-7,
+        stream: Stream::Legs,
+        f: joint_acceleration,
+    },
+    BuiltinTerm {
+        name: "joint_limit",
+        weight: -0.1,
+        stream: Stream::Legs,
+        f: joint_limit,
+    },
+    BuiltinTerm {
+        name: "collision",
+        weight: -0.4,
+        stream: Stream::Legs,
+        f: collision,
+    },
+    BuiltinTerm {
+        name: "clearance",
+        weight: 3.0,
+        stream: Stream::Legs,
+        f: clearance,
+    },
+    BuiltinTerm {
+        name: "lift_time",
+        weight: 0.35,
+        stream: Stream::Legs,
+        f: lift_time,
+    },
+    BuiltinTerm {
+        name: "slip",
+        weight: -0.15,
+        stream: Stream::Legs,
+        f: slip,
+    },
+];
+
+/// The Table II weights by name (the `[rewards.weights]` defaults).
+pub fn default_weights() -> BTreeMap<String, Real> {
+    TABLE_II
+        .iter()
+        .map(|t| (t.name.to_string(), t.weight))
+        .collect()
+}
+
+/// A user-defined term: prototype new reward shaping without touching the library.
+pub type CustomTermFn = dyn Fn(&RewardContext) -> Real + Send + Sync;
+
+/// A term as the task evaluates it.
+pub struct Term {
+    /// Name (config key and log column).
+    pub name: String,
+    /// Weight `w_i`.
+    pub weight: Real,
+    /// Value head.
+    pub stream: Stream,
+    /// The function.
+    pub f: std::sync::Arc<CustomTermFn>,
+}
+
+impl Clone for Term {
+    fn clone(&self) -> Self {
+        Term {
+            name: self.name.clone(),
+            weight: self.weight,
+            stream: self.stream,
+            f: self.f.clone(),
+        }
+    }
+}
+
+impl std::fmt::Debug for Term {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "Term({}, w = {}, {:?})",
+            self.name, self.weight, self.stream
+        )
+    }
+}
+
+/// The built-in terms with weights from `weights` (unknown names are an error naming them and
+/// the known ones). A weight of 0 keeps the term logged but out of the reward.
+pub fn builtin_terms(weights: &BTreeMap<String, Real>) -> crate::Result<Vec<Term>> {
+    for k in weights.keys() {
+        if !TABLE_II.iter().any(|t| t.name == k) {
+            return Err(crate::Error::InvalidArgument {
+                what: format!("rewards.weights.{k}"),
+                message: format!(
+                    "unknown reward term; known: {}",
+                    TABLE_II
+                        .iter()
+                        .map(|t| t.name)
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            });
+        }
+    }
+    Ok(TABLE_II
+        .iter()
+        .map(|t| Term {
+            name: t.name.to_string(),
+            weight: weights.get(t.name).copied().unwrap_or(t.weight),
+            stream: t.stream,
+            f: std::sync::Arc::new(t.f),
+        })
+        .collect())
+}
