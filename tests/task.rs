@@ -1,0 +1,361 @@
+//! The loco-manipulation task: planner, observation layout, reward terms, env behaviour and the
+//! evaluation helpers.
+
+use pfg::kinematics::se3;
+use pfg::math::{Pose, Real, Vec3, pose_from_xyz_rpy};
+use pfg::rl::VecEnv;
+use pfg::sim::{PerturbationOptions, RandomizationOptions, Readout, SimRobot};
+use pfg::task::planner::{
+    EeTrajectory, cubic_scaling, proj_frame, sample_end_pose, uniform_rotation,
+};
+use pfg::task::rewards::{self, RewardContext, RewardParams, VelocityCommand};
+use pfg::task::{ACTOR_ITEMS, CRITIC_ITEMS, LocoManip, LocoManipConfig};
+use rand::SeedableRng;
+
+fn close(a: &Pose, b: &Pose) -> Real {
+    (a.to_homogeneous() - b.to_homogeneous()).amax()
+}
+
+#[test]
+fn planner_starts_at_init_ends_at_end_with_zero_velocity() {
+    let init = pose_from_xyz_rpy([0.3, 0.0, 0.6], [0.1, 0.2, -0.3]);
+    let end = pose_from_xyz_rpy([0.5, -0.3, 0.2], [2.0, -0.7, 1.4]);
+    let tr = EeTrajectory::new(init, end, 3.0);
+    assert!(close(&tr.pose(0.0), &init) < 1e-12);
+    assert!(close(&tr.pose(3.0), &end) < 1e-9);
+    assert!(close(&tr.pose(7.0), &end) < 1e-9, "holds after the end");
+    assert!(tr.body_twist(0.0).norm() < 1e-12);
+    assert!(tr.body_twist(3.0).norm() < 1e-12);
+    // The planned body twist is the derivative of the pose: T⁻¹ Ṫ by central differences.
+    for &t in &[0.4, 1.5, 2.7] {
+        let h = 1e-5;
+        let d = se3::log(&(tr.pose(t).inverse() * tr.pose(t + h))) / h;
+        let d2 = se3::log(&(tr.pose(t - h).inverse() * tr.pose(t))) / h;
+        let fd = (d + d2) * 0.5;
+        assert!((fd - tr.body_twist(t)).norm() < 1e-5, "t = {t}");
+    }
+    // s(τ) = 3τ² − 2τ³ is monotone with s(½) = ½.
+    assert!((cubic_scaling(1.5, 3.0).0 - 0.5).abs() < 1e-12);
+    let mut last = -1.0;
+    for k in 0..=100 {
+        let s = cubic_scaling(k as Real * 0.03, 3.0).0;
+        assert!(s >= last);
+        last = s;
+    }
+}
+
+#[test]
+fn proj_frame_keeps_yaw_and_drops_roll_pitch_and_height() {
+    let trunk = pose_from_xyz_rpy([1.0, -2.0, 0.4], [0.2, -0.15, 0.9]);
+    let p = proj_frame(&trunk);
+    assert!((p.translation.vector - Vec3::new(1.0, -2.0, 0.0)).norm() < 1e-12);
+    let z = p.rotation * Vec3::z();
+    assert!((z - Vec3::z()).norm() < 1e-12, "roll and pitch zero");
+    let x_trunk = trunk.rotation * Vec3::x();
+    let x_proj = p.rotation * Vec3::x();
+    let heading = x_trunk.y.atan2(x_trunk.x);
+    assert!((x_proj.y.atan2(x_proj.x) - heading).abs() < 1e-12);
+}
+
+#[test]
+fn targets_lie_in_the_ball_above_ground_with_uniform_rotations() {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let opts = pfg::task::planner::PlannerOptions::default();
+    let body = Vec3::new(0.0, 0.0, 0.4);
+    let mut mean_z_axis = Vec3::zeros();
+    let n = 4000;
+    for _ in 0..n {
+        let t = sample_end_pose(&mut rng, &body, &opts);
+        let p = t.translation.vector;
+        assert!((p - body).norm() <= 1.0 + 1e-12 && p.z >= opts.min_height);
+        mean_z_axis += t.rotation * Vec3::z();
+    }
+    // A uniform rotation sends z anywhere on the sphere: the mean axis vanishes (σ ≈ 1/√(3n)).
+    assert!((mean_z_axis / n as Real).norm() < 0.05);
+    let r = uniform_rotation(&mut rng);
+    assert!((r.matrix() * r.matrix().transpose() - pfg::math::Mat3::identity()).norm() < 1e-12);
+}
+
+#[test]
+fn observation_layout_matches_table_one() {
+    let dims =
+        |items: &[pfg::task::ObsItem]| items.iter().map(|i| (i.name, i.dim)).collect::<Vec<_>>();
+    assert_eq!(
+        dims(&ACTOR_ITEMS),
+        vec![
+            ("command", 9),
+            ("roll_pitch", 2),
+            ("joint_pos", 18),
+            ("joint_vel", 18),
+            ("trunk_twist", 6),
+            ("ee_pose_body", 6),
+            ("last_action", 18)
+        ]
+    );
+    let critic: usize = CRITIC_ITEMS.iter().map(|i| i.dim).sum();
+    assert_eq!(critic, 230);
+    let expect = [
+        ("command", 9),
+        ("joint_states", 72),
+        ("planned_ee_twist", 6),
+        ("desired_arm_q", 6),
+        ("ik_status", 1),
+        ("trunk_twist", 6),
+        ("action_history", 36),
+        ("foot_clearance", 4),
+        ("foot_period", 4),
+        ("foot_position", 12),
+        ("foot_slip", 4),
+        ("foot_touchdown_impulse", 4),
+        ("trunk_disturbance", 6),
+        ("ee_pose_body", 6),
+        ("ee_twist", 6),
+        ("ee_disturbance", 6),
+        ("arm_link_masses", 6),
+        ("arm_jacobian", 36),
+    ];
+    assert_eq!(dims(&CRITIC_ITEMS), expect.to_vec());
+}
+
+fn standing_readout() -> (Readout, SimRobot) {
+    let cfg = quiet_cfg();
+    let mut env = LocoManip::new(cfg, 1).unwrap();
+    env.reset(0).unwrap();
+    for _ in 0..50 {
+        env.step(&[0.0; 18]).unwrap();
+    }
+    (env.sim().readout(0).clone(), SimRobot::aliengo_z1())
+}
+
+fn quiet_cfg() -> LocoManipConfig {
+    let mut cfg = LocoManipConfig::default();
+    cfg.sim.randomization = RandomizationOptions::disabled();
+    cfg.sim.perturbation = PerturbationOptions::disabled();
+    cfg.sim.reset_noise = pfg::sim::ResetNoise::none();
+    cfg.noise.enabled = false;
+    cfg
+}
+
+#[test]
+fn reward_terms_on_hand_cases() {
+    let (mut r, robot) = standing_readout();
+    let arm = robot.arm_joint_indices();
+    let params = RewardParams::default();
+    let q_arm: Vec<Real> = arm.iter().map(|&j| r.q[j]).collect();
+    let cmd = VelocityCommand {
+        vx: 0.5,
+        vy: 0.0,
+        wz: 0.2,
+    };
+    r.trunk_lin_vel_body = Vec3::new(0.3, 0.0, 0.0);
+    r.trunk_ang_vel_body = Vec3::new(0.0, 0.0, 0.0);
+    let target = r.ee_pose;
+    let ctx = |feasible: bool, q_ideal: &[Real], r: &Readout| -> Real {
+        let c = RewardContext {
+            readout: r,
+            robot: &robot,
+            command: &cmd,
+            ee_target: &target,
+            feasible,
+            q_ideal_arm: q_ideal,
+            arm_joints: &arm,
+            params: &params,
+        };
+        rewards::kinematics(&c)
+    };
+    // FS = 1 with q_ideal = q: exp(0) = 1; far away: the 0.2 floor; FS = 0: nothing.
+    assert!((ctx(true, &q_arm, &r) - 1.0).abs() < 1e-12);
+    let off: Vec<Real> = q_arm.iter().map(|q| q + 0.05).collect();
+    assert!((ctx(true, &off, &r) - (-0.3f64).exp()).abs() < 1e-12);
+    let far: Vec<Real> = q_arm.iter().map(|q| q + 1.0).collect();
+    assert!((ctx(true, &far, &r) - 0.2).abs() < 1e-12);
+    assert_eq!(ctx(false, &q_arm, &r), 0.0);
+    let c = RewardContext {
+        readout: &r,
+        robot: &robot,
+        command: &cmd,
+        ee_target: &target,
+        feasible: true,
+        q_ideal_arm: &q_arm,
+        arm_joints: &arm,
+        params: &params,
+    };
+    assert!((rewards::linear_velocity(&c) - (-0.2f64 / 0.25).exp()).abs() < 1e-12);
+    assert!((rewards::angular_velocity(&c) - (-0.04f64 / 0.25).exp()).abs() < 1e-12);
+    assert!((rewards::pose_tracking(&c) - 1.0).abs() < 1e-12);
+    let tau2: Real = r.tau.iter().map(|t| t * t).sum();
+    assert_eq!(rewards::torque(&c), tau2);
+    assert_eq!(rewards::joint_limit(&c), 0.0);
+    // Standing: all feet down, no clearance reward, no slip to speak of.
+    assert_eq!(rewards::clearance(&c), 0.0);
+    let mut r2 = r.clone();
+    let j = robot.joint_index("FR_calf_joint").unwrap();
+    r2.q[j] = robot.joints[j].limits.lower; // at the hard limit: outside the 96 % band
+    let c2 = RewardContext { readout: &r2, ..c };
+    assert_eq!(rewards::joint_limit(&c2), 1.0);
+    let mut w = rewards::default_weights();
+    assert_eq!(w.len(), 12);
+    assert_eq!(w["kinematics"], 0.16);
+    assert_eq!(w["slip"], -0.15);
+    w.insert("smoothness".into(), 1.0);
+    let e = rewards::builtin_terms(&w).unwrap_err().to_string();
+    assert!(
+        e.contains("smoothness") && e.contains("torque_smooth"),
+        "{e}"
+    );
+}
+
+#[test]
+fn env_steps_deterministically_with_named_errors() {
+    let mut cfg = LocoManipConfig::default();
+    cfg.sim.num_envs = 3;
+    let run = |cfg: &LocoManipConfig| {
+        let mut env = LocoManip::new(cfg.clone(), 3).unwrap();
+        let mut obs = env.reset(5).unwrap();
+        let mut rewards = Vec::new();
+        for k in 0..30 {
+            let a: Vec<f32> = (0..3 * 18)
+                .map(|i| (((k * 31 + i * 7) % 13) as f32 - 6.0) * 0.05)
+                .collect();
+            let s = env.step(&a).unwrap();
+            assert!(
+                s.obs
+                    .actor
+                    .iter()
+                    .chain(&s.obs.critic)
+                    .all(|x| x.is_finite())
+            );
+            assert_eq!(s.obs.actor.len(), 3 * 77);
+            assert_eq!(s.obs.critic.len(), 3 * 230);
+            rewards.extend(s.rewards);
+            obs = s.obs;
+        }
+        (obs, rewards)
+    };
+    let a = run(&cfg);
+    let b = run(&cfg);
+    assert_eq!(a, b, "same seed, same rollout");
+    let mut env = LocoManip::new(cfg.clone(), 3).unwrap();
+    env.reset(1).unwrap();
+    let mut bad = vec![0.0f32; 54];
+    bad[20] = f32::NAN;
+    let e = env.step(&bad).unwrap_err().to_string();
+    assert!(e.contains("action 2 of env 1"), "{e}");
+    let e = env.step(&[0.0; 10]).unwrap_err().to_string();
+    assert!(e.contains("actions"), "{e}");
+    assert_eq!(env.spec().reward_streams, vec!["total".to_string()]);
+    let mut split = cfg.clone();
+    split.rewards.split_streams = true;
+    let env = LocoManip::new(split, 2).unwrap();
+    assert_eq!(
+        env.spec().reward_streams,
+        vec!["legs".to_string(), "arm".to_string()]
+    );
+}
+
+#[test]
+fn ik_status_is_feasible_at_the_start_and_the_first_target_is_the_current_pose() {
+    let mut env = LocoManip::new(quiet_cfg(), 2).unwrap();
+    let obs = env.reset(0).unwrap();
+    let (target, feasible) = env.ee_target(0);
+    let r = env.sim().readout(0);
+    // T_ref(0) = T_init = the EE pose itself, which the arm reaches by definition.
+    assert!((target.translation.vector - r.ee_pose.translation.vector).norm() < 1e-9);
+    assert!(feasible);
+    let k = pfg::task::observations::item_range(&CRITIC_ITEMS, "ik_status").unwrap();
+    assert_eq!(obs.critic[k.start], 1.0);
+    // The actor sees the command and the target in the body frame.
+    let c = pfg::task::observations::item_range(&ACTOR_ITEMS, "command").unwrap();
+    let cmd = env.command(0);
+    assert!((obs.actor[c.start] as Real - cmd.vx).abs() < 1e-6);
+}
+
+#[test]
+fn custom_reward_term_is_weighted_and_logged() {
+    let mut cfg = quiet_cfg();
+    cfg.episode_length_s = 0.1; // 5 steps: episodes end inside the test
+    let mut env = LocoManip::new(cfg, 2).unwrap();
+    env.add_reward_term("trunk_height", 2.0, pfg::task::Stream::Legs, |c| {
+        c.readout.trunk_pose.translation.z
+    })
+    .unwrap();
+    assert!(
+        env.add_reward_term("slip", 1.0, pfg::task::Stream::Legs, |_| 0.0)
+            .is_err()
+    );
+    env.reset(0).unwrap();
+    let mut logged = None;
+    for _ in 0..5 {
+        let s = env.step(&[0.0; 36]).unwrap();
+        if let Some((_, v)) = s.episode_terms.iter().find(|(n, _)| n == "trunk_height") {
+            logged = Some(*v);
+        }
+    }
+    // Five steps of 2 × ~0.36 m.
+    let v = logged.expect("the custom term is logged when the episodes end") as Real;
+    assert!((3.0..4.5).contains(&v), "{v}");
+}
+
+#[test]
+fn percentile_by_nearest_rank() {
+    let v: Vec<Real> = (1..=10).map(|x| x as Real).collect();
+    assert_eq!(pfg::task::eval::percentile(&v, 60.0), 6.0);
+    let mut w = v.clone();
+    w.push(Real::INFINITY);
+    assert_eq!(pfg::task::eval::percentile(&w, 100.0), Real::INFINITY);
+}
+
+#[test]
+fn runner_checkpoints_and_resumes_the_task() {
+    use pfg::rl::{PolicyConfig, PpoConfig, Runner, RunnerConfig};
+    let dir = std::env::temp_dir().join(format!("pfg-task-run-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let ppo = PpoConfig {
+        steps_per_env: 4,
+        epochs: 1,
+        minibatches: 1,
+        ..PpoConfig::default()
+    };
+    let policy = PolicyConfig {
+        actor_hidden: vec![16],
+        critic_hidden: vec![16],
+        ..PolicyConfig::default()
+    };
+    let runner_cfg = RunnerConfig {
+        dir: dir.clone(),
+        checkpoint_every: 1,
+        seed: 3,
+        progress: false,
+    };
+    let env = LocoManip::new(LocoManipConfig::default(), 2).unwrap();
+    let mut runner = Runner::new(env, ppo, policy, runner_cfg).unwrap();
+    runner.train(2).unwrap();
+    let saved_q = runner.env().sim().readout(1).q.clone();
+    let saved_cmd = runner.env().command(1);
+    let env = LocoManip::new(LocoManipConfig::default(), 2).unwrap();
+    let mut resumed = Runner::resume(&dir, env).unwrap();
+    // The worlds are rebuilt in their saved states, with the same commands.
+    let q = resumed.env().sim().readout(1).q.clone();
+    let dq = q
+        .iter()
+        .zip(&saved_q)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, Real::max);
+    assert!(dq < 1e-5, "joint state after resume differs by {dq}");
+    assert_eq!(resumed.env().command(1), saved_cmd);
+    resumed.train(1).unwrap();
+    assert_eq!(resumed.history().len(), 3);
+    // The trained learner loads for evaluation without an env of the same size.
+    let spec = LocoManip::new(LocoManipConfig::default(), 5)
+        .unwrap()
+        .spec()
+        .clone();
+    let saved = pfg::rl::load_run(&dir, &spec).unwrap();
+    assert_eq!(saved.iteration, 3);
+    let e = pfg::rl::load_run(&dir.join("missing"), &spec)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("checkpoint.json"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
