@@ -40,6 +40,19 @@ enum Command {
     },
     /// Print the default configuration as TOML.
     Config,
+    /// The main job on the built-in robot, small: train AAC+PFG on the Aliengo + Z1 for a short
+    /// budget (configs/aac_pfg.toml with fewer envs and iterations), then print the eval table.
+    Quickstart {
+        /// Training iterations.
+        #[arg(long, default_value_t = 60)]
+        iterations: usize,
+        /// Parallel envs.
+        #[arg(long, default_value_t = 64)]
+        num_envs: usize,
+        /// Output folder.
+        #[arg(long, default_value = "runs/quickstart")]
+        dir: PathBuf,
+    },
     /// Evaluate a trained loco-manipulation run (the paper's metrics): writes eval.json,
     /// eval.md and workspace_map.png into the run folder (or --out) and prints the table.
     Eval {
@@ -109,6 +122,43 @@ fn run(cli: Cli) -> pfg::Result<()> {
         Command::Config => {
             print!("{}", TrainConfig::default().to_toml()?);
             Ok(())
+        }
+        Command::Quickstart {
+            iterations,
+            num_envs,
+            dir,
+        } => {
+            let sets = vec![
+                format!("task.iterations={iterations}"),
+                format!("task.num_envs={num_envs}"),
+                format!("runner.dir=\"{}\"", dir.display()),
+                "runner.checkpoint_every=20".to_string(),
+            ];
+            let cfg = TrainConfig::from_toml_str(AAC_PFG, "configs/aac_pfg.toml", &sets)?;
+            io(&cfg.runner.dir, std::fs::create_dir_all(&cfg.runner.dir))?;
+            let cfg_path = cfg.runner.dir.join("config.toml");
+            io(&cfg_path, std::fs::write(&cfg_path, cfg.to_toml()?))?;
+            println!(
+                "training AAC+PFG on the built-in Aliengo + Z1: {iterations} iterations × {num_envs} envs × {} steps (a short budget; see configs/aac_pfg.toml for the documented run)",
+                cfg.ppo.steps_per_env
+            );
+            train(
+                pfg::task::LocoManip::new(cfg.env.clone(), num_envs)?,
+                &cfg,
+                false,
+            )?;
+            let options = pfg::task::EvalOptions {
+                targets: 256,
+                commands: 64,
+                ..Default::default()
+            };
+            println!(
+                "evaluating ({} targets, {} commands; `pfg eval` runs the paper's 5000/1000)",
+                options.targets, options.commands
+            );
+            let report = evaluate(&dir, "AAC+PFG (quickstart)", &options, num_envs)?;
+            report.workspace_map(&dir.join("workspace_map.png"), 0.3)?;
+            write_report(&dir, &[report])
         }
         Command::Eval {
             run,
@@ -186,6 +236,9 @@ fn run(cli: Cli) -> pfg::Result<()> {
         }
     }
 }
+
+/// The shipped AAC+PFG configuration (the quickstart's base).
+const AAC_PFG: &str = include_str!("../configs/aac_pfg.toml");
 
 fn io<T>(path: &std::path::Path, r: std::io::Result<T>) -> pfg::Result<T> {
     r.map_err(|source| pfg::Error::Io {

@@ -234,6 +234,21 @@ impl<E: VecEnv> Runner<E> {
                 .join(",");
             writeln!(csv, "iteration,env_steps,{streams},episodes,surrogate,value_loss,entropy,kl,learning_rate,std,skipped_non_finite,roa_regularization,adaptation_loss,sim_seconds,update_seconds").map_err(io_err(&csv_path))?;
         }
+        // Per-term episode sums (and the env's diagnostics) in their own CSV: the names are
+        // known only once episodes end, and a resumed run keeps the header it started with.
+        let terms_path = self.cfg.dir.join("terms.csv");
+        let mut term_names: Option<Vec<String>> = if fresh {
+            None
+        } else {
+            std::fs::read_to_string(&terms_path).ok().and_then(|t| {
+                t.lines()
+                    .next()
+                    .map(|h| h.split(',').skip(1).map(String::from).collect())
+            })
+        };
+        if fresh {
+            let _ = std::fs::remove_file(&terms_path);
+        }
         let mut events = super::tensorboard::EventWriter::create(&self.cfg.dir)?;
         let bar = if self.cfg.progress {
             indicatif::ProgressBar::new(iterations as u64)
@@ -299,6 +314,30 @@ impl<E: VecEnv> Runner<E> {
                 (t2 - t1).as_secs_f64()
             )
             .map_err(io_err(&csv_path))?;
+            if !rec.episode_terms.is_empty() {
+                let mut f = std::fs::OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(&terms_path)
+                    .map_err(io_err(&terms_path))?;
+                let names = term_names.get_or_insert_with(|| {
+                    rec.episode_terms.iter().map(|(n, _)| n.clone()).collect()
+                });
+                if f.metadata().map(|m| m.len() == 0).unwrap_or(true) {
+                    writeln!(f, "iteration,{}", names.join(",")).map_err(io_err(&terms_path))?;
+                }
+                let row: Vec<String> = names
+                    .iter()
+                    .map(|n| {
+                        rec.episode_terms
+                            .iter()
+                            .find(|(m, _)| m == n)
+                            .map(|(_, v)| format!("{v:.5}"))
+                            .unwrap_or_default()
+                    })
+                    .collect();
+                writeln!(f, "{},{}", rec.iteration, row.join(",")).map_err(io_err(&terms_path))?;
+            }
             let sps = (spec.num_envs * self.ppo_cfg.steps_per_env) as f64
                 / (t1 - t0).as_secs_f64().max(1e-9);
             bar.set_message(format!("return {rets}  lr {:.1e}  kl {:.4}  std {:.3}  value {:.3}  sim {sps:.0} steps/s, update {:.2} s", rec.learning_rate, rec.kl, rec.std, rec.value_loss, (t2 - t1).as_secs_f64()));
