@@ -132,6 +132,7 @@ fn ee_pose_from_kinematics_matches_rapier_link() {
     let arm = sim.robot().arm_joint_indices();
     assert_eq!(arm.len(), 6);
     let mut worst: Real = 0.0;
+    let mut trace: Vec<(pfg::math::Pose, pfg::math::Vec3, pfg::math::Vec3)> = Vec::new();
     for k in 0..100 {
         let mut q = q0.clone();
         let t = k as Real * 0.02;
@@ -145,8 +146,73 @@ fn ee_pose_from_kinematics_matches_rapier_link() {
         let dp = (rapier.translation.vector - r.ee_pose.translation.vector).norm();
         let dr = (rapier.rotation.matrix() - r.ee_pose.rotation.matrix()).norm();
         worst = worst.max(dp).max(dr);
+        trace.push((r.ee_pose, r.ee_lin_vel, r.ee_ang_vel));
     }
     assert!(worst < 1e-4, "EE pose mismatch {worst}");
+    // The EE twist (trunk twist + J_s(q) q̇) is the derivative of the EE pose: central
+    // differences over the 20 ms control steps of this slow motion.
+    let dt = sim.options().sim.control_dt();
+    let mut worst_v: Real = 0.0;
+    let mut worst_w: Real = 0.0;
+    // (The first 0.5 s are the PD's response to the step from the stance onto the sinusoids.)
+    for k in 25..trace.len() - 1 {
+        let v_fd =
+            (trace[k + 1].0.translation.vector - trace[k - 1].0.translation.vector) / (2.0 * dt);
+        let dr = trace[k + 1].0.rotation * trace[k - 1].0.rotation.inverse();
+        let w_fd = pfg::kinematics::so3::log(&dr) / (2.0 * dt);
+        worst_v = worst_v.max((v_fd - trace[k].1).norm());
+        worst_w = worst_w.max((w_fd - trace[k].2).norm());
+    }
+    // The wrist's fast PD transients are under-resolved at 50 Hz, hence the looser ω bound;
+    // the exact check of the formula is `body_twists_are_derivatives_of_body_poses`.
+    assert!(
+        worst_v < 0.03 && worst_w < 0.2,
+        "EE twist vs finite differences: {worst_v} m/s, {worst_w} rad/s"
+    );
+}
+
+#[test]
+fn body_twists_are_derivatives_of_body_poses() {
+    use pfg::math::{Pose, Vec3};
+    let robot = SimRobot::aliengo_z1();
+    let trunk = pfg::math::pose_from_xyz_rpy([0.3, -0.1, 0.4], [0.2, -0.3, 1.1]);
+    let (w0, v0) = (Vec3::new(0.3, -0.5, 0.8), Vec3::new(0.4, 0.1, -0.2));
+    let q: Vec<Real> = (0..robot.dof())
+        .map(|i| 0.3 * ((i * 7) as Real).sin())
+        .collect();
+    let qd: Vec<Real> = (0..robot.dof())
+        .map(|i| 1.5 * ((i * 3 + 1) as Real).cos())
+        .collect();
+    let tw = robot.body_twists(&trunk, (w0, v0), &q, &qd);
+    let at = |h: Real| -> Vec<Pose> {
+        // Trunk moved by its world twist for h seconds (rotation about its origin).
+        let r = pfg::kinematics::so3::exp(&(w0 * h)) * trunk.rotation;
+        let t = Pose::from_parts(
+            nalgebra::Translation3::from(trunk.translation.vector + v0 * h),
+            r,
+        );
+        let qh: Vec<Real> = q.iter().zip(&qd).map(|(a, b)| a + b * h).collect();
+        robot.body_poses(&qh).iter().map(|p| t * p).collect()
+    };
+    let h = 1e-6;
+    let (plus, minus) = (at(h), at(-h));
+    for k in 0..robot.bodies.len() {
+        let v_fd = (plus[k].translation.vector - minus[k].translation.vector) / (2.0 * h);
+        let w_fd = pfg::kinematics::so3::log(&(plus[k].rotation * minus[k].rotation.inverse()))
+            / (2.0 * h);
+        assert!(
+            (v_fd - tw[k].1).norm() < 1e-6,
+            "body {k}: v {:?} vs {:?}",
+            v_fd,
+            tw[k].1
+        );
+        assert!(
+            (w_fd - tw[k].0).norm() < 1e-6,
+            "body {k}: ω {:?} vs {:?}",
+            w_fd,
+            tw[k].0
+        );
+    }
 }
 
 fn run_random(sim: &mut BatchSim, steps: usize) -> Vec<Vec<Real>> {

@@ -371,6 +371,39 @@ impl SimRobot {
             })
     }
 
+    /// World-frame twists of every body, `(ω_k, v_k)` with `v_k` the velocity of body `k`'s
+    /// frame origin, from the trunk twist (`v_0` at the trunk origin) and `q, q̇`, propagated
+    /// down the tree: `ω_k = ω_p + â_k q̇_j`, `v_k = v_p + ω_p × (o_k − o_p)` (+ `â_k q̇_j`
+    /// for a prismatic joint), with `â_k` the joint axis in world axes.
+    pub fn body_twists(
+        &self,
+        trunk_world: &Pose,
+        trunk_twist: (Vec3, Vec3),
+        q: &[Real],
+        qd: &[Real],
+    ) -> Vec<(Vec3, Vec3)> {
+        let poses = self.body_poses(q);
+        let world: Vec<Pose> = poses.iter().map(|p| trunk_world * p).collect();
+        let mut tw = vec![(Vec3::zeros(), Vec3::zeros()); self.bodies.len()];
+        tw[0] = trunk_twist;
+        for (k, b) in self.bodies.iter().enumerate().skip(1) {
+            let Some(ji) = b.joint else { continue };
+            let j = &self.joints[ji];
+            let (wp, vp) = tw[j.parent];
+            let axis = world[k].rotation * j.axis;
+            let r = world[k].translation.vector - world[j.parent].translation.vector;
+            let mut v = vp + wp.cross(&r);
+            let mut w = wp;
+            if j.prismatic {
+                v += axis * qd[ji];
+            } else {
+                w += axis * qd[ji];
+            }
+            tw[k] = (w, v);
+        }
+        tw
+    }
+
     /// Poses of every body in the trunk frame for joint positions `q` (f64 tree FK).
     pub fn body_poses(&self, q: &[Real]) -> Vec<Pose> {
         let mut poses = vec![Pose::identity(); self.bodies.len()];

@@ -129,9 +129,9 @@ pub struct Readout {
     pub ee_pose: Pose,
     /// End-effector pose in the trunk frame.
     pub ee_pose_body: Pose,
-    /// Linear velocity of the EE frame origin.
+    /// Linear velocity of the EE frame origin (kinematics: trunk twist + `J_s(q) q̇`).
     pub ee_lin_vel: Vec3,
-    /// Angular velocity of the EE.
+    /// Angular velocity of the EE (kinematics).
     pub ee_ang_vel: Vec3,
     /// Feet in [`super::SimRobot::feet`] order.
     pub feet: Vec<FootReadout>,

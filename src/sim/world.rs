@@ -396,6 +396,17 @@ impl World {
         (c / m, v / m)
     }
 
+    /// Rapier's own EE twist: the angular velocity of the EE body and the velocity of the EE
+    /// frame origin, world frame (a check on the kinematic twist of the readout).
+    pub fn ee_twist_rapier(&self) -> (Vec3, Vec3) {
+        let rb = &self.physics.bodies[self.bodies[self.robot.ee_body]];
+        let p = self.ee_pose_rapier().translation.vector;
+        (
+            from_gvec(rb.angvel()),
+            from_gvec(rb.velocity_at_point(to_gvec(&p))),
+        )
+    }
+
     /// Rapier's pose of the end-effector link frame (body pose × fixed offset).
     pub fn ee_pose_rapier(&self) -> Pose {
         self.body_pose(self.robot.ee_body) * self.robot.ee_offset
@@ -411,6 +422,21 @@ impl World {
             q: r.q.clone(),
             qd: r.qd.clone(),
         }
+    }
+
+    /// The trunk's world twist from the multibody's generalized velocities (current after the
+    /// last substep; rapier's rigid-body velocities lag one substep behind): `(ω, v at the trunk
+    /// origin)`.
+    fn trunk_twist(&self, trunk_pose: &Pose) -> (Vec3, Vec3) {
+        let Some(mb) = self.physics.multibody_joints.get_multibody(self.multibody) else {
+            return (Vec3::zeros(), Vec3::zeros());
+        };
+        let g = mb.generalized_velocity();
+        let v_com = Vec3::new(g[0] as Real, g[1] as Real, g[2] as Real);
+        let w = Vec3::new(g[3] as Real, g[4] as Real, g[5] as Real);
+        let com = trunk_pose * nalgebra::Point3::from(self.robot.bodies[0].inertial.com);
+        let v = v_com + w.cross(&(trunk_pose.translation.vector - com.coords));
+        (w, v)
     }
 
     fn joint_state(&self) -> (Vec<Real>, Vec<Real>) {
@@ -520,8 +546,9 @@ impl World {
         let trunk_rb = &self.physics.bodies[self.bodies[0]];
         let trunk_pose = from_gpose(trunk_rb.position());
         let origin = trunk_pose.translation.vector;
-        let trunk_ang_vel = from_gvec(trunk_rb.angvel());
-        let trunk_lin_vel = from_gvec(trunk_rb.velocity_at_point(to_gvec(&origin)));
+        let _ = origin;
+        let (trunk_ang_vel, trunk_lin_vel) = self.trunk_twist(&trunk_pose);
+        let twists = robot.body_twists(&trunk_pose, (trunk_ang_vel, trunk_lin_vel), &q, &qd);
         let rt = trunk_pose.rotation.inverse();
         let projected_gravity = rt * Vec3::new(0.0, 0.0, -1.0);
         let (roll, pitch, _) = trunk_pose.rotation.euler_angles();
@@ -549,15 +576,33 @@ impl World {
         let qc: Vec<Real> = robot.ee_chain_joints.iter().map(|&k| q[k]).collect();
         let ee_pose_body = robot.ee_chain.forward_unchecked(&qc);
         let ee_pose = trunk_pose * ee_pose_body;
-        let ee_rb = &self.physics.bodies[self.bodies[robot.ee_body]];
-        let ee_ang_vel = from_gvec(ee_rb.angvel());
-        let ee_lin_vel = from_gvec(ee_rb.velocity_at_point(to_gvec(&ee_pose.translation.vector)));
+        // EE twist from the kinematics: the chain's space Jacobian (trunk frame) gives the EE
+        // motion relative to the trunk, (ω_b, v_b) = J_s(q) q̇ at the trunk origin; then
+        // ω = ω_trunk + R ω_b and v = v_trunk + ω_trunk × R p + R (v_b + ω_b × p).
+        let qdc: Vec<Real> = robot.ee_chain_joints.iter().map(|&k| qd[k]).collect();
+        let (w_b, v_b) = match robot.ee_chain.space_jacobian(&qc) {
+            Ok(j) => {
+                let tw = j * nalgebra::DVector::from_column_slice(&qdc);
+                (
+                    Vec3::new(tw[0], tw[1], tw[2]),
+                    Vec3::new(tw[3], tw[4], tw[5]),
+                )
+            }
+            Err(_) => (Vec3::zeros(), Vec3::zeros()),
+        };
+        let p_b = ee_pose_body.translation.vector;
+        let rot = trunk_pose.rotation;
+        let ee_ang_vel = trunk_ang_vel + rot * w_b;
+        let ee_lin_vel =
+            trunk_lin_vel + trunk_ang_vel.cross(&(rot * p_b)) + rot * (v_b + w_b.cross(&p_b));
 
         let mut feet = Vec::with_capacity(robot.feet.len());
         for (fi, f) in robot.feet.iter().enumerate() {
             let rb = &self.physics.bodies[self.bodies[f.body]];
-            let centre = from_gpose(rb.position()) * nalgebra::Point3::from(f.center);
-            let v = from_gvec(rb.velocity_at_point(to_gvec(&centre.coords)));
+            let body_pose = from_gpose(rb.position());
+            let centre = body_pose * nalgebra::Point3::from(f.center);
+            let (wb, vb) = twists[f.body];
+            let v = vb + wb.cross(&(centre.coords - body_pose.translation.vector));
             let mut touching = false;
             if let Some(pair) = self
                 .physics
