@@ -9,17 +9,12 @@
 //! the cubic time scaling on SE(3). Prints each trajectory's start, end, peak linear speed and the
 //! end velocities (zero by construction), and writes the paths projected on the x–z plane.
 
+mod common;
+use common::arg;
+
 use pfg::kinematics::{ArmFeasibility, robots};
 use pfg::task::planner::{EeTrajectory, PlannerOptions, sample_end_pose};
 use rand::SeedableRng;
-
-fn arg<T: std::str::FromStr>(name: &str, default: T) -> T {
-    std::env::args()
-        .skip_while(|a| a != name)
-        .nth(1)
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
 
 fn run() -> pfg::Result<()> {
     let seed: u64 = arg("--seed", 4);
@@ -62,12 +57,7 @@ fn run() -> pfg::Result<()> {
         );
         series.push((format!("trajectory {k}"), path));
     }
-    if let Some(dir) = out.parent() {
-        std::fs::create_dir_all(dir).map_err(|source| pfg::Error::Io {
-            path: dir.to_path_buf(),
-            source,
-        })?;
-    }
+    common::ensure_parent(&out)?;
     let refs: Vec<(&str, Vec<(f64, f64)>)> = series
         .iter()
         .map(|(n, p)| (n.as_str(), p.clone()))
@@ -85,8 +75,5 @@ fn run() -> pfg::Result<()> {
 }
 
 fn main() {
-    if let Err(e) = run() {
-        eprintln!("error: {e}");
-        std::process::exit(1);
-    }
+    common::main_with(run);
 }

@@ -10,19 +10,14 @@
 //! The network starts near a constant output (small last-layer weights), so early commands miss;
 //! the loss falls as it learns to command the targets. Prints the loss and writes its curve.
 
+mod common;
+use common::arg;
+
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{AdamW, Module, Optimizer, ParamsAdamW, VarBuilder, VarMap};
 use pfg::diffsim::{IkLayer, TensorChain, lie, poses_to_tensor};
 use pfg::kinematics::{FkTargets, robots};
 use pfg::math::Real;
-
-fn arg<T: std::str::FromStr>(name: &str, default: T) -> T {
-    std::env::args()
-        .skip_while(|a| a != name)
-        .nth(1)
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
 
 struct Net {
     l1: candle_nn::Linear,
@@ -138,8 +133,5 @@ fn run() -> pfg::Result<()> {
 }
 
 fn main() {
-    if let Err(e) = run() {
-        eprintln!("error: {e}");
-        std::process::exit(1);
-    }
+    common::main_with(run);
 }

@@ -11,16 +11,11 @@
 //! Pendulum; 10 epochs × 8 minibatches of 4096-step rollouts; 64-64 networks); everything else is
 //! the library default. `--resume` continues the run in `--dir`.
 
+mod common;
+use common::arg;
+
 use pfg::rl::envs::Pendulum;
 use pfg::rl::{PolicyConfig, PpoConfig, Runner, RunnerConfig};
-
-fn arg<T: std::str::FromStr>(name: &str, default: T) -> T {
-    std::env::args()
-        .skip_while(|a| a != name)
-        .nth(1)
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
 
 fn run() -> pfg::Result<()> {
     let iterations: usize = arg("--iterations", 120);
@@ -93,8 +88,5 @@ fn run() -> pfg::Result<()> {
 }
 
 fn main() {
-    if let Err(e) = run() {
-        eprintln!("error: {e}");
-        std::process::exit(1);
-    }
+    common::main_with(run);
 }

@@ -9,18 +9,13 @@
 //! trunk height, the foot normal forces against m·g, the EE position (kinematics vs rapier's
 //! link) and the simulation speed; writes a PNG of trunk height and foot forces over time.
 
+mod common;
+use common::arg;
+
 use pfg::math::Real;
 use pfg::sim::{
     BatchSim, BatchSimOptions, PerturbationOptions, RandomizationOptions, ResetNoise, SimRobot,
 };
-
-fn arg<T: std::str::FromStr>(name: &str, default: T) -> T {
-    std::env::args()
-        .skip_while(|a| a != name)
-        .nth(1)
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
 
 fn run() -> pfg::Result<()> {
     let stand: Real = arg("--stand", 3.0);
@@ -106,12 +101,7 @@ fn run() -> pfg::Result<()> {
         (steps * sim.options().sim.decimation) as Real / wall
     );
     println!("largest |EE position (kinematics) − EE position (rapier link)| = {worst_ee:.2e} m");
-    if let Some(dir) = out.parent() {
-        std::fs::create_dir_all(dir).map_err(|source| pfg::Error::Io {
-            path: dir.to_path_buf(),
-            source,
-        })?;
-    }
+    common::ensure_parent(&out)?;
     let h_path = out.with_file_name(format!(
         "{}_height.png",
         out.file_stem()
@@ -146,8 +136,5 @@ fn run() -> pfg::Result<()> {
 }
 
 fn main() {
-    if let Err(e) = run() {
-        eprintln!("error: {e}");
-        std::process::exit(1);
-    }
+    common::main_with(run);
 }

@@ -9,6 +9,8 @@
 //! Prints the path (height, pitch, F_soft, FS) and writes a PNG of F_soft over (height, pitch)
 //! with the FS = 1 region outlined and the path drawn on it.
 
+mod common;
+
 use candle_core::{DType, Device, Tensor, Var};
 use pfg::diffsim::{SoftFeasibility, lie, poses_to_tensor};
 use pfg::kinematics::ArmFeasibility;
@@ -235,8 +237,5 @@ fn run() -> pfg::Result<()> {
 }
 
 fn main() {
-    if let Err(e) = run() {
-        eprintln!("error: {e}");
-        std::process::exit(1);
-    }
+    common::main_with(run);
 }

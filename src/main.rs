@@ -330,13 +330,13 @@ fn play(
     let saved = pfg::rl::load_run(run, env.spec())?;
     let mut policy = pfg::rl::DeployedPolicy::new(&saved.ppo, num_envs, env.spec().actor_obs);
     let mut obs = env.reset(cfg.runner.seed.wrapping_add(99))?;
-    if let Some(c) = &command {
+    let fixed = command.as_ref().map(|c| pfg::task::VelocityCommand {
+        vx: c[0],
+        vy: c[1],
+        wz: c[2],
+    });
+    if let Some(cmd) = fixed {
         for i in 0..num_envs {
-            let cmd = pfg::task::VelocityCommand {
-                vx: c[0],
-                vy: c[1],
-                wz: c[2],
-            };
             env.set_command(i, cmd, 1e9);
         }
         obs = env.observations()?;
@@ -362,14 +362,9 @@ fn play(
         falls += (0..num_envs).filter(|&i| step.terminated[i]).count();
         policy.reset_envs(&ended);
         obs = step.obs;
-        if let (Some(c), false) = (&command, ended.is_empty()) {
+        if let (Some(cmd), false) = (fixed, ended.is_empty()) {
             // A reset draws a new random command; keep the requested one.
             for &i in &ended {
-                let cmd = pfg::task::VelocityCommand {
-                    vx: c[0],
-                    vy: c[1],
-                    wz: c[2],
-                };
                 env.set_command(i, cmd, 1e9);
             }
             obs = env.observations()?;

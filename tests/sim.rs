@@ -330,7 +330,7 @@ fn a_drop_reports_clearance_air_time_and_touchdown_impulse() {
         assert!(!f.contact);
     }
     let trace = hold(&mut sim, &q0, 1.0);
-    let mut touchdown = vec![None; 4];
+    let mut touchdown = [None; 4];
     for (t, r) in &trace {
         for (i, f) in r.feet.iter().enumerate() {
             if f.touchdown_impulse > 0.0 && touchdown[i].is_none() {

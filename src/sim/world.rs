@@ -736,37 +736,32 @@ impl World {
             return Err(Divergence::NonFinite("joint torque"));
         }
         let lim = &self.options.explosion;
-        let v = r.trunk_lin_vel.norm();
-        if v > lim.max_linear_speed {
-            return Err(Divergence::Limit {
-                what: "trunk linear speed",
-                value: v,
-                limit: lim.max_linear_speed,
-            });
-        }
-        let w = r.trunk_ang_vel.norm();
-        if w > lim.max_angular_speed {
-            return Err(Divergence::Limit {
-                what: "trunk angular speed",
-                value: w,
-                limit: lim.max_angular_speed,
-            });
-        }
-        let qd = r.qd.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-        if qd > lim.max_joint_speed {
-            return Err(Divergence::Limit {
-                what: "joint speed",
-                value: qd,
-                limit: lim.max_joint_speed,
-            });
-        }
-        let d = (r.trunk_pose.translation.vector - self.reset_position).norm();
-        if d > lim.max_distance {
-            return Err(Divergence::Limit {
-                what: "trunk distance from its reset position",
-                value: d,
-                limit: lim.max_distance,
-            });
+        let checks = [
+            (
+                "trunk linear speed",
+                r.trunk_lin_vel.norm(),
+                lim.max_linear_speed,
+            ),
+            (
+                "trunk angular speed",
+                r.trunk_ang_vel.norm(),
+                lim.max_angular_speed,
+            ),
+            (
+                "joint speed",
+                r.qd.iter().fold(0.0, |m: Real, x| m.max(x.abs())),
+                lim.max_joint_speed,
+            ),
+            (
+                "trunk distance from its reset position",
+                (r.trunk_pose.translation.vector - self.reset_position).norm(),
+                lim.max_distance,
+            ),
+        ];
+        for (what, value, limit) in checks {
+            if value > limit {
+                return Err(Divergence::Limit { what, value, limit });
+            }
         }
         Ok(())
     }
