@@ -267,6 +267,7 @@ fn evaluate(
     let cfg = run_config(run)?;
     let mut env = pfg::task::LocoManip::new(eval_env(&cfg), num_envs)?;
     let saved = pfg::rl::load_run(run, env.spec())?;
+    write_task_curves(run, &saved.history)?;
     let mut policy = pfg::rl::DeployedPolicy::new(&saved.ppo, num_envs, env.spec().actor_obs);
     let started = std::time::Instant::now();
     let pose = pfg::task::evaluate_pose_tracking(&mut env, &mut policy, options)?;
@@ -283,6 +284,41 @@ fn evaluate(
         velocity,
         options: options.clone(),
     })
+}
+
+/// `(iteration, value)` of a logged per-episode diagnostic (`ik_solution_rate`, …).
+fn term_curve(history: &[pfg::rl::IterationRecord], key: &str) -> Vec<(f64, f64)> {
+    history
+        .iter()
+        .filter_map(|r| {
+            r.episode_terms
+                .iter()
+                .find(|(n, _)| n == key)
+                .map(|(_, v)| (r.iteration as f64, *v))
+        })
+        .collect()
+}
+
+/// `<run>/training_curves.png`: the IK solution rate and the velocity-tracking reward over
+/// training (the two quantities of the paper's Fig. 5).
+fn write_task_curves(
+    run: &std::path::Path,
+    history: &[pfg::rl::IterationRecord],
+) -> pfg::Result<()> {
+    pfg::plot::line_plot(
+        &run.join("training_curves.png"),
+        "per-episode IK solution rate and velocity-tracking reward",
+        "iteration",
+        "value",
+        &[
+            ("IK solution rate", term_curve(history, "ik_solution_rate")),
+            (
+                "velocity-tracking reward",
+                term_curve(history, "velocity_tracking_reward"),
+            ),
+        ],
+        None,
+    )
 }
 
 /// The training env with what the evaluation controls by hand taken out of the env's hands:
@@ -447,20 +483,14 @@ fn ablate(
         let env = pfg::task::LocoManip::new(cfg.env.clone(), cfg.task.num_envs)?;
         let mut runner = Runner::new(env, cfg.ppo.clone(), cfg.policy.clone(), cfg.runner.clone())?;
         runner.train(cfg.task.iterations)?;
-        let curve = |key: &str| -> Vec<(f64, f64)> {
-            runner
-                .history()
-                .iter()
-                .filter_map(|r| {
-                    r.episode_terms
-                        .iter()
-                        .find(|(n, _)| n == key)
-                        .map(|(_, v)| (r.iteration as f64, *v))
-                })
-                .collect()
-        };
-        ik_curves.push((name.clone(), curve("ik_solution_rate")));
-        vel_curves.push((name.clone(), curve("velocity_tracking_reward")));
+        ik_curves.push((
+            name.clone(),
+            term_curve(runner.history(), "ik_solution_rate"),
+        ));
+        vel_curves.push((
+            name.clone(),
+            term_curve(runner.history(), "velocity_tracking_reward"),
+        ));
         reports.push(evaluate(&dir, &name, options, cfg.task.num_envs)?);
     }
     fn series(c: &[(String, Vec<(f64, f64)>)]) -> Vec<(&str, Vec<(f64, f64)>)> {
