@@ -9,7 +9,8 @@
 //! started in the notebook's folder; every code cell is sent as one input (lines joined by
 //! U+2028, which evcxr turns back into newlines), its output is echoed, and evcxr's success
 //! (U+0091) or failure (U+0092) marker decides whether to go on. Exit status 1 names the
-//! notebook and cell that failed.
+//! notebook and cell that failed. evcxr builds in `target/evcxr` (or `$EVCXR_TMPDIR`), kept
+//! between notebooks and runs.
 
 use std::io::{Read, Write};
 use std::process::{Command, Stdio};
@@ -41,8 +42,17 @@ fn run_notebook(path: &std::path::Path) -> Result<(), String> {
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(std::path::Path::new("."));
+    // One build folder for every notebook and run, so the crate and its dependencies are
+    // compiled once (evcxr otherwise builds in a fresh temporary folder each session).
+    let build = std::env::var_os("EVCXR_TMPDIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| {
+            std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/evcxr")
+        });
+    std::fs::create_dir_all(&build).map_err(|e| format!("{}: {e}", build.display()))?;
     let mut child = Command::new("evcxr")
         .args(["--disable-readline", "--ide-mode"])
+        .env("EVCXR_TMPDIR", &build)
         .current_dir(dir)
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
