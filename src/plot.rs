@@ -89,24 +89,16 @@ pub fn line_plot(
     }
     let pad = ((y1 - y0) * 0.05).max(1e-9);
     let root = BitMapBackend::new(path, (760, 440)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-    let mut b = ChartBuilder::on(&root);
-    b.margin(20)
-        .x_label_area_size(if text { 40 } else { 10 })
-        .y_label_area_size(if text { 70 } else { 10 });
-    if text {
-        b.caption(title, ("sans-serif", 20));
-    }
-    let mut chart = b
-        .build_cartesian_2d(x0..x1.max(x0 + 1e-9), (y0 - pad)..(y1 + pad))
-        .map_err(|e| err(e.to_string()))?;
-    let mut mesh = chart.configure_mesh();
-    if text {
-        mesh.x_desc(x_label).y_desc(y_label);
-    } else {
-        mesh.disable_x_axis().disable_y_axis();
-    }
-    mesh.draw().map_err(|e| err(e.to_string()))?;
+    let mut chart = axes(
+        &root,
+        path,
+        title,
+        20,
+        (x_label, y_label),
+        x0..x1.max(x0 + 1e-9),
+        (y0 - pad)..(y1 + pad),
+        70,
+    )?;
     let colors = [BLUE, RED, GREEN, MAGENTA, CYAN, BLACK];
     for (i, (name, s)) in series.iter().enumerate() {
         let c = colors[i % colors.len()];
@@ -145,6 +137,56 @@ pub fn line_plot(
     root.present().map_err(|e| err(e.to_string()))
 }
 
+/// Axes with labels (when a font is available) and a mesh on a white `root`: the frame every
+/// figure of this module shares. Errors name the file.
+#[allow(clippy::too_many_arguments)]
+fn axes<'a, 'b>(
+    root: &'b plotters::drawing::DrawingArea<
+        plotters::prelude::BitMapBackend<'a>,
+        plotters::coord::Shift,
+    >,
+    path: &std::path::Path,
+    title: &str,
+    title_size: u32,
+    labels: (&str, &str),
+    x: std::ops::Range<f64>,
+    y: std::ops::Range<f64>,
+    y_label_area: u32,
+) -> crate::Result<
+    plotters::prelude::ChartContext<
+        'b,
+        plotters::prelude::BitMapBackend<'a>,
+        plotters::prelude::Cartesian2d<
+            plotters::coord::types::RangedCoordf64,
+            plotters::coord::types::RangedCoordf64,
+        >,
+    >,
+> {
+    use plotters::prelude::*;
+    let err = |e: String| crate::Error::InvalidArgument {
+        what: format!("plot {}", path.display()),
+        message: e,
+    };
+    let text = has_font();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let mut b = ChartBuilder::on(root);
+    b.margin(20)
+        .x_label_area_size(if text { 40 } else { 10 })
+        .y_label_area_size(if text { y_label_area } else { 10 });
+    if text {
+        b.caption(title, ("sans-serif", title_size));
+    }
+    let mut chart = b.build_cartesian_2d(x, y).map_err(|e| err(e.to_string()))?;
+    let mut mesh = chart.configure_mesh();
+    if text {
+        mesh.x_desc(labels.0).y_desc(labels.1);
+    } else {
+        mesh.disable_x_axis().disable_y_axis();
+    }
+    mesh.draw().map_err(|e| err(e.to_string()))?;
+    Ok(chart)
+}
+
 /// A colour for `t ∈ [0, 1]` on a blue → green → yellow → red ramp.
 fn ramp(t: f64) -> plotters::style::RGBColor {
     let t = t.clamp(0.0, 1.0);
@@ -181,7 +223,6 @@ pub fn scatter_map(
         what: format!("plot {}", path.display()),
         message: e,
     };
-    let text = has_font();
     let finite: Vec<&(f64, f64, f64)> = points
         .iter()
         .filter(|(x, y, _)| x.is_finite() && y.is_finite())
@@ -195,24 +236,16 @@ pub fn scatter_map(
     }
     let pad = 0.05 * ((x1 - x0).max(y1 - y0)).max(1e-6);
     let root = BitMapBackend::new(path, (640, 560)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-    let mut b = ChartBuilder::on(&root);
-    b.margin(20)
-        .x_label_area_size(if text { 40 } else { 10 })
-        .y_label_area_size(if text { 60 } else { 10 });
-    if text {
-        b.caption(title, ("sans-serif", 18));
-    }
-    let mut chart = b
-        .build_cartesian_2d((x0 - pad)..(x1 + pad), (y0 - pad)..(y1 + pad))
-        .map_err(|e| err(e.to_string()))?;
-    let mut mesh = chart.configure_mesh();
-    if text {
-        mesh.x_desc(x_label).y_desc(y_label);
-    } else {
-        mesh.disable_x_axis().disable_y_axis();
-    }
-    mesh.draw().map_err(|e| err(e.to_string()))?;
+    let mut chart = axes(
+        &root,
+        path,
+        title,
+        18,
+        (x_label, y_label),
+        (x0 - pad)..(x1 + pad),
+        (y0 - pad)..(y1 + pad),
+        60,
+    )?;
     let vmax = if vmax > 0.0 { vmax } else { 1.0 };
     chart
         .draw_series(finite.iter().map(|(x, y, v)| {
