@@ -359,3 +359,50 @@ fn runner_checkpoints_and_resumes_the_task() {
     assert!(e.contains("checkpoint.json"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn actor_latency_delays_the_sensors_by_the_configured_steps() {
+    let mut cfg = quiet_cfg();
+    cfg.latency_steps = [1, 1];
+    let mut env = LocoManip::new(cfg, 2).unwrap();
+    env.reset(0).unwrap();
+    let jp = pfg::task::observations::item_range(&ACTOR_ITEMS, "joint_pos").unwrap();
+    let q_nom = env.q_nominal().to_vec();
+    let mut prev: Vec<Vec<Real>> = (0..2).map(|i| env.sim().readout(i).q.clone()).collect();
+    let mut checked_beside_a_reset = 0;
+    for k in 0..150 {
+        // Env 0 thrashes (bang-bang targets) and falls; env 1 moves its joints smoothly.
+        let mut a = vec![0.0f32; 36];
+        for (j, x) in a.iter_mut().enumerate() {
+            *x = if j < 18 {
+                if k % 4 < 2 { 10.0 } else { -10.0 }
+            } else {
+                0.8 * (0.4 * k as f32 + j as f32).sin()
+            };
+        }
+        let s = env.step(&a).unwrap();
+        let ended = |i: usize| s.terminated[i] || s.truncated[i];
+        if !ended(1) {
+            // One step of latency: env 1's actor sees its previous step's joints, also on the
+            // steps where env 0 was reset.
+            let seen = &s.obs.actor[77 + jp.start..77 + jp.end];
+            for (j, v) in seen.iter().enumerate() {
+                let want = prev[1][j] - q_nom[j];
+                assert!(
+                    (*v as Real - want).abs() < 1e-5,
+                    "step {k} joint {j}: {v} vs {want}"
+                );
+            }
+            if ended(0) {
+                checked_beside_a_reset += 1;
+            }
+        }
+        for (i, p) in prev.iter_mut().enumerate() {
+            *p = env.sim().readout(i).q.clone();
+        }
+    }
+    assert!(
+        checked_beside_a_reset > 0,
+        "env 0 never fell: the test did not exercise a reset"
+    );
+}

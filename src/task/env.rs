@@ -217,7 +217,8 @@ impl LocoManip {
     }
 
     /// The observations of every env in the current state (after goals or commands were set
-    /// by hand; draws observation noise).
+    /// by hand). Like a step, it draws observation noise and advances the actor's latency
+    /// buffer by one entry.
     pub fn observations(&mut self) -> Result<Observations> {
         self.update_targets_and_ik()?;
         self.observe()
@@ -282,7 +283,11 @@ impl LocoManip {
             .tasks
             .par_iter_mut()
             .enumerate()
-            .map(|(i, t)| observe_one(cfg, sim.readout(i), sim, i, t, arm, q_nom, fs))
+            .map(|(i, t)| {
+                let r = sim.readout(i);
+                let actor = actor_one(cfg, r, t, q_nom)?;
+                Ok((actor, critic_one(r, sim, i, t, arm, q_nom, fs)?))
+            })
             .collect();
         let mut obs = Observations {
             actor: Vec::with_capacity(n * self.spec.actor_obs),
@@ -330,22 +335,23 @@ fn body(r: &Readout, v: &Vec3) -> Vec3 {
     r.trunk_pose.rotation.inverse() * v
 }
 
-#[allow(clippy::too_many_arguments)]
-fn observe_one(
-    cfg: &LocoManipConfig,
-    r: &Readout,
-    sim: &BatchSim,
-    i: usize,
-    t: &mut EnvTask,
-    arm: &[usize],
-    q_nom: &[Real],
-    fs: &ArmFeasibility,
-) -> Result<(Vec<NnReal>, Vec<NnReal>)> {
-    let trunk_inv = r.trunk_pose.inverse();
-    let target_body = trunk_inv * t.ee_target;
+/// The command item: `(v_x, v_y, ω_z)` and the planned EE pose in the body frame.
+fn command_item(r: &Readout, t: &EnvTask) -> Vec<Real> {
+    let target_body = r.trunk_pose.inverse() * t.ee_target;
     let mut command = vec![t.command.vx, t.command.vy, t.command.wz];
     command.extend(pose6(&target_body));
+    command
+}
 
+/// The actor's observation of one env: draws the sensor noise and advances the latency buffer
+/// (call once per control step).
+fn actor_one(
+    cfg: &LocoManipConfig,
+    r: &Readout,
+    t: &mut EnvTask,
+    q_nom: &[Real],
+) -> Result<Vec<NnReal>> {
+    let command = command_item(r, t);
     // Sensors with noise, then latency.
     let nz = &cfg.noise;
     let on = nz.enabled;
@@ -391,10 +397,23 @@ fn observe_one(
     }
     w.push("last_action", &t.last_actions[0])?;
     w.finish()?;
+    Ok(actor)
+}
 
+/// The critic's (exact, privileged) observation of one env; reads only.
+fn critic_one(
+    r: &Readout,
+    sim: &BatchSim,
+    i: usize,
+    t: &EnvTask,
+    arm: &[usize],
+    q_nom: &[Real],
+    fs: &ArmFeasibility,
+) -> Result<Vec<NnReal>> {
+    let trunk_inv = r.trunk_pose.inverse();
     let mut critic = Vec::with_capacity(layout_dim(&CRITIC_ITEMS));
     let mut w = ObsWriter::new(&CRITIC_ITEMS, &mut critic);
-    w.push("command", &command)?;
+    w.push("command", &command_item(r, t))?;
     let mut joints = Vec::with_capacity(72);
     joints.extend(r.q.iter().zip(q_nom).map(|(q, q0)| q - q0));
     joints.extend(&r.qd);
@@ -461,7 +480,7 @@ fn observe_one(
     }
     w.push("arm_jacobian", &jv)?;
     w.finish()?;
-    Ok((actor, critic))
+    Ok(critic)
 }
 
 impl VecEnv for LocoManip {
@@ -599,11 +618,17 @@ impl VecEnv for LocoManip {
         }
         if !done.is_empty() {
             // Final critic observations before the reset (for time-out bootstrapping).
-            let obs = self.observe()?;
-            let c = self.spec.critic_obs;
             for &i in &done {
-                step.final_critic_obs
-                    .push((i, obs.critic[i * c..(i + 1) * c].to_vec()));
+                let c = critic_one(
+                    self.sim.readout(i),
+                    &self.sim,
+                    i,
+                    &self.tasks[i],
+                    &self.arm,
+                    &self.q_nominal,
+                    &self.fs,
+                )?;
+                step.final_critic_obs.push((i, c));
             }
             let mut sums = vec![0.0; self.terms.len()];
             let (mut rate, mut vel) = (0.0, 0.0);
@@ -637,7 +662,7 @@ impl VecEnv for LocoManip {
                 let rng = self.tasks[i].rng.clone();
                 self.tasks[i] = self.fresh_task(i, rng);
             }
-            self.update_targets_and_ik()?;
+            self.update_targets_and_ik_of(&done)?;
         }
         step.obs = self.observe()?;
         Ok(step)
@@ -714,13 +739,20 @@ impl LocoManip {
     /// World-frame EE targets from the planner and `FS` by Algorithm 1 for every env, warm
     /// started from each env's previous `^{ideal}q`.
     fn update_targets_and_ik(&mut self) -> Result<()> {
-        let n = self.spec.num_envs;
+        let all: Vec<usize> = (0..self.spec.num_envs).collect();
+        self.update_targets_and_ik_of(&all)
+    }
+
+    /// [`Self::update_targets_and_ik`] for the listed envs only (after resets).
+    fn update_targets_and_ik_of(&mut self, ids: &[usize]) -> Result<()> {
+        let n = ids.len();
         let mut trunks = Vec::with_capacity(n);
         let mut targets = Vec::with_capacity(n);
         let mut q_ideal = Vec::with_capacity(n * 6);
         let mut q_real = Vec::with_capacity(n * 6);
-        for (i, t) in self.tasks.iter_mut().enumerate() {
+        for &i in ids {
             let r = self.sim.readout(i);
+            let t = &mut self.tasks[i];
             t.ee_target = proj_frame(&r.trunk_pose) * t.trajectory.pose(t.trajectory_t);
             trunks.push(r.trunk_pose);
             targets.push(t.ee_target);
@@ -730,9 +762,10 @@ impl LocoManip {
         let reports = self
             .fs
             .check_batch(&trunks, &targets, &mut q_ideal, &q_real)?;
-        for (i, t) in self.tasks.iter_mut().enumerate() {
-            t.feasible = reports[i].success;
-            t.q_ideal.copy_from_slice(&q_ideal[i * 6..(i + 1) * 6]);
+        for (k, &i) in ids.iter().enumerate() {
+            let t = &mut self.tasks[i];
+            t.feasible = reports[k].success;
+            t.q_ideal.copy_from_slice(&q_ideal[k * 6..(k + 1) * 6]);
         }
         Ok(())
     }
