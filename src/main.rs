@@ -135,9 +135,7 @@ fn run(cli: Cli) -> pfg::Result<()> {
                 "runner.checkpoint_every=20".to_string(),
             ];
             let cfg = TrainConfig::from_toml_str(AAC_PFG, "configs/aac_pfg.toml", &sets)?;
-            io(&cfg.runner.dir, std::fs::create_dir_all(&cfg.runner.dir))?;
-            let cfg_path = cfg.runner.dir.join("config.toml");
-            io(&cfg_path, std::fs::write(&cfg_path, cfg.to_toml()?))?;
+            save_config(&cfg)?;
             println!(
                 "training AAC+PFG on the built-in Aliengo + Z1: {iterations} iterations × {num_envs} envs × {} steps (a short budget; see configs/aac_pfg.toml for the documented run)",
                 cfg.ppo.steps_per_env
@@ -157,8 +155,7 @@ fn run(cli: Cli) -> pfg::Result<()> {
                 options.targets, options.commands
             );
             let report = evaluate(&dir, "AAC+PFG (quickstart)", &options, num_envs)?;
-            report.workspace_map(&dir.join("workspace_map.png"), 0.3)?;
-            write_report(&dir, &[report])
+            write_single_report(&dir, report)
         }
         Command::Eval {
             run,
@@ -180,10 +177,7 @@ fn run(cli: Cli) -> pfg::Result<()> {
                     .to_string()
             });
             let report = evaluate(&run, &name, &options, num_envs)?;
-            let out = out.unwrap_or_else(|| run.clone());
-            io(&out, std::fs::create_dir_all(&out))?;
-            report.workspace_map(&out.join("workspace_map.png"), 0.3)?;
-            write_report(&out, &[report])
+            write_single_report(&out.unwrap_or_else(|| run.clone()), report)
         }
         Command::Play {
             run,
@@ -216,15 +210,7 @@ fn run(cli: Cli) -> pfg::Result<()> {
                 Some(p) => TrainConfig::load(p, &overrides)?,
                 None => TrainConfig::from_toml_str("", "<defaults>", &overrides)?,
             };
-            std::fs::create_dir_all(&cfg.runner.dir).map_err(|source| pfg::Error::Io {
-                path: cfg.runner.dir.clone(),
-                source,
-            })?;
-            let cfg_path = cfg.runner.dir.join("config.toml");
-            std::fs::write(&cfg_path, cfg.to_toml()?).map_err(|source| pfg::Error::Io {
-                path: cfg_path.clone(),
-                source,
-            })?;
+            save_config(&cfg)?;
             match cfg.task.name {
                 TaskName::Pendulum => train(Pendulum::new(cfg.task.num_envs), &cfg, resume),
                 TaskName::LocoManip => train(
@@ -328,6 +314,20 @@ fn eval_env(cfg: &TrainConfig) -> pfg::task::LocoManipConfig {
     e.episode_length_s = 1e6;
     e.commands.resample_s = 1e9;
     e
+}
+
+/// Creates the run folder and writes the configuration beside the run (`config.toml`).
+fn save_config(cfg: &TrainConfig) -> pfg::Result<()> {
+    io(&cfg.runner.dir, std::fs::create_dir_all(&cfg.runner.dir))?;
+    let path = cfg.runner.dir.join("config.toml");
+    io(&path, std::fs::write(&path, cfg.to_toml()?))
+}
+
+/// One run's report: the workspace map (errors 0 → 0.3 m), eval.json and eval.md in `out`.
+fn write_single_report(out: &std::path::Path, report: pfg::task::EvalReport) -> pfg::Result<()> {
+    io(out, std::fs::create_dir_all(out))?;
+    report.workspace_map(&out.join("workspace_map.png"), 0.3)?;
+    write_report(out, &[report])
 }
 
 fn write_report(out: &std::path::Path, reports: &[pfg::task::EvalReport]) -> pfg::Result<()> {
@@ -473,9 +473,7 @@ fn ablate(
                 message: "the ablation compares loco_manip configurations".into(),
             });
         }
-        io(&dir, std::fs::create_dir_all(&dir))?;
-        let cfg_path = dir.join("config.toml");
-        io(&cfg_path, std::fs::write(&cfg_path, cfg.to_toml()?))?;
+        save_config(&cfg)?;
         println!(
             "== {name}: {} iterations × {} envs",
             cfg.task.iterations, cfg.task.num_envs

@@ -129,7 +129,8 @@ pub struct Readout {
     pub ee_pose: Pose,
     /// End-effector pose in the trunk frame.
     pub ee_pose_body: Pose,
-    /// Linear velocity of the EE frame origin (kinematics: trunk twist + `J_s(q) q̇`).
+    /// Linear velocity of the EE frame origin (kinematics: the trunk twist propagated through
+    /// `q̇`, [`super::SimRobot::body_twists`]).
     pub ee_lin_vel: Vec3,
     /// Angular velocity of the EE (kinematics).
     pub ee_ang_vel: Vec3,

@@ -576,25 +576,11 @@ impl World {
         let qc: Vec<Real> = robot.ee_chain_joints.iter().map(|&k| q[k]).collect();
         let ee_pose_body = robot.ee_chain.forward_unchecked(&qc);
         let ee_pose = trunk_pose * ee_pose_body;
-        // EE twist from the kinematics: the chain's space Jacobian (trunk frame) gives the EE
-        // motion relative to the trunk, (ω_b, v_b) = J_s(q) q̇ at the trunk origin; then
-        // ω = ω_trunk + R ω_b and v = v_trunk + ω_trunk × R p + R (v_b + ω_b × p).
-        let qdc: Vec<Real> = robot.ee_chain_joints.iter().map(|&k| qd[k]).collect();
-        let (w_b, v_b) = match robot.ee_chain.space_jacobian(&qc) {
-            Ok(j) => {
-                let tw = j * nalgebra::DVector::from_column_slice(&qdc);
-                (
-                    Vec3::new(tw[0], tw[1], tw[2]),
-                    Vec3::new(tw[3], tw[4], tw[5]),
-                )
-            }
-            Err(_) => (Vec3::zeros(), Vec3::zeros()),
-        };
-        let p_b = ee_pose_body.translation.vector;
-        let rot = trunk_pose.rotation;
-        let ee_ang_vel = trunk_ang_vel + rot * w_b;
-        let ee_lin_vel =
-            trunk_lin_vel + trunk_ang_vel.cross(&(rot * p_b)) + rot * (v_b + w_b.cross(&p_b));
+        // EE twist from the same tree propagation as every body: the EE body's twist moved
+        // to the EE frame origin, v = v_body + ω × (p_ee − o_body).
+        let (ee_ang_vel, v_body) = twists[robot.ee_body];
+        let o_body = (ee_pose * robot.ee_offset.inverse()).translation.vector;
+        let ee_lin_vel = v_body + ee_ang_vel.cross(&(ee_pose.translation.vector - o_body));
 
         let mut feet = Vec::with_capacity(robot.feet.len());
         for (fi, f) in robot.feet.iter().enumerate() {
