@@ -8,7 +8,7 @@ use pfg::sim::{PerturbationOptions, RandomizationOptions, Readout, SimRobot};
 use pfg::task::planner::{
     EeTrajectory, cubic_scaling, proj_frame, sample_end_pose, uniform_rotation,
 };
-use pfg::task::rewards::{self, RewardContext, RewardParams, VelocityCommand};
+use pfg::task::rewards::{self, PoseError, RewardContext, RewardParams, VelocityCommand};
 use pfg::task::{ACTOR_ITEMS, CRITIC_ITEMS, LocoManip, LocoManipConfig};
 use rand::SeedableRng;
 
@@ -183,6 +183,26 @@ fn reward_terms_on_hand_cases() {
     assert!((rewards::linear_velocity(&c) - (-0.2f64 / 0.25).exp()).abs() < 1e-12);
     assert!((rewards::angular_velocity(&c) - (-0.04f64 / 0.25).exp()).abs() < 1e-12);
     assert!((rewards::pose_tracking(&c) - 1.0).abs() < 1e-12);
+    // A target 0.3 m ahead and turned 0.5 rad about z: the split form rewards the two parts
+    // separately, the twist form the norm of log(T_cmd⁻¹ T).
+    let moved = target * pose_from_xyz_rpy([0.3, 0.0, 0.0], [0.0, 0.0, 0.5]);
+    let c_moved = RewardContext {
+        ee_target: &moved,
+        ..c
+    };
+    let split = 0.5 * ((-0.3f64 / 0.3).exp() + (-0.5f64 / 1.0).exp());
+    assert!((rewards::pose_tracking(&c_moved) - split).abs() < 1e-9);
+    let twist_params = RewardParams {
+        pose_error: PoseError::Twist,
+        ..params.clone()
+    };
+    let c_twist = RewardContext {
+        params: &twist_params,
+        ..c_moved
+    };
+    let xi = se3::ominus(&moved, &r.ee_pose).norm();
+    assert!(xi > 0.5 && xi < 0.3 + 0.5);
+    assert!((rewards::pose_tracking(&c_twist) - (-xi / 0.5).exp()).abs() < 1e-12);
     let tau2: Real = r.tau.iter().map(|t| t * t).sum();
     assert_eq!(rewards::torque(&c), tau2);
     assert_eq!(rewards::joint_limit(&c), 0.0);

@@ -157,6 +157,9 @@ pub struct Rollout {
     pub log_probs: Vec<NnReal>,
     /// Action means of the old policy `(T·N, actions)`.
     pub means: Vec<NnReal>,
+    /// Action standard deviations of the old policy `(actions)` (state-independent, fixed
+    /// during a rollout).
+    pub std: Vec<NnReal>,
     /// Old values `(T·N, heads)`.
     pub values: Vec<NnReal>,
     /// Advantages per reward stream `(T·N, heads)`.
@@ -188,7 +191,8 @@ pub struct UpdateStats {
     pub kl: f64,
     /// Mean clip fraction.
     pub clip_fraction: f64,
-    /// Learning rate after the update.
+    /// Mean learning rate of the update's gradient steps (the adaptive schedule changes it
+    /// after every minibatch; the last value is [`Ppo::learning_rate`]).
     pub learning_rate: f64,
     /// Mean action std after the update.
     pub std: f64,
@@ -725,6 +729,9 @@ impl Ppo {
             r.critic_obs.extend(c_obs);
             r.actions.extend(actions);
             r.means.extend(mean);
+            if r.std.is_empty() {
+                r.std = std;
+            }
             r.values.extend(values);
             rewards.extend(step.rewards);
             terminated.extend(step.terminated);
@@ -823,7 +830,12 @@ impl Ppo {
                 let old_v = tensor2(&gather(&r.values, k), k)?;
                 let ret = tensor2(&gather(&r.returns, k), k)?;
 
-                let old_std = self.policy.std()?.detach();
+                // The rollout's std: the KL is measured against the policy that acted.
+                let old_std = if r.std.len() == na {
+                    Tensor::new(r.std.as_slice(), &Device::Cpu)?
+                } else {
+                    self.policy.std()?.detach()
+                };
                 let mean = self
                     .policy
                     .action_mean(&self.actor_input(&a_obs, &c_obs)?)?;
@@ -918,6 +930,7 @@ impl Ppo {
                         }
                     }
                 }
+                stats.learning_rate += self.opt.lr;
                 self.opt.step(&grads)?;
                 if let LrSchedule::Adaptive {
                     kl_target,
@@ -953,7 +966,7 @@ impl Ppo {
         stats.entropy /= c;
         stats.kl /= c;
         stats.clip_fraction /= c;
-        stats.learning_rate = self.lr;
+        stats.learning_rate /= c;
         let std: Vec<NnReal> = self.policy.std()?.to_vec1()?;
         stats.std = std.iter().map(|s| *s as f64).sum::<f64>() / std.len().max(1) as f64;
         if std.iter().any(|s| !s.is_finite()) {

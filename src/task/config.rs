@@ -123,8 +123,12 @@ impl Default for RewardOptions {
 pub struct LocoManipConfig {
     /// Episode length \[s\] (default 20).
     pub episode_length_s: Real,
-    /// Joint targets are `q_nominal + action_scale · a` (default 0.25, legged_gym).
+    /// Leg joint targets are `q_nominal + action_scale · a` (default 0.25, legged_gym).
     pub action_scale: Real,
+    /// Arm joint targets are `q_nominal + arm_action_scale · a` (default 0.5: the Z1's joints
+    /// travel 2.6–5.4 rad, so reaching a target often needs offsets over 1 rad from the
+    /// nominal pose).
+    pub arm_action_scale: Real,
     /// Actions are clipped to `±action_clip` first (default 10).
     pub action_clip: Real,
     /// Actor observation latency in control steps, drawn per episode in `[lo, hi]` (default
@@ -149,6 +153,7 @@ impl Default for LocoManipConfig {
         LocoManipConfig {
             episode_length_s: 20.0,
             action_scale: 0.25,
+            arm_action_scale: 0.5,
             action_clip: 10.0,
             latency_steps: [0, 1],
             commands: CommandOptions::default(),

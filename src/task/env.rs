@@ -93,10 +93,11 @@ impl LocoManip {
                 ),
             });
         }
-        if cfg.episode_length_s <= 0.0 || cfg.action_scale <= 0.0 {
+        if cfg.episode_length_s <= 0.0 || cfg.action_scale <= 0.0 || cfg.arm_action_scale <= 0.0 {
             return Err(Error::InvalidArgument {
                 what: "env".into(),
-                message: "episode_length_s and action_scale must be positive".into(),
+                message: "episode_length_s, action_scale and arm_action_scale must be positive"
+                    .into(),
             });
         }
         let terms = builtin_terms(&cfg.rewards.weights)?;
@@ -522,14 +523,27 @@ impl VecEnv for LocoManip {
             });
         }
         let clip = self.cfg.action_clip;
-        let scale = self.cfg.action_scale;
+        let scale: Vec<Real> = (0..na)
+            .map(|j| {
+                if self.arm.contains(&j) {
+                    self.cfg.arm_action_scale
+                } else {
+                    self.cfg.action_scale
+                }
+            })
+            .collect();
         let mut targets = Vec::with_capacity(n * na);
         for (e, t) in self.tasks.iter_mut().enumerate() {
             let a: Vec<Real> = actions[e * na..(e + 1) * na]
                 .iter()
                 .map(|&x| (x as Real).clamp(-clip, clip))
                 .collect();
-            targets.extend(a.iter().zip(&self.q_nominal).map(|(a, q0)| q0 + scale * a));
+            targets.extend(
+                a.iter()
+                    .zip(&self.q_nominal)
+                    .zip(&scale)
+                    .map(|((a, q0), k)| q0 + k * a),
+            );
             t.last_actions.swap(0, 1);
             t.last_actions[0] = a;
         }

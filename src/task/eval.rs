@@ -60,6 +60,11 @@ pub struct TargetResult {
     pub position_error: Real,
     /// Final rotation error (SO(3) geodesic) \[rad\] (infinite if the robot fell).
     pub rotation_error: Real,
+    /// Position error when the trajectory to this target started \[m\]: what an arm that
+    /// stayed put would score.
+    pub start_position_error: Real,
+    /// Rotation error when the trajectory started \[rad\].
+    pub start_rotation_error: Real,
 }
 
 /// Pose-tracking summary.
@@ -71,6 +76,16 @@ pub struct PoseTracking {
     pub position_p60: Real,
     /// 60th-percentile rotation error \[rad\].
     pub rotation_p60: Real,
+    /// 60th-percentile position error at the trajectories' starts \[m\] (the arm-stays-put
+    /// baseline).
+    pub start_position_p60: Real,
+    /// 60th-percentile rotation error at the starts \[rad\].
+    pub start_rotation_p60: Real,
+    /// Fraction of targets whose final position error is below the start error (a fall counts
+    /// as not closer).
+    pub position_closer_fraction: Real,
+    /// Fraction of targets whose final rotation error is below the start error.
+    pub rotation_closer_fraction: Real,
     /// Fraction of control steps with FS = 1 for the current target.
     pub ik_solution_rate: Real,
     /// Episodes that ended (falls) during a target.
@@ -195,6 +210,18 @@ pub fn evaluate_pose_tracking(
             }
         }
         let active = chunk.len();
+        let start: Vec<(Real, Real)> = chunk
+            .iter()
+            .enumerate()
+            .map(|(i, t)| {
+                let r = env.sim().readout(i);
+                let world = proj_frame(&r.trunk_pose) * t;
+                (
+                    (world.translation.vector - r.ee_pose.translation.vector).norm(),
+                    so3::geodesic_distance(&world.rotation, &r.ee_pose.rotation),
+                )
+            })
+            .collect();
         let fell = run_round(env, policy, steps, |e, _| {
             for i in 0..active {
                 counted += 1;
@@ -211,6 +238,8 @@ pub fn evaluate_pose_tracking(
                     position_body: [p.x, p.y, p.z],
                     position_error: Real::INFINITY,
                     rotation_error: Real::INFINITY,
+                    start_position_error: start[i].0,
+                    start_rotation_error: start[i].1,
                 });
                 continue;
             }
@@ -220,15 +249,23 @@ pub fn evaluate_pose_tracking(
                 position_body: [p.x, p.y, p.z],
                 position_error: (world.translation.vector - r.ee_pose.translation.vector).norm(),
                 rotation_error: so3::geodesic_distance(&world.rotation, &r.ee_pose.rotation),
+                start_position_error: start[i].0,
+                start_rotation_error: start[i].1,
             });
         }
     }
-    let pos: Vec<Real> = samples.iter().map(|s| s.position_error).collect();
-    let rot: Vec<Real> = samples.iter().map(|s| s.rotation_error).collect();
+    let pick = |f: fn(&TargetResult) -> Real| samples.iter().map(f).collect::<Vec<Real>>();
+    let fraction = |f: fn(&TargetResult) -> bool| {
+        samples.iter().filter(|s| f(s)).count() as Real / samples.len().max(1) as Real
+    };
     Ok(PoseTracking {
         targets: samples.len(),
-        position_p60: percentile(&pos, 60.0),
-        rotation_p60: percentile(&rot, 60.0),
+        position_p60: percentile(&pick(|s| s.position_error), 60.0),
+        rotation_p60: percentile(&pick(|s| s.rotation_error), 60.0),
+        start_position_p60: percentile(&pick(|s| s.start_position_error), 60.0),
+        start_rotation_p60: percentile(&pick(|s| s.start_rotation_error), 60.0),
+        position_closer_fraction: fraction(|s| s.position_error < s.start_position_error),
+        rotation_closer_fraction: fraction(|s| s.rotation_error < s.start_rotation_error),
         ik_solution_rate: feasible as Real / counted.max(1) as Real,
         falls,
         samples,
@@ -308,17 +345,21 @@ impl EvalReport {
     /// A markdown table of reports (the paper's Table III columns).
     pub fn markdown_table(reports: &[EvalReport]) -> String {
         let mut s = String::from(
-            "| method | iterations | env steps | IK solution rate | pos. error p60 [m] | rot. error p60 [rad] | falls (pose) | LVTE [m/s] | AVTE [rad/s] | falls (vel.) |\n|---|---|---|---|---|---|---|---|---|---|\n",
+            "| method | iterations | env steps | IK solution rate | pos. error p60 [m] (at start) | rot. error p60 [rad] (at start) | pos. / rot. closer | falls (pose) | LVTE [m/s] | AVTE [rad/s] | falls (vel.) |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
         );
         for r in reports {
             s.push_str(&format!(
-                "| {} | {} | {} | {:.3} | {:.3} | {:.3} | {}/{} | {:.3} ± {:.3} | {:.3} ± {:.3} | {}/{} |\n",
+                "| {} | {} | {} | {:.3} | {:.3} ({:.3}) | {:.3} ({:.3}) | {:.0} % / {:.0} % | {}/{} | {:.3} ± {:.3} | {:.3} ± {:.3} | {}/{} |\n",
                 r.name,
                 r.iterations,
                 r.env_steps,
                 r.pose.ik_solution_rate,
                 r.pose.position_p60,
+                r.pose.start_position_p60,
                 r.pose.rotation_p60,
+                r.pose.start_rotation_p60,
+                100.0 * r.pose.position_closer_fraction,
+                100.0 * r.pose.rotation_closer_fraction,
                 r.pose.falls,
                 r.pose.targets,
                 r.velocity.lvte_mean,

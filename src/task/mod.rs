@@ -20,4 +20,4 @@ pub use config::{
 pub use env::LocoManip;
 pub use eval::{EvalOptions, EvalReport, evaluate_pose_tracking, evaluate_velocity_tracking};
 pub use observations::{ACTOR_ITEMS, CRITIC_ITEMS, ObsItem};
-pub use rewards::{RewardContext, RewardParams, Stream, VelocityCommand};
+pub use rewards::{PoseError, RewardContext, RewardParams, Stream, VelocityCommand};

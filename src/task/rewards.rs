@@ -8,6 +8,13 @@
 //!   `e^{‖T_cmd ⊖ T‖}`; with positive weights these must be *decaying* exponentials of the
 //!   errors, so the library uses `exp(−‖e‖/σ)` (linear velocity, pose) and `exp(−e²/σ)` (yaw
 //!   rate), the error forms of the table, with scales `σ` in [`RewardParams`].
+//! - **Pose tracking is split by default.** `‖T_cmd ⊖ T‖` mixes metres and radians, and with
+//!   uniform SO(3) targets the rotation part (up to π) swamps the position part, so
+//!   `exp(−‖ξ‖/σ)` gives almost no gradient for moving the EE toward a target while the
+//!   orientation is still far (measured: a 1500-iteration run with it learned to walk but left
+//!   the EE where it was). [`PoseError::Split`] (default) rewards the two parts separately,
+//!   `½[exp(−‖Δp‖/σ_p) + exp(−θ/σ_θ)]` (`Δp` the position error, `θ` the geodesic rotation
+//!   error); [`PoseError::Twist`] keeps the table's single norm.
 //! - **Feasible-state reward** `max(exp(−Σ|q_ideal,i − q_i|), 0.2)`, given iff `FS = 1` (the
 //!   table prints `e^{+Σ}`, which is ≥ 1 and would make the floor 0.2 meaningless).
 //! - **Clearance** `Σ_i min(d_i, h)` over feet in the air (the paper's `Σ d_i` with a cap
@@ -50,6 +57,17 @@ impl VelocityCommand {
     }
 }
 
+/// How `pose_tracking` measures `T_cmd ⊖ T` (see the module docs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PoseError {
+    /// `½[exp(−‖Δp‖/σ_p) + exp(−θ/σ_θ)]`: position and rotation rewarded separately.
+    #[default]
+    Split,
+    /// `exp(−‖log(T_cmd⁻¹T)‖/σ)`: the norm of the SE(3) twist, as Table II prints it.
+    Twist,
+}
+
 /// Shape parameters of the terms (the paper leaves them open).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -58,8 +76,15 @@ pub struct RewardParams {
     pub lin_vel_sigma: Real,
     /// `σ` of `exp(−(ω_cmd − ω)²/σ)` [rad²/s²] (default 0.25).
     pub ang_vel_sigma: Real,
-    /// `σ` of `exp(−‖T_cmd ⊖ T‖/σ)` (default 0.5; the twist norm mixes rad and m).
+    /// Form of the pose-tracking error (default [`PoseError::Split`]).
+    pub pose_error: PoseError,
+    /// `σ` of `exp(−‖T_cmd ⊖ T‖/σ)` in the [`PoseError::Twist`] form (default 0.5; the twist
+    /// norm mixes rad and m).
     pub pose_sigma: Real,
+    /// `σ_p` of the position part in the [`PoseError::Split`] form \[m\] (default 0.3).
+    pub pose_position_sigma: Real,
+    /// `σ_θ` of the rotation part in the [`PoseError::Split`] form \[rad\] (default 1.0).
+    pub pose_rotation_sigma: Real,
     /// Floor of the feasible-state reward (paper: 0.2).
     pub kinematics_floor: Real,
     /// Clearance cap `h` \[m\] (default 0.08).
@@ -75,7 +100,10 @@ impl Default for RewardParams {
         RewardParams {
             lin_vel_sigma: 0.25,
             ang_vel_sigma: 0.25,
+            pose_error: PoseError::Split,
             pose_sigma: 0.5,
+            pose_position_sigma: 0.3,
+            pose_rotation_sigma: 1.0,
             kinematics_floor: 0.2,
             clearance_target: 0.08,
             air_time_target: 0.3,
@@ -144,10 +172,22 @@ pub fn angular_velocity(c: &RewardContext) -> Real {
     (-(e * e) / c.params.ang_vel_sigma).exp()
 }
 
-/// `exp(−‖T_cmd ⊖ T‖/σ)` with the EE pose `T` from the kinematics.
+/// `½[exp(−‖Δp‖/σ_p) + exp(−θ/σ_θ)]` ([`PoseError::Split`]) or `exp(−‖T_cmd ⊖ T‖/σ)`
+/// ([`PoseError::Twist`]), with the EE pose `T` from the kinematics.
 pub fn pose_tracking(c: &RewardContext) -> Real {
-    let e = crate::kinematics::se3::ominus(c.ee_target, &c.readout.ee_pose);
-    (-e.norm() / c.params.pose_sigma).exp()
+    let (target, ee) = (c.ee_target, &c.readout.ee_pose);
+    match c.params.pose_error {
+        PoseError::Split => {
+            let dp = (target.translation.vector - ee.translation.vector).norm();
+            let theta = crate::kinematics::so3::geodesic_distance(&target.rotation, &ee.rotation);
+            0.5 * ((-dp / c.params.pose_position_sigma).exp()
+                + (-theta / c.params.pose_rotation_sigma).exp())
+        }
+        PoseError::Twist => {
+            let e = crate::kinematics::se3::ominus(target, ee);
+            (-e.norm() / c.params.pose_sigma).exp()
+        }
+    }
 }
 
 /// `Σ τ_i²` [N²·m²].
