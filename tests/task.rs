@@ -6,7 +6,8 @@ use pfg::math::{Pose, Real, Vec3, pose_from_xyz_rpy};
 use pfg::rl::VecEnv;
 use pfg::sim::{PerturbationOptions, RandomizationOptions, Readout, SimRobot};
 use pfg::task::planner::{
-    EeTrajectory, cubic_scaling, proj_frame, sample_end_pose, uniform_rotation,
+    EeTrajectory, cubic_scaling, proj_frame, sample_end_pose, trunk_origin_in_proj,
+    uniform_rotation,
 };
 use pfg::task::rewards::{self, PoseError, RewardContext, RewardParams, VelocityCommand};
 use pfg::task::{ACTOR_ITEMS, CRITIC_ITEMS, LocoManip, LocoManipConfig};
@@ -55,6 +56,55 @@ fn proj_frame_keeps_yaw_and_drops_roll_pitch_and_height() {
     let x_proj = p.rotation * Vec3::x();
     let heading = x_trunk.y.atan2(x_trunk.x);
     assert!((x_proj.y.atan2(x_proj.x) - heading).abs() < 1e-12);
+    // The trunk origin in its own {Proj} is straight above the origin, at the trunk height.
+    let o = trunk_origin_in_proj(&trunk);
+    assert!((o - Vec3::new(0.0, 0.0, 0.4)).norm() < 1e-12, "{o:?}");
+}
+
+/// Regression: the target ball was centred on the *rotated world position* of the trunk (an
+/// isometry times a vector applies only the rotation), so once a robot walked away from the
+/// world origin its targets were metres away. With the trunk reset far from the origin and
+/// turned, every planned target must stay in the ball around the trunk.
+#[test]
+fn targets_follow_the_trunk_far_from_the_world_origin() {
+    let mut cfg = LocoManipConfig::default();
+    cfg.sim.reset_noise.xy = 20.0;
+    cfg.planner.duration_s = [0.2, 0.3];
+    cfg.planner.hold_s = [0.0, 0.1];
+    let n = 4;
+    let mut env = LocoManip::new(cfg.clone(), n).unwrap();
+    env.reset(11).unwrap();
+    let far = (0..n)
+        .map(|i| {
+            env.sim()
+                .readout(i)
+                .trunk_pose
+                .translation
+                .vector
+                .xy()
+                .norm()
+        })
+        .fold(0.0, Real::max);
+    assert!(
+        far > 3.0,
+        "reset noise should place a trunk far away: {far}"
+    );
+    let mut worst: Real = 0.0;
+    for _ in 0..100 {
+        env.step(&vec![0.0; n * 18]).unwrap();
+        for i in 0..n {
+            let r = env.sim().readout(i);
+            let (t, _) = env.ee_target(i);
+            let centre = proj_frame(&r.trunk_pose)
+                .transform_point(&trunk_origin_in_proj(&r.trunk_pose).into())
+                .coords;
+            assert!((centre - r.trunk_pose.translation.vector).norm() < 1e-9);
+            worst = worst.max((t.translation.vector - r.trunk_pose.translation.vector).norm());
+        }
+    }
+    // 1 m ball; the path between two poses may bulge a little beyond it.
+    assert!(worst < 1.2, "a target {worst} m from its trunk");
+    assert!(worst > 0.5, "targets should spread over the ball: {worst}");
 }
 
 #[test]
@@ -424,5 +474,71 @@ fn actor_latency_delays_the_sensors_by_the_configured_steps() {
     assert!(
         checked_beside_a_reset > 0,
         "env 0 never fell: the test did not exercise a reset"
+    );
+}
+
+#[test]
+fn pose_eval_start_errors_are_measured_like_the_final_ones() {
+    use pfg::rl::{DeployedPolicy, PolicyConfig, Ppo, PpoConfig};
+    use pfg::task::{EvalOptions, EvalReport, evaluate_pose_tracking};
+    let mut env = LocoManip::new(LocoManipConfig::default(), 4).unwrap();
+    let policy = PolicyConfig {
+        actor_hidden: vec![8],
+        critic_hidden: vec![8],
+        ..PolicyConfig::default()
+    };
+    let ppo = Ppo::new(PpoConfig::default(), &policy, env.spec(), 1).unwrap();
+    let mut deployed = DeployedPolicy::new(&ppo, 4, env.spec().actor_obs);
+    // One control step in all: the EE cannot move far, so the final errors must equal the
+    // start errors up to that step's motion. A frame mix-up between the two measurements
+    // (world vs {Proj}, trunk at start vs at end) would show as a large difference.
+    let options = EvalOptions {
+        targets: 6,
+        commands: 0,
+        target_duration_s: 0.02,
+        target_hold_s: 0.0,
+        ..EvalOptions::default()
+    };
+    let pose = evaluate_pose_tracking(&mut env, &mut deployed, &options).unwrap();
+    assert_eq!(pose.samples.len(), 6);
+    for s in &pose.samples {
+        assert!(s.start_position_error > 0.01, "{s:?}");
+        assert!(
+            (s.position_error - s.start_position_error).abs() < 0.05,
+            "{s:?}"
+        );
+        assert!(
+            (s.rotation_error - s.start_rotation_error).abs() < 0.3,
+            "{s:?}"
+        );
+    }
+    let closer = pose
+        .samples
+        .iter()
+        .filter(|s| s.position_error < s.start_position_error)
+        .count() as Real
+        / 6.0;
+    assert_eq!(pose.position_closer_fraction, closer);
+    let v = pfg::task::eval::VelocityTracking {
+        commands: 0,
+        lvte_mean: 0.0,
+        lvte_std: 0.0,
+        avte_mean: 0.0,
+        avte_std: 0.0,
+        velocity_reward: 0.0,
+        falls: 0,
+    };
+    let report = EvalReport {
+        name: "probe".into(),
+        iterations: 0,
+        env_steps: 0,
+        pose,
+        velocity: v,
+        options,
+    };
+    let table = EvalReport::markdown_table(&[report]);
+    assert!(
+        table.contains("(at start)") && table.contains("closer"),
+        "{table}"
     );
 }

@@ -4,7 +4,7 @@
 
 use super::config::LocoManipConfig;
 use super::observations::{ACTOR_ITEMS, CRITIC_ITEMS, ObsWriter, layout_dim};
-use super::planner::{EeTrajectory, proj_frame, sample_end_pose, uniform_in};
+use super::planner::{EeTrajectory, proj_frame, sample_end_pose, trunk_origin_in_proj, uniform_in};
 use super::rewards::{RewardContext, Stream, Term, VelocityCommand, builtin_terms};
 use crate::error::{Error, Result};
 use crate::kinematics::{ArmFeasibility, so3};
@@ -246,7 +246,7 @@ impl LocoManip {
         let command = sample_command(&self.cfg, &mut rng);
         let proj = proj_frame(&r.trunk_pose);
         let init = proj.inverse() * r.ee_pose;
-        let body = proj.inverse() * r.trunk_pose.translation.vector;
+        let body = trunk_origin_in_proj(&r.trunk_pose);
         let end = sample_end_pose(&mut rng, &body, &self.cfg.planner);
         let duration = uniform_in(&mut rng, self.cfg.planner.duration_s);
         let hold_s = uniform_in(&mut rng, self.cfg.planner.hold_s);
@@ -740,7 +740,7 @@ impl LocoManip {
                 let r = self.sim.readout(i);
                 let proj = proj_frame(&r.trunk_pose);
                 let init = proj.inverse() * r.ee_pose;
-                let body = proj.inverse() * r.trunk_pose.translation.vector;
+                let body = trunk_origin_in_proj(&r.trunk_pose);
                 let end = sample_end_pose(&mut t.rng, &body, &cfg.planner);
                 let duration = uniform_in(&mut t.rng, cfg.planner.duration_s);
                 t.hold_s = uniform_in(&mut t.rng, cfg.planner.hold_s);

@@ -31,6 +31,14 @@ pub fn proj_frame(trunk_world: &Pose) -> Pose {
     )
 }
 
+/// The trunk origin expressed in its own {Proj} frame: `(0, 0, z)`, `z` the trunk height above
+/// the ground (the centre of the target ball).
+pub fn trunk_origin_in_proj(trunk_world: &Pose) -> Vec3 {
+    (proj_frame(trunk_world).inverse() * trunk_world)
+        .translation
+        .vector
+}
+
 /// The cubic time scaling `s(τ) = 3τ² − 2τ³` of `τ = t / t_total` (clamped to `[0, 1]`) and
 /// its time derivative `ṡ = (6τ − 6τ²) / t_total` \[1/s\].
 pub fn cubic_scaling(t: Real, total: Real) -> (Real, Real) {
