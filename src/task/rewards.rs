@@ -11,8 +11,8 @@
 //! - **Pose tracking is split by default.** `‖T_cmd ⊖ T‖` mixes metres and radians, and with
 //!   uniform SO(3) targets the rotation part (up to π) swamps the position part, so
 //!   `exp(−‖ξ‖/σ)` gives almost no gradient for moving the EE toward a target while the
-//!   orientation is still far (measured: a 1500-iteration run with it learned to walk but left
-//!   the EE where it was). [`PoseError::Split`] (default) rewards the two parts separately,
+//!   orientation is still far (its value is `≤ e^{−θ/σ}` whatever the position error).
+//!   [`PoseError::Split`] (default) rewards the two parts separately,
 //!   `½[exp(−‖Δp‖/σ_p) + exp(−θ/σ_θ)]` (`Δp` the position error, `θ` the geodesic rotation
 //!   error); [`PoseError::Twist`] keeps the table's single norm.
 //! - **Feasible-state reward** `max(exp(−Σ|q_ideal,i − q_i|), 0.2)`, given iff `FS = 1` (the
