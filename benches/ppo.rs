@@ -35,6 +35,7 @@ fn step(c: &mut Criterion) {
         actions: v(b * 18),
         log_probs: v(b).iter().map(|x| x - 20.0).collect(),
         means: v(b * 18),
+        std: vec![1.0; 18],
         values: v(b),
         advantages: v(b),
         returns: v(b),
