@@ -4,7 +4,9 @@
 
 use super::config::LocoManipConfig;
 use super::observations::{ACTOR_ITEMS, CRITIC_ITEMS, ObsWriter, layout_dim};
-use super::planner::{EeTrajectory, proj_frame, sample_end_pose, trunk_origin_in_proj, uniform_in};
+use super::planner::{
+    EeTrajectory, PlannerOptions, proj_frame, sample_end_pose, trunk_origin_in_proj, uniform_in,
+};
 use super::rewards::{RewardContext, Stream, Term, VelocityCommand, builtin_terms};
 use crate::error::{Error, Result};
 use crate::kinematics::{ArmFeasibility, so3};
@@ -57,6 +59,8 @@ pub struct LocoManip {
     terms: Vec<Term>,
     tasks: Vec<EnvTask>,
     q_nominal: Vec<Real>,
+    /// `action_scale` per joint (`arm_action_scale` on the arm joints).
+    action_scales: Vec<Real>,
     arm: Vec<usize>,
     seed: u64,
 }
@@ -105,6 +109,15 @@ impl LocoManip {
         sim_cfg.num_envs = num_envs;
         let sim = BatchSim::new(robot.clone(), sim_cfg)?;
         let q_nominal = sim.nominal_state().q.clone();
+        let action_scales = (0..q_nominal.len())
+            .map(|j| {
+                if arm.contains(&j) {
+                    cfg.arm_action_scale
+                } else {
+                    cfg.action_scale
+                }
+            })
+            .collect();
         let max_steps = (cfg.episode_length_s / sim.options().sim.control_dt()).round() as usize;
         let streams = if cfg.rewards.split_streams {
             vec!["legs".to_string(), "arm".to_string()]
@@ -128,6 +141,7 @@ impl LocoManip {
             terms,
             tasks: Vec::new(),
             q_nominal,
+            action_scales,
             arm,
             seed: 0,
         };
@@ -244,12 +258,7 @@ impl LocoManip {
     fn fresh_task(&self, i: usize, mut rng: ChaCha8Rng) -> EnvTask {
         let r = self.sim.readout(i);
         let command = sample_command(&self.cfg, &mut rng);
-        let proj = proj_frame(&r.trunk_pose);
-        let init = proj.inverse() * r.ee_pose;
-        let body = trunk_origin_in_proj(&r.trunk_pose);
-        let end = sample_end_pose(&mut rng, &body, &self.cfg.planner);
-        let duration = uniform_in(&mut rng, self.cfg.planner.duration_s);
-        let hold_s = uniform_in(&mut rng, self.cfg.planner.hold_s);
+        let (trajectory, hold_s) = next_trajectory(r, &self.cfg.planner, &mut rng);
         let latency = if self.cfg.latency_steps[1] > self.cfg.latency_steps[0] {
             rng.random_range(self.cfg.latency_steps[0]..=self.cfg.latency_steps[1])
         } else {
@@ -259,7 +268,7 @@ impl LocoManip {
         EnvTask {
             command,
             command_timer: self.cfg.commands.resample_s,
-            trajectory: EeTrajectory::new(init, end, duration),
+            trajectory,
             trajectory_t: 0.0,
             hold_s,
             ee_target: r.ee_pose,
@@ -319,6 +328,20 @@ fn pose6(p: &Pose) -> [Real; 6] {
     let t = p.translation.vector;
     let w = so3::log(&p.rotation);
     [t.x, t.y, t.z, w.x, w.y, w.z]
+}
+
+/// The next EE reference: from the current EE pose in {Proj} to a pose drawn in the ball around
+/// the trunk, with its duration and the hold after it (draws in that order).
+fn next_trajectory<R: Rng + ?Sized>(
+    r: &Readout,
+    planner: &PlannerOptions,
+    rng: &mut R,
+) -> (EeTrajectory, Real) {
+    let init = proj_frame(&r.trunk_pose).inverse() * r.ee_pose;
+    let end = sample_end_pose(rng, &trunk_origin_in_proj(&r.trunk_pose), planner);
+    let duration = uniform_in(rng, planner.duration_s);
+    let hold_s = uniform_in(rng, planner.hold_s);
+    (EeTrajectory::new(init, end, duration), hold_s)
 }
 
 fn gauss<R: Rng + ?Sized>(rng: &mut R, sigma: Real) -> Real {
@@ -523,15 +546,7 @@ impl VecEnv for LocoManip {
             });
         }
         let clip = self.cfg.action_clip;
-        let scale: Vec<Real> = (0..na)
-            .map(|j| {
-                if self.arm.contains(&j) {
-                    self.cfg.arm_action_scale
-                } else {
-                    self.cfg.action_scale
-                }
-            })
-            .collect();
+        let scale = &self.action_scales;
         let mut targets = Vec::with_capacity(n * na);
         for (e, t) in self.tasks.iter_mut().enumerate() {
             let a: Vec<Real> = actions[e * na..(e + 1) * na]
@@ -541,7 +556,7 @@ impl VecEnv for LocoManip {
             targets.extend(
                 a.iter()
                     .zip(&self.q_nominal)
-                    .zip(&scale)
+                    .zip(scale)
                     .map(|((a, q0), k)| q0 + k * a),
             );
             t.last_actions.swap(0, 1);
@@ -737,14 +752,8 @@ impl LocoManip {
             }
             t.trajectory_t += cdt;
             if t.trajectory_t >= t.trajectory.duration + t.hold_s {
-                let r = self.sim.readout(i);
-                let proj = proj_frame(&r.trunk_pose);
-                let init = proj.inverse() * r.ee_pose;
-                let body = trunk_origin_in_proj(&r.trunk_pose);
-                let end = sample_end_pose(&mut t.rng, &body, &cfg.planner);
-                let duration = uniform_in(&mut t.rng, cfg.planner.duration_s);
-                t.hold_s = uniform_in(&mut t.rng, cfg.planner.hold_s);
-                t.trajectory = EeTrajectory::new(init, end, duration);
+                (t.trajectory, t.hold_s) =
+                    next_trajectory(self.sim.readout(i), &cfg.planner, &mut t.rng);
                 t.trajectory_t = 0.0;
             }
         }
