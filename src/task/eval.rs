@@ -150,6 +150,16 @@ fn mean_std(v: &[Real]) -> (Real, Real) {
     (m, var.sqrt())
 }
 
+/// Position \[m\] and geodesic rotation \[rad\] errors of the EE against a target given in
+/// the current {Proj} frame.
+fn ee_errors(r: &crate::sim::Readout, target_proj: &Pose) -> (Real, Real) {
+    let world = proj_frame(&r.trunk_pose) * target_proj;
+    (
+        (world.translation.vector - r.ee_pose.translation.vector).norm(),
+        so3::geodesic_distance(&world.rotation, &r.ee_pose.rotation),
+    )
+}
+
 fn run_round(
     env: &mut LocoManip,
     policy: &mut DeployedPolicy,
@@ -213,14 +223,7 @@ pub fn evaluate_pose_tracking(
         let start: Vec<(Real, Real)> = chunk
             .iter()
             .enumerate()
-            .map(|(i, t)| {
-                let r = env.sim().readout(i);
-                let world = proj_frame(&r.trunk_pose) * t;
-                (
-                    (world.translation.vector - r.ee_pose.translation.vector).norm(),
-                    so3::geodesic_distance(&world.rotation, &r.ee_pose.rotation),
-                )
-            })
+            .map(|(i, t)| ee_errors(env.sim().readout(i), t))
             .collect();
         let fell = run_round(env, policy, steps, |e, _| {
             for i in 0..active {
@@ -243,12 +246,11 @@ pub fn evaluate_pose_tracking(
                 });
                 continue;
             }
-            let r = env.sim().readout(i);
-            let world = proj_frame(&r.trunk_pose) * t;
+            let (position_error, rotation_error) = ee_errors(env.sim().readout(i), t);
             samples.push(TargetResult {
                 position_body: [p.x, p.y, p.z],
-                position_error: (world.translation.vector - r.ee_pose.translation.vector).norm(),
-                rotation_error: so3::geodesic_distance(&world.rotation, &r.ee_pose.rotation),
+                position_error,
+                rotation_error,
                 start_position_error: start[i].0,
                 start_rotation_error: start[i].1,
             });
