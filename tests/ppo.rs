@@ -151,6 +151,46 @@ fn invalid_ppo_config_is_an_error() {
     assert!(e.contains("learning_rat"), "{e}");
 }
 
+#[test]
+fn compute_device_parses_and_names_a_missing_cuda_build() {
+    use pfg::config::TrainConfig;
+    use pfg::rl::ComputeDevice;
+    let c = TrainConfig::from_toml_str("[ppo]\ndevice = \"cpu\"\n", "d.toml", &[]).unwrap();
+    assert_eq!(c.ppo.device, ComputeDevice::Cpu);
+    let c = TrainConfig::from_toml_str("[ppo]\ndevice = { cuda = 1 }\n", "d.toml", &[]).unwrap();
+    assert_eq!(c.ppo.device, ComputeDevice::Cuda(1));
+    let e = TrainConfig::from_toml_str("[ppo]\ndevice = \"gpu\"\n", "d.toml", &[])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("gpu"), "{e}");
+    // An explicit CPU device builds a learner; CUDA in a CPU-only build is a named error.
+    let (cfg, pol) = small();
+    let env = Pendulum::new(4);
+    let explicit = PpoConfig {
+        device: ComputeDevice::Cpu,
+        ..cfg.clone()
+    };
+    assert!(Ppo::new(explicit, &pol, env.spec(), 0).is_ok());
+    if !cfg!(feature = "cuda") {
+        let e = Ppo::new(
+            PpoConfig {
+                device: ComputeDevice::Cuda(0),
+                ..cfg
+            },
+            &pol,
+            env.spec(),
+            0,
+        )
+        .err()
+        .unwrap()
+        .to_string();
+        assert!(
+            e.contains("ppo.device") && e.contains("--features cuda"),
+            "{e}"
+        );
+    }
+}
+
 /// Unknown config fields are rejected by name (serde `deny_unknown_fields`).
 fn toml_like_unknown_field() -> String {
     serde_json::from_str::<PpoConfig>(r#"{"learning_rat": 0.1}"#)

@@ -94,6 +94,49 @@ fn arm_joint_pd_reaches_a_step_target() {
     assert!(r.tau[j1].abs() <= limit + 1e-9);
 }
 
+/// Largest arm-joint error after holding `q` for `seconds` with arm gains `(kp, kd)`.
+fn arm_sag(kp: Real, kd: Real, compensate: bool, seconds: Real) -> Real {
+    let mut opts = quiet(1);
+    opts.sim.pd.arm = Gains { kp, kd };
+    opts.sim.pd.arm_gravity_compensation = compensate;
+    let mut sim = BatchSim::new(SimRobot::aliengo_z1(), opts).unwrap();
+    let arm = sim.robot().arm_joint_indices();
+    let mut q = sim.nominal_state().q.clone();
+    // Upper arm raised, forearm reaching forward: a large shoulder and elbow load.
+    q[arm[1]] = 1.3;
+    q[arm[2]] = -1.0;
+    q[arm[3]] = 0.0;
+    let mut state = sim.nominal_state().clone();
+    state.q = q.clone();
+    sim.reset_to(0, &state).unwrap();
+    let r = hold(&mut sim, &q, seconds).pop().unwrap().1;
+    arm.iter()
+        .map(|&j| (r.q[j] - q[j]).abs())
+        .fold(0.0, Real::max)
+}
+
+#[test]
+fn arm_gravity_compensation_holds_the_arm_up() {
+    // Kp 0: nothing but the feedforward holds the arm; without it the arm drops.
+    let held = arm_sag(0.0, 1.0, true, 1.0);
+    let dropped = arm_sag(0.0, 1.0, false, 1.0);
+    assert!(
+        held < 0.03,
+        "compensated arm with Kp 0 moved {held} rad in 1 s"
+    );
+    assert!(
+        dropped > 0.3,
+        "uncompensated arm with Kp 0 only moved {dropped} rad"
+    );
+    // The default gains: the static sag of the PD alone goes away.
+    let with = arm_sag(40.0, 1.0, true, 1.5);
+    let without = arm_sag(40.0, 1.0, false, 1.5);
+    assert!(
+        with < 0.03 && without > 4.0 * with,
+        "sag {with} rad with, {without} without"
+    );
+}
+
 #[test]
 fn free_fall_follows_gravity() {
     let mut opts = quiet(1);

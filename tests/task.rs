@@ -6,8 +6,8 @@ use pfg::math::{Pose, Real, Vec3, pose_from_xyz_rpy};
 use pfg::rl::VecEnv;
 use pfg::sim::{PerturbationOptions, RandomizationOptions, Readout, SimRobot};
 use pfg::task::planner::{
-    EeTrajectory, cubic_scaling, proj_frame, sample_end_pose, trunk_origin_in_proj,
-    uniform_rotation,
+    EeTrajectory, PlannerOptions, cubic_scaling, curriculum_level, proj_frame, sample_end_pose,
+    toward_init, trunk_origin_in_proj, uniform_rotation,
 };
 use pfg::task::rewards::{self, PoseError, RewardContext, RewardParams, VelocityCommand};
 use pfg::task::{ACTOR_ITEMS, CRITIC_ITEMS, LocoManip, LocoManipConfig};
@@ -124,6 +124,46 @@ fn targets_lie_in_the_ball_above_ground_with_uniform_rotations() {
     assert!((mean_z_axis / n as Real).norm() < 0.05);
     let r = uniform_rotation(&mut rng);
     assert!((r.matrix() * r.matrix().transpose() - pfg::math::Mat3::identity()).norm() < 1e-12);
+}
+
+#[test]
+fn curriculum_pulls_targets_along_the_geodesic_and_ends_at_the_paper_distribution() {
+    let init = pose_from_xyz_rpy([0.5, 0.1, 0.6], [0.2, -0.3, 0.4]);
+    let end = pose_from_xyz_rpy([-0.2, 0.7, 0.1], [2.5, 0.9, -1.7]);
+    assert!(close(&toward_init(&init, &end, 1.0), &end) < 1e-12);
+    assert!(close(&toward_init(&init, &end, 0.0), &init) < 1e-12);
+    assert!(close(&toward_init(&init, &end, 7.0), &end) < 1e-12);
+    let pair = |a: &Pose, b: &Pose| {
+        (
+            (a.translation.vector - b.translation.vector).norm(),
+            pfg::kinematics::so3::log(&(a.rotation.inverse() * b.rotation)).norm(),
+        )
+    };
+    let (d, theta) = pair(&init, &end);
+    for l in [0.25, 0.5, 0.8] {
+        let m = toward_init(&init, &end, l);
+        let (dm, tm) = pair(&init, &m);
+        let (dr, tr) = pair(&m, &end);
+        // On the segment and on the geodesic: distances split as λ : 1 − λ.
+        assert!((dm - l * d).abs() < 1e-12 && (dr - (1.0 - l) * d).abs() < 1e-12);
+        assert!((tm - l * theta).abs() < 1e-9 && (tr - (1.0 - l) * theta).abs() < 1e-9);
+    }
+    // The level ramps linearly from the start value and is 1 when off or over.
+    let mut o = PlannerOptions::default();
+    assert_eq!(curriculum_level(&o, 0), 1.0);
+    o.curriculum_iterations = 100;
+    o.curriculum_start = 0.2;
+    assert!((curriculum_level(&o, 0) - 0.2).abs() < 1e-12);
+    assert!((curriculum_level(&o, 50) - 0.6).abs() < 1e-12);
+    assert_eq!(curriculum_level(&o, 100), 1.0);
+    // Outside training the env draws from the paper's distribution; the runner's progress
+    // sets the level.
+    let mut cfg = LocoManipConfig::default();
+    cfg.planner = o;
+    let mut env = LocoManip::new(cfg, 1).unwrap();
+    assert_eq!(env.target_level(), 1.0);
+    env.set_training_progress(25);
+    assert!((env.target_level() - 0.4).abs() < 1e-12);
 }
 
 #[test]

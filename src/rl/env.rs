@@ -68,6 +68,9 @@ pub trait VecEnv {
             message: "this environment cannot save its state".into(),
         })
     }
+    /// Told by the runner before each iteration's rollout how many iterations are done, so an
+    /// env can run a curriculum that a resumed run restores exactly. Default: ignored.
+    fn set_training_progress(&mut self, _iteration: usize) {}
     /// Restores [`VecEnv::save_state`]'s output.
     fn load_state(&mut self, _state: &serde_json::Value) -> Result<()> {
         Err(crate::Error::InvalidArgument {

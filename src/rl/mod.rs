@@ -10,6 +10,7 @@
 //! - [`RunningNormalizer`]: the observation normaliser that travels with the policy.
 
 mod deploy;
+mod device;
 mod env;
 pub mod envs;
 mod fused;
@@ -24,6 +25,7 @@ mod runner;
 pub mod tensorboard;
 
 pub use self::deploy::DeployedPolicy;
+pub use self::device::ComputeDevice;
 pub use self::env::{EnvSpec, Observations, Step, VecEnv};
 pub use self::gae::{GaeInputs, gae};
 pub use self::normalizer::RunningNormalizer;

@@ -3,6 +3,7 @@
 //! normalisation, entropy bonus, global-norm gradient clipping, AdamW, a fixed or KL-adaptive
 //! learning rate, epochs × minibatches, running observation normalisers, and NaN guards.
 
+use super::device::ComputeDevice;
 use super::env::{Observations, VecEnv};
 use super::gae::{GaeInputs, gae};
 use super::loss;
@@ -114,6 +115,8 @@ pub struct PpoConfig {
     pub advantage_mixing: Option<AdvantageMixing>,
     /// Regularized online adaptation (privileged and history encoders). Default off.
     pub roa: Option<RoaConfig>,
+    /// Where the networks and the update run. Default the CPU.
+    pub device: ComputeDevice,
 }
 
 impl Default for PpoConfig {
@@ -140,6 +143,7 @@ impl Default for PpoConfig {
             normalize_observations: true,
             advantage_mixing: None,
             roa: None,
+            device: ComputeDevice::Cpu,
         }
     }
 }
@@ -207,6 +211,8 @@ pub struct UpdateStats {
 /// The PPO learner: policy, optimiser, normalisers and the sampling RNG.
 pub struct Ppo {
     cfg: PpoConfig,
+    /// The candle device of `cfg.device`.
+    dev: Device,
     policy: ActorCritic,
     varmap: VarMap,
     opt: Adam,
@@ -270,19 +276,16 @@ pub fn deterministic_init(varmap: &VarMap, seed: u64) -> Result<Vec<(String, can
             .map(|_| rng.random_range(-bound..bound) as NnReal)
             .collect();
         var.set(
-            &Tensor::from_vec(values, var.as_tensor().shape(), &Device::Cpu)?
+            &Tensor::from_vec(values, var.as_tensor().shape(), var.as_tensor().device())?
                 .to_dtype(var.as_tensor().dtype())?,
         )?;
     }
     Ok(named)
 }
 
-fn tensor2(v: &[NnReal], cols: usize) -> Result<Tensor> {
-    Ok(Tensor::from_slice(
-        v,
-        (v.len() / cols.max(1), cols),
-        &Device::Cpu,
-    )?)
+/// `v` as a `(len / cols, cols)` tensor on `dev`.
+fn tensor2(v: &[NnReal], cols: usize, dev: &Device) -> Result<Tensor> {
+    Ok(Tensor::from_slice(v, (v.len() / cols.max(1), cols), dev)?)
 }
 
 /// A standard normal draw (Box–Muller) from a seeded generator, so sampling is reproducible.
@@ -324,7 +327,7 @@ impl Ppo {
                 });
             }
         }
-        let dev = Device::Cpu;
+        let dev = cfg.device.device()?;
         let varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
         let heads = spec.reward_streams.len().max(1);
@@ -373,6 +376,7 @@ impl Ppo {
         Ok(Ppo {
             lr: cfg.learning_rate,
             cfg,
+            dev,
             policy: net,
             varmap,
             opt,
@@ -465,7 +469,7 @@ impl Ppo {
                 ),
             });
         }
-        let map = candle_core::safetensors::load(tensors, &Device::Cpu)?;
+        let map = candle_core::safetensors::load(tensors, &self.dev)?;
         let get = |key: String| {
             map.get(&key)
                 .cloned()
@@ -550,14 +554,21 @@ impl Ppo {
     }
 
     /// One pass of the history encoder over the rollout on `‖sg(z) - ẑ‖²`; returns its mean.
-    fn adapt(roa: &mut RoaState, r: &Rollout, da: usize, dc: usize, mb: usize) -> Result<f64> {
+    fn adapt(
+        roa: &mut RoaState,
+        r: &Rollout,
+        da: usize,
+        dc: usize,
+        mb: usize,
+        dev: &Device,
+    ) -> Result<f64> {
         let h = roa.cfg.history_len * da;
         let total = r.log_probs.len();
         let (mut sum, mut count) = (0.0, 0usize);
         for start in (0..total).step_by(mb.max(1)) {
             let end = (start + mb).min(total);
-            let c = tensor2(&r.critic_obs[start * dc..end * dc], dc)?;
-            let hist = tensor2(&r.history[start * h..end * h], h)?;
+            let c = tensor2(&r.critic_obs[start * dc..end * dc], dc, dev)?;
+            let hist = tensor2(&r.history[start * h..end * h], h, dev)?;
             let z = roa.nets.privileged.forward(&c)?.detach();
             let loss = (z - roa.nets.history.forward(&hist)?)?
                 .sqr()?
@@ -589,11 +600,11 @@ impl Ppo {
         };
         let da = self.actor_norm.dim();
         let x = self.normalized(&self.actor_norm, actor_obs)?;
-        let z_hat = roa
-            .nets
-            .history
-            .forward(&tensor2(history, roa.cfg.history_len * da)?)?;
-        let a_in = Tensor::cat(&[&tensor2(&x, da)?, &z_hat], 1)?;
+        let z_hat =
+            roa.nets
+                .history
+                .forward(&tensor2(history, roa.cfg.history_len * da, &self.dev)?)?;
+        let a_in = Tensor::cat(&[&tensor2(&x, da, &self.dev)?, &z_hat], 1)?;
         Ok(self.policy.action_mean(&a_in)?.flatten_all()?.to_vec1()?)
     }
 
@@ -620,7 +631,7 @@ impl Ppo {
         let x = self.normalized(&self.actor_norm, actor_obs)?;
         Ok(self
             .policy
-            .action_mean(&tensor2(&x, self.actor_norm.dim())?)?
+            .action_mean(&tensor2(&x, self.actor_norm.dim(), &self.dev)?)?
             .flatten_all()?
             .to_vec1()?)
     }
@@ -628,7 +639,11 @@ impl Ppo {
     fn values_of(&self, critic_norm_obs: &[NnReal]) -> Result<Vec<NnReal>> {
         Ok(self
             .policy
-            .values(&tensor2(critic_norm_obs, self.critic_norm.dim())?)?
+            .values(&tensor2(
+                critic_norm_obs,
+                self.critic_norm.dim(),
+                &self.dev,
+            )?)?
             .flatten_all()?
             .to_vec1()?)
     }
@@ -658,8 +673,8 @@ impl Ppo {
                 r.history.extend_from_slice(roa.history.flat());
             }
             let a_in = self.actor_input(
-                &tensor2(&a_obs, spec.actor_obs)?,
-                &tensor2(&c_obs, spec.critic_obs)?,
+                &tensor2(&a_obs, spec.actor_obs, &self.dev)?,
+                &tensor2(&c_obs, spec.critic_obs, &self.dev)?,
             )?;
             let mean: Vec<NnReal> = self.policy.action_mean(&a_in)?.flatten_all()?.to_vec1()?;
             let std: Vec<NnReal> = self.policy.std()?.to_vec1()?;
@@ -821,18 +836,18 @@ impl Ppo {
                         .flat_map(|&i| src[i * w..(i + 1) * w].iter().copied())
                         .collect()
                 };
-                let a_obs = tensor2(&gather(&r.actor_obs, da), da)?;
-                let c_obs = tensor2(&gather(&r.critic_obs, dc), dc)?;
-                let act = tensor2(&gather(&r.actions, na), na)?;
-                let old_mean = tensor2(&gather(&r.means, na), na)?;
-                let old_lp = Tensor::new(gather(&r.log_probs, 1), &Device::Cpu)?;
-                let adv_streams = tensor2(&gather(&r.advantages, k), k)?;
-                let old_v = tensor2(&gather(&r.values, k), k)?;
-                let ret = tensor2(&gather(&r.returns, k), k)?;
+                let a_obs = tensor2(&gather(&r.actor_obs, da), da, &self.dev)?;
+                let c_obs = tensor2(&gather(&r.critic_obs, dc), dc, &self.dev)?;
+                let act = tensor2(&gather(&r.actions, na), na, &self.dev)?;
+                let old_mean = tensor2(&gather(&r.means, na), na, &self.dev)?;
+                let old_lp = Tensor::new(gather(&r.log_probs, 1), &self.dev)?;
+                let adv_streams = tensor2(&gather(&r.advantages, k), k, &self.dev)?;
+                let old_v = tensor2(&gather(&r.values, k), k, &self.dev)?;
+                let ret = tensor2(&gather(&r.returns, k), k, &self.dev)?;
 
                 // The rollout's std: the KL is measured against the policy that acted.
                 let old_std = if r.std.len() == na {
-                    Tensor::new(r.std.as_slice(), &Device::Cpu)?
+                    Tensor::new(r.std.as_slice(), &self.dev)?
                 } else {
                     self.policy.std()?.detach()
                 };
@@ -858,7 +873,7 @@ impl Ppo {
                             &stream(m.arm_stream)?,
                             beta,
                         )?;
-                        let old_groups = tensor2(&gather(&r.group_log_probs, 2), 2)?;
+                        let old_groups = tensor2(&gather(&r.group_log_probs, 2), 2, &self.dev)?;
                         let (l, na_arm) = (m.leg_actions, na - m.leg_actions);
                         let lp_leg = loss::gaussian_log_prob(
                             &act.narrow(1, 0, l)?,
@@ -898,7 +913,7 @@ impl Ppo {
                         let z_hat = roa
                             .nets
                             .history
-                            .forward(&tensor2(&gather(&r.history, h), h)?)?
+                            .forward(&tensor2(&gather(&r.history, h), h, &self.dev)?)?
                             .detach();
                         let reg = ((z - z_hat)?.sqr()?.sum(1)?.mean_all()? * coef)?;
                         stats.roa_regularization += reg.to_scalar::<NnReal>()? as f64;
@@ -956,7 +971,7 @@ impl Ppo {
         }
         if let Some(roa) = self.roa.as_mut() {
             if self.iterations % roa.cfg.adaptation_every == 0 {
-                stats.adaptation_loss = Self::adapt(roa, r, da, dc, mb)?;
+                stats.adaptation_loss = Self::adapt(roa, r, da, dc, mb, &self.dev)?;
             }
         }
         self.iterations += 1;

@@ -264,6 +264,7 @@ impl<E: VecEnv> Runner<E> {
         let spec = self.env.spec().clone();
         for _ in 0..iterations {
             let t0 = Instant::now();
+            self.env.set_training_progress(self.iteration);
             let rollout = self.ppo.collect(&mut self.env, &mut self.obs)?;
             let t1 = Instant::now();
             let stats: UpdateStats = self.ppo.update(&rollout)?;

@@ -26,6 +26,12 @@ pub struct PdOptions {
     pub overrides: BTreeMap<String, Gains>,
     /// Torque limits are the model's effort limits times this (default 1).
     pub effort_scale: Real,
+    /// Adds the arm's gravity torque to each arm joint's PD torque (default true), as the Z1's
+    /// own joint controller does: `τ_ff,k = −a_kᵀ Σ_{b below k} (c_b − p_k) × m_b g`, with the
+    /// model's (not the randomized) masses and the current link poses, before the torque
+    /// limit. Without it Kp 40 lets the arm sag: an arm commanded to exact IK solutions ends a
+    /// median 0.16 m from its targets (`examples/ik_oracle`).
+    pub arm_gravity_compensation: bool,
 }
 
 impl Default for PdOptions {
@@ -35,6 +41,7 @@ impl Default for PdOptions {
             arm: Gains { kp: 40.0, kd: 1.0 },
             overrides: BTreeMap::new(),
             effort_scale: 1.0,
+            arm_gravity_compensation: true,
         }
     }
 }

@@ -77,6 +77,8 @@ pub struct World {
     link_ids: Vec<usize>,
     /// `(Kp, Kd, τ_max)` per joint, motor strength folded in.
     gains: Vec<(Real, Real, Real)>,
+    /// Gravity-compensated joints: `(joint, bodies it carries)` (empty when off).
+    gravity_subtrees: Vec<(usize, Vec<usize>)>,
     targets: Vec<Real>,
     tau: Vec<Real>,
     feet_memory: Vec<FootMemory>,
@@ -245,7 +247,13 @@ impl World {
             })
             .collect();
 
+        let gravity_subtrees = if options.pd.arm_gravity_compensation {
+            gravity_subtrees(&robot)
+        } else {
+            Vec::new()
+        };
         let mut world = World {
+            gravity_subtrees,
             robot,
             options,
             params,
@@ -460,6 +468,33 @@ impl World {
         (q, qd)
     }
 
+    /// The torques that hold the gravity-compensated joints' subtrees against gravity in the
+    /// current poses (zero elsewhere): `τ_k = −a_kᵀ Σ_b (c_b − p_k) × m_b g` for a revolute
+    /// joint with world axis `a_k` at `p_k`, bodies `b` below it with model masses `m_b` and
+    /// world centres of mass `c_b`; `−a_kᵀ Σ_b m_b g` for a prismatic one.
+    fn gravity_feedforward(&self, out: &mut [Real]) {
+        out.iter_mut().for_each(|t| *t = 0.0);
+        let g = Vec3::new(0.0, 0.0, -self.options.gravity);
+        for (k, below) in &self.gravity_subtrees {
+            let j = &self.robot.joints[*k];
+            let child = from_gpose(self.physics.bodies[self.bodies[j.child]].position());
+            let axis = child.rotation * j.axis;
+            let p = child.translation.vector;
+            let mut load = Vec3::zeros();
+            for &b in below {
+                let pose = from_gpose(self.physics.bodies[self.bodies[b]].position());
+                let c = pose * nalgebra::Point3::from(self.robot.bodies[b].inertial.com);
+                let w = g * self.robot.bodies[b].inertial.mass;
+                load += if j.prismatic {
+                    w
+                } else {
+                    (c.coords - p).cross(&w)
+                };
+            }
+            out[*k] = -axis.dot(&load);
+        }
+    }
+
     /// Advances one control step (`decimation` substeps) toward PD `targets` under
     /// `disturbance`; returns the readout, or why the world diverged (its state is then
     /// unusable and the caller resets it).
@@ -479,11 +514,13 @@ impl World {
         let nfeet = self.robot.feet.len();
         let mut impulse = vec![0.0; nfeet];
         let robot = self.robot.clone();
+        let mut feedforward = vec![0.0; robot.joints.len()];
         for _ in 0..self.options.decimation {
             let (q, qd) = self.joint_state();
+            self.gravity_feedforward(&mut feedforward);
             for k in 0..q.len() {
                 let (kp, kd, tmax) = self.gains[k];
-                let t = kp * (self.targets[k] - q[k]) - kd * qd[k];
+                let t = kp * (self.targets[k] - q[k]) - kd * qd[k] + feedforward[k];
                 self.tau[k] = t.clamp(-tmax, tmax);
             }
             for &h in &self.bodies {
@@ -788,4 +825,33 @@ fn align_x_to(axis: &Vec3) -> Pose {
         nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::z_axis(), std::f64::consts::PI)
     });
     Pose::from_parts(nalgebra::Translation3::identity(), r)
+}
+
+/// For every arm joint, the bodies whose pose it moves (its child and everything below).
+fn gravity_subtrees(robot: &SimRobot) -> Vec<(usize, Vec<usize>)> {
+    // The joints above body `b`, walking parent links up to the trunk.
+    let above = |b: usize| {
+        let mut joints = Vec::new();
+        let mut body = b;
+        while let Some(j) = robot.bodies[body].joint {
+            joints.push(j);
+            body = robot.joints[j].parent;
+            if joints.len() > robot.joints.len() {
+                break;
+            }
+        }
+        joints
+    };
+    robot
+        .joints
+        .iter()
+        .enumerate()
+        .filter(|(_, j)| j.is_arm)
+        .map(|(k, _)| {
+            let below = (0..robot.bodies.len())
+                .filter(|&b| above(b).contains(&k))
+                .collect();
+            (k, below)
+        })
+        .collect()
 }

@@ -5,7 +5,8 @@
 use super::config::LocoManipConfig;
 use super::observations::{ACTOR_ITEMS, CRITIC_ITEMS, ObsWriter, layout_dim};
 use super::planner::{
-    EeTrajectory, PlannerOptions, proj_frame, sample_end_pose, trunk_origin_in_proj, uniform_in,
+    EeTrajectory, PlannerOptions, curriculum_level, proj_frame, sample_end_pose, toward_init,
+    trunk_origin_in_proj, uniform_in,
 };
 use super::rewards::{RewardContext, Stream, Term, VelocityCommand, builtin_terms};
 use crate::error::{Error, Result};
@@ -63,6 +64,8 @@ pub struct LocoManip {
     action_scales: Vec<Real>,
     arm: Vec<usize>,
     seed: u64,
+    /// Target-distance curriculum level (see [`PlannerOptions::curriculum_iterations`]).
+    target_level: Real,
 }
 
 impl LocoManip {
@@ -144,6 +147,7 @@ impl LocoManip {
             action_scales,
             arm,
             seed: 0,
+            target_level: 1.0,
         };
         env.init_tasks(0)?;
         Ok(env)
@@ -203,6 +207,17 @@ impl LocoManip {
         (self.tasks[i].ee_target, self.tasks[i].feasible)
     }
 
+    /// Env `i`'s Algorithm 1 solution `^{ideal}q` for its current target (arm joints, chain
+    /// order) \[rad\]; meaningful where [`Self::ee_target`] says feasible.
+    pub fn q_ideal(&self, i: usize) -> &[Real] {
+        &self.tasks[i].q_ideal
+    }
+
+    /// The target-distance curriculum level in use (1: the paper's target distribution).
+    pub fn target_level(&self) -> Real {
+        self.target_level
+    }
+
     /// Overrides env `i`'s velocity command; `hold_s` keeps it for that long.
     pub fn set_command(&mut self, i: usize, command: VelocityCommand, hold_s: Real) {
         let t = &mut self.tasks[i];
@@ -258,7 +273,8 @@ impl LocoManip {
     fn fresh_task(&self, i: usize, mut rng: ChaCha8Rng) -> EnvTask {
         let r = self.sim.readout(i);
         let command = sample_command(&self.cfg, &mut rng);
-        let (trajectory, hold_s) = next_trajectory(r, &self.cfg.planner, &mut rng);
+        let (trajectory, hold_s) =
+            next_trajectory(r, &self.cfg.planner, self.target_level, &mut rng);
         let latency = if self.cfg.latency_steps[1] > self.cfg.latency_steps[0] {
             rng.random_range(self.cfg.latency_steps[0]..=self.cfg.latency_steps[1])
         } else {
@@ -335,10 +351,12 @@ fn pose6(p: &Pose) -> [Real; 6] {
 fn next_trajectory<R: Rng + ?Sized>(
     r: &Readout,
     planner: &PlannerOptions,
+    level: Real,
     rng: &mut R,
 ) -> (EeTrajectory, Real) {
     let init = proj_frame(&r.trunk_pose).inverse() * r.ee_pose;
-    let end = sample_end_pose(rng, &trunk_origin_in_proj(&r.trunk_pose), planner);
+    let drawn = sample_end_pose(rng, &trunk_origin_in_proj(&r.trunk_pose), planner);
+    let end = toward_init(&init, &drawn, level);
     let duration = uniform_in(rng, planner.duration_s);
     let hold_s = uniform_in(rng, planner.hold_s);
     (EeTrajectory::new(init, end, duration), hold_s)
@@ -521,6 +539,11 @@ impl VecEnv for LocoManip {
 
     fn load_state(&mut self, state: &serde_json::Value) -> Result<()> {
         self.restore_json(state)
+    }
+
+    /// Sets the target-distance curriculum level from the iterations done.
+    fn set_training_progress(&mut self, iteration: usize) {
+        self.target_level = curriculum_level(&self.cfg.planner, iteration);
     }
 
     fn reset(&mut self, seed: u64) -> Result<Observations> {
@@ -744,6 +767,7 @@ impl LocoManip {
     fn advance_commands_and_planner(&mut self) {
         let cdt = self.sim.options().sim.control_dt();
         let cfg = &self.cfg;
+        let level = self.target_level;
         for (i, t) in self.tasks.iter_mut().enumerate() {
             t.command_timer -= cdt;
             if t.command_timer <= 0.0 {
@@ -753,7 +777,7 @@ impl LocoManip {
             t.trajectory_t += cdt;
             if t.trajectory_t >= t.trajectory.duration + t.hold_s {
                 (t.trajectory, t.hold_s) =
-                    next_trajectory(self.sim.readout(i), &cfg.planner, &mut t.rng);
+                    next_trajectory(self.sim.readout(i), &cfg.planner, level, &mut t.rng);
                 t.trajectory_t = 0.0;
             }
         }

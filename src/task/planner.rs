@@ -14,7 +14,7 @@
 //! and its body twist (in the frame of `T_ref(t)`) is `ṡ(t) ΔT`, since `exp(sΔ)` commutes
 //! with `Δ`.
 
-use crate::kinematics::se3;
+use crate::kinematics::{se3, so3};
 use crate::math::{Pose, Real, Rot3, Twist, Vec3};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -118,6 +118,15 @@ pub struct PlannerOptions {
     pub duration_s: [Real; 2],
     /// Hold time at `T_end` before the next trajectory \[s\] (default [0.5, 1.5]).
     pub hold_s: [Real; 2],
+    /// Target-distance curriculum length in training iterations (default 0: off, the paper's
+    /// distribution from the start). While it runs, each drawn `T_end` is pulled toward
+    /// `T_init` by [`toward_init`] with a level growing linearly from `curriculum_start` to 1;
+    /// from then on (and outside training: `pfg play`, `pfg eval`) the level is 1. Not in the
+    /// paper: at a few million samples most targets of the full distribution are out of reach
+    /// and teach the arm little.
+    pub curriculum_iterations: usize,
+    /// The level at iteration 0 (default 0.25).
+    pub curriculum_start: Real,
 }
 
 impl Default for PlannerOptions {
@@ -127,6 +136,8 @@ impl Default for PlannerOptions {
             min_height: 0.05,
             duration_s: [2.0, 4.0],
             hold_s: [0.5, 1.5],
+            curriculum_iterations: 0,
+            curriculum_start: 0.25,
         }
     }
 }
@@ -170,6 +181,37 @@ pub fn sample_end_pose<R: Rng + ?Sized>(
         }
     }
     Pose::from_parts(nalgebra::Translation3::from(p), uniform_rotation(rng))
+}
+
+/// The curriculum's pull of a drawn target toward the trajectory's start: position
+/// `p = p_init + λ (p_end − p_init)`, rotation `R = R_init exp(λ log(R_initᵀ R_end))` (the
+/// geodesic from `R_init` to `R_end`, a fraction `λ` of the way). `λ = 1` returns `end`,
+/// `λ = 0` returns `init`; `λ` is clamped to \[0, 1\]. Both ends above the ground keep the
+/// result above it (the segment between them is).
+pub fn toward_init(init: &Pose, end: &Pose, level: Real) -> Pose {
+    let l = if level.is_finite() {
+        level.clamp(0.0, 1.0)
+    } else {
+        1.0
+    };
+    if l >= 1.0 {
+        return *end;
+    }
+    let p = init.translation.vector + (end.translation.vector - init.translation.vector) * l;
+    let r_rel = init.rotation.inverse() * end.rotation;
+    let r = init.rotation * so3::exp(&(so3::log(&r_rel) * l));
+    Pose::from_parts(nalgebra::Translation3::from(p), r)
+}
+
+/// The curriculum level after `iteration` training iterations (1 when the curriculum is off
+/// or over).
+pub fn curriculum_level(options: &PlannerOptions, iteration: usize) -> Real {
+    if options.curriculum_iterations == 0 || iteration >= options.curriculum_iterations {
+        return 1.0;
+    }
+    let f = iteration as Real / options.curriculum_iterations as Real;
+    let s0 = options.curriculum_start.clamp(0.0, 1.0);
+    s0 + (1.0 - s0) * f
 }
 
 /// Uniform draw in `[lo, hi]` (returns `lo` when `hi ≤ lo`).

@@ -1,0 +1,137 @@
+//! The pose-tracking floor of the simulator: how close the EE gets to the evaluation's targets
+//! when the arm is commanded straight to Algorithm 1's IK solution and the legs hold the stand.
+//!
+//! ```text
+//! cargo run --release --example ik_oracle [-- --targets 256 --arm-kp 40 --arm-kd 1]
+//! ```
+//!
+//! Same targets as `pfg eval` (FK of uniform random Z1 configurations on the nominal trunk, seed
+//! 2024), same trajectory (2 s) and hold (1 s). Each control step the arm's joint targets are
+//! the env's warm-started `^{ideal}q` where FS = 1 (else the last feasible one); no policy is
+//! involved. What remains is PD tracking under gravity and the trunk's sway, plus the targets
+//! that no configuration reaches without collisions. A learned policy's errors are best read
+//! against these numbers.
+
+mod common;
+use common::{arg, main_with};
+
+use pfg::math::{NnReal, Pose, Real};
+use pfg::rl::VecEnv;
+use pfg::task::planner::proj_frame;
+use pfg::task::{LocoManip, LocoManipConfig, eval};
+use rand::SeedableRng;
+
+fn run() -> pfg::Result<()> {
+    let n_targets: usize = arg("--targets", 256);
+    let num_envs: usize = arg("--num-envs", 128);
+    let mut cfg = LocoManipConfig::default();
+    cfg.sim.sim.pd.arm.kp = arg("--arm-kp", cfg.sim.sim.pd.arm.kp);
+    cfg.sim.sim.pd.arm.kd = arg("--arm-kd", cfg.sim.sim.pd.arm.kd);
+    let options = eval::EvalOptions::default();
+    let mut env = LocoManip::new(cfg.clone(), num_envs)?;
+    let cdt = env.sim().options().sim.control_dt();
+    env.reset(options.seed)?;
+    let nominal = env.sim().nominal_state().trunk_pose;
+    let fs = pfg::kinematics::ArmFeasibility::aliengo_z1();
+    let (chain, mount) = (fs.chain().clone(), *fs.mount());
+    let proj_trunk = proj_frame(&nominal).inverse() * nominal;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(options.seed ^ 0x7a11);
+    let targets: Vec<Pose> = (0..n_targets)
+        .map(|_| proj_trunk * mount * chain.forward_unchecked(&chain.sample_uniform(&mut rng)))
+        .collect();
+    let steps = ((options.target_duration_s + options.target_hold_s) / cdt).round() as usize;
+    let arm = env.sim().robot().arm_joint_indices();
+    let q_nom = env.q_nominal().to_vec();
+    let scale = cfg.arm_action_scale;
+    let na = env.spec().actions;
+    let mut last_ok: Vec<Vec<Real>> = (0..num_envs)
+        .map(|_| arm.iter().map(|&j| q_nom[j]).collect())
+        .collect();
+    let (mut pos, mut rot, mut start_pos) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut falls, mut feasible, mut counted, mut final_ok) = (0, 0, 0, 0);
+    let errors = |env: &LocoManip, i: usize, t: &Pose| {
+        let r = env.sim().readout(i);
+        let w = proj_frame(&r.trunk_pose) * t;
+        (
+            (w.translation.vector - r.ee_pose.translation.vector).norm(),
+            pfg::kinematics::so3::geodesic_distance(&w.rotation, &r.ee_pose.rotation),
+        )
+    };
+    for chunk in targets.chunks(num_envs) {
+        for i in 0..num_envs {
+            env.set_command(i, Default::default(), 1e9);
+            match chunk.get(i) {
+                Some(t) => env.set_ee_goal(i, *t, options.target_duration_s, 1e9),
+                None => env.hold_ee(i, 1e9),
+            }
+        }
+        for (i, t) in chunk.iter().enumerate() {
+            start_pos.push(errors(&env, i, t).0);
+        }
+        let mut fell = vec![false; num_envs];
+        env.observations()?;
+        for _ in 0..steps {
+            let mut actions = vec![0.0 as NnReal; num_envs * na];
+            for i in 0..num_envs {
+                let (_, ok) = env.ee_target(i);
+                if i < chunk.len() {
+                    counted += 1;
+                    feasible += ok as usize;
+                }
+                if ok {
+                    last_ok[i] = env.q_ideal(i).to_vec();
+                }
+                for (k, &j) in arm.iter().enumerate() {
+                    actions[i * na + j] = ((last_ok[i][k] - q_nom[j]) / scale) as NnReal;
+                }
+            }
+            let step = env.step(&actions)?;
+            for i in 0..num_envs {
+                if step.terminated[i] || step.truncated[i] {
+                    fell[i] = true;
+                    last_ok[i] = arm.iter().map(|&j| q_nom[j]).collect();
+                }
+            }
+        }
+        for (i, t) in chunk.iter().enumerate() {
+            final_ok += env.ee_target(i).1 as usize;
+            if fell[i] {
+                falls += 1;
+                pos.push(Real::INFINITY);
+                rot.push(Real::INFINITY);
+            } else {
+                let (p, r) = errors(&env, i, t);
+                pos.push(p);
+                rot.push(r);
+            }
+        }
+    }
+    let standing: Vec<Real> = pos.iter().copied().filter(|p| p.is_finite()).collect();
+    println!(
+        "  standing: {} targets, position median {:.3} m, within 5 cm {:.0} %; final FS {:.0} %",
+        standing.len(),
+        eval::percentile(&standing, 50.0),
+        100.0 * standing.iter().filter(|p| **p < 0.05).count() as Real
+            / standing.len().max(1) as Real,
+        100.0 * final_ok as Real / pos.len().max(1) as Real
+    );
+    let closer = pos.iter().zip(&start_pos).filter(|(a, b)| a < b).count();
+    println!(
+        "IK oracle (arm Kp {}, Kd {}), {} targets: FS rate {:.3}, position p60 {:.3} m (start {:.3}), \
+         rotation p60 {:.3} rad, position closer {:.0} %, within 5 cm {:.0} %, falls {falls}",
+        cfg.sim.sim.pd.arm.kp,
+        cfg.sim.sim.pd.arm.kd,
+        pos.len(),
+        feasible as Real / counted.max(1) as Real,
+        eval::percentile(&pos, 60.0),
+        eval::percentile(&start_pos, 60.0),
+        eval::percentile(&rot, 60.0),
+        100.0 * closer as Real / pos.len().max(1) as Real,
+        100.0 * pos.iter().filter(|p| **p < 0.05).count() as Real / pos.len().max(1) as Real,
+    );
+    Ok(())
+}
+
+fn main() {
+    main_with(run);
+}
