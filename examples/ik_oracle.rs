@@ -2,7 +2,7 @@
 //! when the arm is commanded straight to Algorithm 1's IK solution and the legs hold the stand.
 //!
 //! ```text
-//! cargo run --release --example ik_oracle [-- --targets 256 --arm-kp 40 --arm-kd 1]
+//! cargo run --release --example ik_oracle [-- --targets 5000 --arm-kp 40 --arm-kd 1 --no-compensation]
 //! ```
 //!
 //! Same targets as `pfg eval` (FK of uniform random Z1 configurations on the nominal trunk, seed
@@ -22,11 +22,16 @@ use pfg::task::{LocoManip, LocoManipConfig, eval};
 use rand::SeedableRng;
 
 fn run() -> pfg::Result<()> {
-    let n_targets: usize = arg("--targets", 256);
+    let n_targets: usize = arg("--targets", 5000);
     let num_envs: usize = arg("--num-envs", 128);
-    let mut cfg = LocoManipConfig::default();
+    let mut cfg = LocoManipConfig {
+        // As in `pfg eval`: no time-outs, so only falls end an env's round.
+        episode_length_s: 1e6,
+        ..LocoManipConfig::default()
+    };
     cfg.sim.sim.pd.arm.kp = arg("--arm-kp", cfg.sim.sim.pd.arm.kp);
     cfg.sim.sim.pd.arm.kd = arg("--arm-kd", cfg.sim.sim.pd.arm.kd);
+    cfg.sim.sim.pd.arm_gravity_compensation = !std::env::args().any(|a| a == "--no-compensation");
     let options = eval::EvalOptions::default();
     let mut env = LocoManip::new(cfg.clone(), num_envs)?;
     let cdt = env.sim().options().sim.control_dt();
@@ -57,7 +62,9 @@ fn run() -> pfg::Result<()> {
             pfg::kinematics::so3::geodesic_distance(&w.rotation, &r.ee_pose.rotation),
         )
     };
+    let bar = indicatif::ProgressBar::new(targets.len() as u64);
     for chunk in targets.chunks(num_envs) {
+        bar.inc(chunk.len() as u64);
         for i in 0..num_envs {
             env.set_command(i, Default::default(), 1e9);
             match chunk.get(i) {
@@ -106,6 +113,7 @@ fn run() -> pfg::Result<()> {
             }
         }
     }
+    bar.finish_and_clear();
     let standing: Vec<Real> = pos.iter().copied().filter(|p| p.is_finite()).collect();
     println!(
         "  standing: {} targets, position median {:.3} m, within 5 cm {:.0} %; final FS {:.0} %",
@@ -117,10 +125,15 @@ fn run() -> pfg::Result<()> {
     );
     let closer = pos.iter().zip(&start_pos).filter(|(a, b)| a < b).count();
     println!(
-        "IK oracle (arm Kp {}, Kd {}), {} targets: FS rate {:.3}, position p60 {:.3} m (start {:.3}), \
+        "IK oracle (arm Kp {}, Kd {}, gravity compensation {}), {} targets: FS rate {:.3}, position p60 {:.3} m (start {:.3}), \
          rotation p60 {:.3} rad, position closer {:.0} %, within 5 cm {:.0} %, falls {falls}",
         cfg.sim.sim.pd.arm.kp,
         cfg.sim.sim.pd.arm.kd,
+        if cfg.sim.sim.pd.arm_gravity_compensation {
+            "on"
+        } else {
+            "off"
+        },
         pos.len(),
         feasible as Real / counted.max(1) as Real,
         eval::percentile(&pos, 60.0),

@@ -158,8 +158,10 @@ fn curriculum_pulls_targets_along_the_geodesic_and_ends_at_the_paper_distributio
     assert_eq!(curriculum_level(&o, 100), 1.0);
     // Outside training the env draws from the paper's distribution; the runner's progress
     // sets the level.
-    let mut cfg = LocoManipConfig::default();
-    cfg.planner = o;
+    let cfg = LocoManipConfig {
+        planner: o,
+        ..Default::default()
+    };
     let mut env = LocoManip::new(cfg, 1).unwrap();
     assert_eq!(env.target_level(), 1.0);
     env.set_training_progress(25);
