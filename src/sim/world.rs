@@ -79,6 +79,8 @@ pub struct World {
     gains: Vec<(Real, Real, Real)>,
     /// Gravity-compensated joints: `(joint, bodies it carries)` (empty when off).
     gravity_subtrees: Vec<(usize, Vec<usize>)>,
+    /// World centre of mass of each carried body this substep (`None`: not carried).
+    gravity_com: Vec<Option<Vec3>>,
     targets: Vec<Real>,
     tau: Vec<Real>,
     feet_memory: Vec<FootMemory>,
@@ -252,8 +254,15 @@ impl World {
         } else {
             Vec::new()
         };
+        let mut gravity_com = vec![None; robot.bodies.len()];
+        for (_, below) in &gravity_subtrees {
+            for &b in below {
+                gravity_com[b] = Some(Vec3::zeros());
+            }
+        }
         let mut world = World {
             gravity_subtrees,
+            gravity_com,
             robot,
             options,
             params,
@@ -472,9 +481,16 @@ impl World {
     /// current poses (zero elsewhere): `τ_k = −a_kᵀ Σ_b (c_b − p_k) × m_b g` for a revolute
     /// joint with world axis `a_k` at `p_k`, bodies `b` below it with model masses `m_b` and
     /// world centres of mass `c_b`; `−a_kᵀ Σ_b m_b g` for a prismatic one.
-    fn gravity_feedforward(&self, out: &mut [Real]) {
+    fn gravity_feedforward(&mut self, out: &mut [Real]) {
         out.iter_mut().for_each(|t| *t = 0.0);
         let g = Vec3::new(0.0, 0.0, -self.options.gravity);
+        // World centres of mass of the carried bodies, each computed once.
+        for (b, c) in self.gravity_com.iter_mut().enumerate() {
+            if let Some(c) = c {
+                let pose = from_gpose(self.physics.bodies[self.bodies[b]].position());
+                *c = (pose * nalgebra::Point3::from(self.robot.bodies[b].inertial.com)).coords;
+            }
+        }
         for (k, below) in &self.gravity_subtrees {
             let j = &self.robot.joints[*k];
             let child = from_gpose(self.physics.bodies[self.bodies[j.child]].position());
@@ -482,14 +498,9 @@ impl World {
             let p = child.translation.vector;
             let mut load = Vec3::zeros();
             for &b in below {
-                let pose = from_gpose(self.physics.bodies[self.bodies[b]].position());
-                let c = pose * nalgebra::Point3::from(self.robot.bodies[b].inertial.com);
+                let c = self.gravity_com[b].unwrap_or(p);
                 let w = g * self.robot.bodies[b].inertial.mass;
-                load += if j.prismatic {
-                    w
-                } else {
-                    (c.coords - p).cross(&w)
-                };
+                load += if j.prismatic { w } else { (c - p).cross(&w) };
             }
             out[*k] = -axis.dot(&load);
         }
