@@ -15,11 +15,9 @@
 mod common;
 use common::{arg, main_with};
 
-use pfg::math::{NnReal, Pose, Real};
+use pfg::math::{NnReal, Real};
 use pfg::rl::VecEnv;
-use pfg::task::planner::proj_frame;
 use pfg::task::{LocoManip, LocoManipConfig, eval};
-use rand::SeedableRng;
 
 fn run() -> pfg::Result<()> {
     let n_targets: usize = arg("--targets", 5000);
@@ -32,18 +30,14 @@ fn run() -> pfg::Result<()> {
     cfg.sim.sim.pd.arm.kp = arg("--arm-kp", cfg.sim.sim.pd.arm.kp);
     cfg.sim.sim.pd.arm.kd = arg("--arm-kd", cfg.sim.sim.pd.arm.kd);
     cfg.sim.sim.pd.arm_gravity_compensation = !std::env::args().any(|a| a == "--no-compensation");
-    let options = eval::EvalOptions::default();
+    let options = eval::EvalOptions {
+        targets: n_targets,
+        ..Default::default()
+    };
     let mut env = LocoManip::new(cfg.clone(), num_envs)?;
     let cdt = env.sim().options().sim.control_dt();
     env.reset(options.seed)?;
-    let nominal = env.sim().nominal_state().trunk_pose;
-    let fs = pfg::kinematics::ArmFeasibility::aliengo_z1();
-    let (chain, mount) = (fs.chain().clone(), *fs.mount());
-    let proj_trunk = proj_frame(&nominal).inverse() * nominal;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(options.seed ^ 0x7a11);
-    let targets: Vec<Pose> = (0..n_targets)
-        .map(|_| proj_trunk * mount * chain.forward_unchecked(&chain.sample_uniform(&mut rng)))
-        .collect();
+    let targets = eval::pose_targets(&env.sim().nominal_state().trunk_pose, &options);
     let steps = ((options.target_duration_s + options.target_hold_s) / cdt).round() as usize;
     let arm = env.sim().robot().arm_joint_indices();
     let q_nom = env.q_nominal().to_vec();
@@ -54,14 +48,6 @@ fn run() -> pfg::Result<()> {
         .collect();
     let (mut pos, mut rot, mut start_pos) = (Vec::new(), Vec::new(), Vec::new());
     let (mut falls, mut feasible, mut counted, mut final_ok) = (0, 0, 0, 0);
-    let errors = |env: &LocoManip, i: usize, t: &Pose| {
-        let r = env.sim().readout(i);
-        let w = proj_frame(&r.trunk_pose) * t;
-        (
-            (w.translation.vector - r.ee_pose.translation.vector).norm(),
-            pfg::kinematics::so3::geodesic_distance(&w.rotation, &r.ee_pose.rotation),
-        )
-    };
     let bar = indicatif::ProgressBar::new(targets.len() as u64);
     for chunk in targets.chunks(num_envs) {
         bar.inc(chunk.len() as u64);
@@ -73,7 +59,7 @@ fn run() -> pfg::Result<()> {
             }
         }
         for (i, t) in chunk.iter().enumerate() {
-            start_pos.push(errors(&env, i, t).0);
+            start_pos.push(eval::ee_errors(env.sim().readout(i), t).0);
         }
         let mut fell = vec![false; num_envs];
         env.observations()?;
@@ -107,7 +93,7 @@ fn run() -> pfg::Result<()> {
                 pos.push(Real::INFINITY);
                 rot.push(Real::INFINITY);
             } else {
-                let (p, r) = errors(&env, i, t);
+                let (p, r) = eval::ee_errors(env.sim().readout(i), t);
                 pos.push(p);
                 rot.push(r);
             }

@@ -152,7 +152,7 @@ fn mean_std(v: &[Real]) -> (Real, Real) {
 
 /// Position \[m\] and geodesic rotation \[rad\] errors of the EE against a target given in
 /// the current {Proj} frame.
-fn ee_errors(r: &crate::sim::Readout, target_proj: &Pose) -> (Real, Real) {
+pub fn ee_errors(r: &crate::sim::Readout, target_proj: &Pose) -> (Real, Real) {
     let world = proj_frame(&r.trunk_pose) * target_proj;
     (
         (world.translation.vector - r.ee_pose.translation.vector).norm(),
@@ -185,6 +185,21 @@ fn run_round(
     Ok(fell)
 }
 
+/// The pose-tracking targets in {Proj}: FK of `options.targets` uniform random Z1
+/// configurations placed on the `nominal` trunk, drawn from `options.seed`.
+pub fn pose_targets(nominal: &Pose, options: &EvalOptions) -> Vec<Pose> {
+    let mut rng = ChaCha8Rng::seed_from_u64(options.seed ^ 0x7a11);
+    let fs = crate::kinematics::ArmFeasibility::aliengo_z1();
+    let (chain, mount) = (fs.chain(), *fs.mount());
+    let proj_trunk = proj_frame(nominal).inverse() * nominal;
+    (0..options.targets)
+        .map(|_| {
+            let q = chain.sample_uniform(&mut rng);
+            proj_trunk * mount * chain.forward_unchecked(&q)
+        })
+        .collect()
+}
+
 /// Target pose tracking: for each target (in {Proj}, FK of a random arm configuration on the
 /// nominal trunk), zero velocity command, a `target_duration_s` trajectory and `target_hold_s`
 /// hold; the errors are measured at the end.
@@ -195,19 +210,10 @@ pub fn evaluate_pose_tracking(
 ) -> Result<PoseTracking> {
     let n = env.spec().num_envs;
     let cdt = env.sim().options().sim.control_dt();
-    let mut rng = ChaCha8Rng::seed_from_u64(options.seed ^ 0x7a11);
     env.reset(options.seed)?;
     let nominal = env.sim().nominal_state().trunk_pose;
-    let fs = crate::kinematics::ArmFeasibility::aliengo_z1();
-    let chain = fs.chain().clone();
-    let mount = *fs.mount();
     let proj_trunk = proj_frame(&nominal).inverse() * nominal;
-    let targets: Vec<Pose> = (0..options.targets)
-        .map(|_| {
-            let q = chain.sample_uniform(&mut rng);
-            proj_trunk * mount * chain.forward_unchecked(&q)
-        })
-        .collect();
+    let targets = pose_targets(&nominal, options);
     let steps = ((options.target_duration_s + options.target_hold_s) / cdt).round() as usize;
     let mut samples = Vec::with_capacity(targets.len());
     let (mut feasible, mut counted, mut falls) = (0usize, 0usize, 0usize);
