@@ -51,13 +51,7 @@ fn run() -> pfg::Result<()> {
     let bar = indicatif::ProgressBar::new(targets.len() as u64);
     for chunk in targets.chunks(num_envs) {
         bar.inc(chunk.len() as u64);
-        for i in 0..num_envs {
-            env.set_command(i, Default::default(), 1e9);
-            match chunk.get(i) {
-                Some(t) => env.set_ee_goal(i, *t, options.target_duration_s, 1e9),
-                None => env.hold_ee(i, 1e9),
-            }
-        }
+        eval::start_pose_round(&mut env, chunk, &options);
         for (i, t) in chunk.iter().enumerate() {
             start_pos.push(eval::ee_errors(env.sim().readout(i), t).0);
         }

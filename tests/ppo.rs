@@ -58,6 +58,7 @@ fn action_std_stays_within_its_bounds() {
         init_std: 1.0,
         min_std: 0.05,
         max_std: 5.0,
+        ..PolicyConfig::default()
     };
     let ac = ActorCritic::new(
         &cfg,
@@ -93,11 +94,51 @@ fn action_std_stays_within_its_bounds() {
     assert!(
         PolicyConfig {
             min_std: 2.0,
-            ..cfg
+            ..cfg.clone()
         }
         .validate()
         .is_err()
     );
+}
+
+#[test]
+fn per_action_initial_std_is_what_the_optimiser_starts_from() {
+    let build = |per_action: Vec<f32>, actions: usize| {
+        let varmap = VarMap::new();
+        let cfg = PolicyConfig {
+            actor_hidden: vec![8],
+            critic_hidden: vec![8],
+            init_std_per_action: per_action,
+            ..PolicyConfig::default()
+        };
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
+        ActorCritic::new(&cfg, 3, 3, actions, 1, vb).map(|ac| (ac, varmap))
+    };
+    let (ac, varmap) = build(vec![1.0, 0.3, 0.5], 3).unwrap();
+    let s: Vec<f32> = ac.std().unwrap().to_vec1().unwrap();
+    for (got, want) in s.iter().zip([1.0f32, 0.3, 0.5]) {
+        assert!((got - want).abs() < 1e-6, "{s:?}");
+    }
+    // The trainable variable itself holds the values (not a copy).
+    let var: Vec<f32> = varmap.data().lock().unwrap()["log_std"]
+        .as_tensor()
+        .to_vec1()
+        .unwrap();
+    assert!((var[1] - 0.3f32.ln()).abs() < 1e-6, "{var:?}");
+    // Wrong length and out-of-bounds values are errors naming the field.
+    let e = build(vec![1.0, 0.3], 3)
+        .err()
+        .expect("length mismatch")
+        .to_string();
+    assert!(
+        e.contains("init_std_per_action") && e.contains("3 actions"),
+        "{e}"
+    );
+    let e = build(vec![1.0, 0.01, 1.0], 3)
+        .err()
+        .expect("below min_std")
+        .to_string();
+    assert!(e.contains("init_std_per_action"), "{e}");
 }
 
 #[test]

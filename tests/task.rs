@@ -409,6 +409,35 @@ fn custom_reward_term_is_weighted_and_logged() {
 }
 
 #[test]
+fn only_positive_clips_the_step_reward_but_not_the_term_logs() {
+    let run = |only_positive: bool| {
+        let mut cfg = quiet_cfg();
+        cfg.episode_length_s = 0.1; // 5 steps
+        cfg.rewards.only_positive = only_positive;
+        let mut env = LocoManip::new(cfg, 2).unwrap();
+        // A penalty far larger than every positive term together.
+        env.add_reward_term("big_penalty", -100.0, pfg::task::Stream::Legs, |_| 1.0)
+            .unwrap();
+        env.reset(0).unwrap();
+        let (mut rewards, mut logged) = (Vec::new(), None);
+        for _ in 0..5 {
+            let s = env.step(&[0.0; 36]).unwrap();
+            rewards.extend(s.rewards.iter().map(|&r| r as Real));
+            if let Some((_, v)) = s.episode_terms.iter().find(|(n, _)| n == "big_penalty") {
+                logged = Some(*v as Real);
+            }
+        }
+        (rewards, logged.expect("episodes end inside the test"))
+    };
+    let (raw, raw_log) = run(false);
+    let (clipped, clipped_log) = run(true);
+    assert!(raw.iter().all(|&r| r < -90.0), "{raw:?}");
+    assert!(clipped.iter().all(|&r| r == 0.0), "{clipped:?}");
+    // Five steps of −100 each, logged as they are.
+    assert!((raw_log + 500.0).abs() < 1e-6 && (clipped_log + 500.0).abs() < 1e-6);
+}
+
+#[test]
 fn percentile_by_nearest_rank() {
     let v: Vec<Real> = (1..=10).map(|x| x as Real).collect();
     assert_eq!(pfg::task::eval::percentile(&v, 60.0), 6.0);

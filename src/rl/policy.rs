@@ -17,6 +17,11 @@ pub struct PolicyConfig {
     pub critic_hidden: Vec<usize>,
     /// Initial action standard deviation. Default 1.0 (rsl_rl).
     pub init_std: NnReal,
+    /// Initial standard deviation of each action dim, overriding `init_std` when not empty (its
+    /// length must be the action count). Default empty. On the loco-manipulation task the last
+    /// six dims are the arm's: a smaller arm std lets the pose and feasible-state rewards be
+    /// felt through the exploration noise (see the README, "Training").
+    pub init_std_per_action: Vec<NnReal>,
     /// Lower bound of the standard deviation (keeps exploration and the log-probabilities
     /// finite). Default 0.05.
     pub min_std: NnReal,
@@ -30,6 +35,7 @@ impl Default for PolicyConfig {
             actor_hidden: vec![512, 256, 128],
             critic_hidden: vec![512, 256, 128],
             init_std: 1.0,
+            init_std_per_action: Vec::new(),
             min_std: 0.05,
             max_std: 5.0,
         }
@@ -49,6 +55,19 @@ impl PolicyConfig {
                 message: format!(
                     "need 0 < min_std <= init_std <= max_std, got {} {} {}",
                     self.min_std, self.init_std, self.max_std
+                ),
+            });
+        }
+        if let Some(s) = self
+            .init_std_per_action
+            .iter()
+            .find(|s| !(**s >= self.min_std && **s <= self.max_std))
+        {
+            return Err(Error::InvalidArgument {
+                what: "policy.init_std_per_action".into(),
+                message: format!(
+                    "{s} is outside [min_std, max_std] = [{}, {}]",
+                    self.min_std, self.max_std
                 ),
             });
         }
@@ -143,8 +162,24 @@ impl ActorCritic {
             vb.pp("actor"),
         )?;
         let critic = Mlp::new(critic_obs, &cfg.critic_hidden, value_heads, vb.pp("critic"))?;
+        let per_action = &cfg.init_std_per_action;
+        if !per_action.is_empty() && per_action.len() != actions {
+            return Err(Error::InvalidArgument {
+                what: "policy.init_std_per_action".into(),
+                message: format!(
+                    "has {} values, the environment has {actions} actions",
+                    per_action.len()
+                ),
+            });
+        }
         let log_std =
             vb.get_with_hints(actions, "log_std", Init::Const((cfg.init_std as f64).ln()))?;
+        if !per_action.is_empty() {
+            // Written into the variable's storage, so the optimiser starts from these values.
+            let values: Vec<NnReal> = per_action.iter().map(|s| s.ln()).collect();
+            let values = Tensor::from_vec(values, actions, log_std.device())?;
+            log_std.slice_set(&values.to_dtype(log_std.dtype())?, 0, 0)?;
+        }
         Ok(ActorCritic {
             actor,
             critic,

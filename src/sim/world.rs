@@ -593,8 +593,6 @@ impl World {
         let (q, qd) = self.joint_state();
         let trunk_rb = &self.physics.bodies[self.bodies[0]];
         let trunk_pose = from_gpose(trunk_rb.position());
-        let origin = trunk_pose.translation.vector;
-        let _ = origin;
         let (trunk_ang_vel, trunk_lin_vel) = self.trunk_twist(&trunk_pose);
         let twists = robot.body_twists(&trunk_pose, (trunk_ang_vel, trunk_lin_vel), &q, &qd);
         let rt = trunk_pose.rotation.inverse();

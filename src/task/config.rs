@@ -105,6 +105,10 @@ pub struct RewardOptions {
     pub params: RewardParams,
     /// Two reward streams (`legs`, `arm`) instead of one (`total`); advantage mixing needs it.
     pub split_streams: bool,
+    /// Clip each stream's step reward at zero from below, `r ← max(r, 0)` (legged_gym's
+    /// `only_positive_rewards`). The paper is silent; without it a stream whose penalties
+    /// outweigh its rewards pays the policy to end episodes early. Per-term logs stay unclipped.
+    pub only_positive: bool,
 }
 
 impl Default for RewardOptions {
@@ -113,6 +117,7 @@ impl Default for RewardOptions {
             weights: default_weights(),
             params: RewardParams::default(),
             split_streams: false,
+            only_positive: false,
         }
     }
 }

@@ -45,7 +45,6 @@ struct EnvTask {
 /// What one env's step produced.
 struct EnvOutcome {
     rewards: [Real; 2],
-    terms: Vec<Real>,
     terminated: bool,
     truncated: bool,
 }
@@ -595,7 +594,6 @@ impl VecEnv for LocoManip {
 
         // Rewards and terminations.
         let split = self.cfg.rewards.split_streams;
-        let cdt = self.sim.options().sim.control_dt();
         let max_steps = self.spec.max_episode_steps;
         let (sim, terms, robot, arm, cfg) =
             (&self.sim, &self.terms, &self.robot, &self.arm, &self.cfg);
@@ -616,18 +614,19 @@ impl VecEnv for LocoManip {
                     params: &cfg.rewards.params,
                 };
                 let mut rewards = [0.0; 2];
-                let mut values = Vec::with_capacity(terms.len());
                 for (k, term) in terms.iter().enumerate() {
                     let v = (term.f)(&ctx);
                     let wv = if v.is_finite() { term.weight * v } else { 0.0 };
                     t.term_sums[k] += wv;
-                    values.push(wv);
                     let s = if split && term.stream == Stream::Arm {
                         1
                     } else {
                         0
                     };
                     rewards[s] += wv;
+                }
+                if cfg.rewards.only_positive {
+                    rewards = rewards.map(|r| r.max(0.0));
                 }
                 t.steps += 1;
                 if t.feasible {
@@ -638,10 +637,8 @@ impl VecEnv for LocoManip {
                     || r.pitch.abs() > tc.max_pitch
                     || r.trunk_pose.translation.z < tc.min_height
                     || (tc.trunk_contact && r.collisions.trunk_ground > 0);
-                let _ = cdt;
                 EnvOutcome {
                     rewards,
-                    terms: values,
                     terminated: fell,
                     truncated: !fell && max_steps > 0 && t.steps >= max_steps,
                 }
@@ -666,7 +663,6 @@ impl VecEnv for LocoManip {
             if term || o.truncated {
                 done.push(i);
             }
-            let _ = &o.terms;
         }
         if !done.is_empty() {
             // Final critic observations before the reset (for time-out bootstrapping).

@@ -200,6 +200,19 @@ pub fn pose_targets(nominal: &Pose, options: &EvalOptions) -> Vec<Pose> {
         .collect()
 }
 
+/// Starts one round of the pose-tracking evaluation: every env gets the zero velocity command
+/// and env `i` the trajectory to `chunk[i]` (`target_duration_s`, then held); envs beyond the
+/// chunk hold their EE pose.
+pub fn start_pose_round(env: &mut LocoManip, chunk: &[Pose], options: &EvalOptions) {
+    for i in 0..env.spec().num_envs {
+        env.set_command(i, VelocityCommand::default(), 1e9);
+        match chunk.get(i) {
+            Some(t) => env.set_ee_goal(i, *t, options.target_duration_s, 1e9),
+            None => env.hold_ee(i, 1e9),
+        }
+    }
+}
+
 /// Target pose tracking: for each target (in {Proj}, FK of a random arm configuration on the
 /// nominal trunk), zero velocity command, a `target_duration_s` trajectory and `target_hold_s`
 /// hold; the errors are measured at the end.
@@ -218,13 +231,7 @@ pub fn evaluate_pose_tracking(
     let mut samples = Vec::with_capacity(targets.len());
     let (mut feasible, mut counted, mut falls) = (0usize, 0usize, 0usize);
     for chunk in targets.chunks(n) {
-        for i in 0..n {
-            env.set_command(i, VelocityCommand::default(), 1e9);
-            match chunk.get(i) {
-                Some(t) => env.set_ee_goal(i, *t, options.target_duration_s, 1e9),
-                None => env.hold_ee(i, 1e9),
-            }
-        }
+        start_pose_round(env, chunk, options);
         let active = chunk.len();
         let start: Vec<(Real, Real)> = chunk
             .iter()
