@@ -18,9 +18,9 @@ pub struct PolicyConfig {
     /// Initial action standard deviation. Default 1.0 (rsl_rl).
     pub init_std: NnReal,
     /// Initial standard deviation of each action dim, overriding `init_std` when not empty (its
-    /// length must be the action count). Default empty. On the loco-manipulation task the last
-    /// six dims are the arm's: a smaller arm std lets the pose and feasible-state rewards be
-    /// felt through the exploration noise (see the README, "Training").
+    /// length must be the action count, each value within `[min_std, max_std]`). Default empty.
+    /// On the loco-manipulation task the last six dims are the arm's (the README's training
+    /// experiments try a smaller arm std).
     pub init_std_per_action: Vec<NnReal>,
     /// Lower bound of the standard deviation (keeps exploration and the log-probabilities
     /// finite). Default 0.05.
