@@ -23,10 +23,7 @@ fn run() -> pfg::Result<()> {
     let n_targets: usize = arg("--targets", 256);
     let num_envs: usize = arg("--num-envs", 128);
     let train = pfg::config::TrainConfig::load(&dir.join("config.toml"), &[])?;
-    let mut cfg = train.env.clone();
-    // As in `pfg eval`: no time-outs and no command changes inside a round.
-    cfg.episode_length_s = 1e6;
-    cfg.commands.resample_s = 1e9;
+    let cfg = eval::eval_env_config(&train.env);
     let options = eval::EvalOptions {
         targets: n_targets,
         ..Default::default()
@@ -37,7 +34,7 @@ fn run() -> pfg::Result<()> {
     let cdt = env.sim().options().sim.control_dt();
     env.reset(options.seed)?;
     let targets = eval::pose_targets(&env.sim().nominal_state().trunk_pose, &options);
-    let steps = ((options.target_duration_s + options.target_hold_s) / cdt).round() as usize;
+    let steps = options.pose_round_steps(cdt);
     let arm = env.sim().robot().arm_joint_indices().to_vec();
     let q_home = env.q_nominal().to_vec();
     // Per arm joint: |q − q_home|, |q_ideal − q_home|, |q_ideal − q|.
@@ -47,15 +44,7 @@ fn run() -> pfg::Result<()> {
     let mut falls = 0;
     for chunk in targets.chunks(num_envs) {
         eval::start_pose_round(&mut env, chunk, &options);
-        let mut obs = env.observations()?;
-        let mut fell = vec![false; num_envs];
-        for _ in 0..steps {
-            let step = env.step(&policy.act(&obs.actor)?)?;
-            for (i, f) in fell.iter_mut().enumerate() {
-                *f |= step.terminated[i] || step.truncated[i];
-            }
-            obs = step.obs;
-        }
+        let fell = eval::run_round(&mut env, &mut policy, steps, |_, _| {})?;
         for (i, &fallen) in fell.iter().enumerate().take(chunk.len()) {
             if fallen {
                 falls += 1;

@@ -38,7 +38,7 @@ fn run() -> pfg::Result<()> {
     let cdt = env.sim().options().sim.control_dt();
     env.reset(options.seed)?;
     let targets = eval::pose_targets(&env.sim().nominal_state().trunk_pose, &options);
-    let steps = ((options.target_duration_s + options.target_hold_s) / cdt).round() as usize;
+    let steps = options.pose_round_steps(cdt);
     let arm = env.sim().robot().arm_joint_indices();
     let q_nom = env.q_nominal().to_vec();
     let scale = cfg.arm_action_scale;

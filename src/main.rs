@@ -251,7 +251,7 @@ fn evaluate(
     num_envs: usize,
 ) -> pfg::Result<pfg::task::EvalReport> {
     let cfg = run_config(run)?;
-    let mut env = pfg::task::LocoManip::new(eval_env(&cfg), num_envs)?;
+    let mut env = pfg::task::LocoManip::new(pfg::task::eval::eval_env_config(&cfg.env), num_envs)?;
     let saved = pfg::rl::load_run(run, env.spec())?;
     write_task_curves(run, &saved.history)?;
     let mut policy = pfg::rl::DeployedPolicy::new(&saved.ppo, num_envs, env.spec().actor_obs);
@@ -305,15 +305,6 @@ fn write_task_curves(
         ],
         None,
     )
-}
-
-/// The training env with what the evaluation controls by hand taken out of the env's hands:
-/// no episode time-out and no command resampling (the evaluation sets both).
-fn eval_env(cfg: &TrainConfig) -> pfg::task::LocoManipConfig {
-    let mut e = cfg.env.clone();
-    e.episode_length_s = 1e6;
-    e.commands.resample_s = 1e9;
-    e
 }
 
 /// Creates the run folder and writes the configuration beside the run (`config.toml`).

@@ -2,6 +2,7 @@
 //! FK targets, velocity tracking errors over random commands, and the workspace map of tracking
 //! accuracy (Fig. 6). Fixed seeds; results as JSON and as a markdown table.
 
+use super::config::LocoManipConfig;
 use super::env::LocoManip;
 use super::planner::proj_frame;
 use super::rewards::VelocityCommand;
@@ -34,6 +35,22 @@ pub struct EvalOptions {
     pub measure_s: Real,
     /// Seed of the env and of the draws (default 2024).
     pub seed: u64,
+}
+
+impl EvalOptions {
+    /// Control steps of one pose-tracking round: trajectory plus hold, at control period `cdt`.
+    pub fn pose_round_steps(&self, cdt: Real) -> usize {
+        ((self.target_duration_s + self.target_hold_s) / cdt).round() as usize
+    }
+}
+
+/// The task configuration the evaluation runs `cfg` with: no time-outs (only falls end an env's
+/// round) and no command resampling inside a round.
+pub fn eval_env_config(cfg: &LocoManipConfig) -> LocoManipConfig {
+    let mut e = cfg.clone();
+    e.episode_length_s = 1e6;
+    e.commands.resample_s = 1e9;
+    e
 }
 
 impl Default for EvalOptions {
@@ -160,7 +177,9 @@ pub fn ee_errors(r: &crate::sim::Readout, target_proj: &Pose) -> (Real, Real) {
     )
 }
 
-fn run_round(
+/// Runs `steps` control steps of `policy` in `env`, calling `each_step(env, step)` after each;
+/// returns which envs ended (fell or diverged) during the round.
+pub fn run_round(
     env: &mut LocoManip,
     policy: &mut DeployedPolicy,
     steps: usize,
@@ -227,7 +246,7 @@ pub fn evaluate_pose_tracking(
     let nominal = env.sim().nominal_state().trunk_pose;
     let proj_trunk = proj_frame(&nominal).inverse() * nominal;
     let targets = pose_targets(&nominal, options);
-    let steps = ((options.target_duration_s + options.target_hold_s) / cdt).round() as usize;
+    let steps = options.pose_round_steps(cdt);
     let mut samples = Vec::with_capacity(targets.len());
     let (mut feasible, mut counted, mut falls) = (0usize, 0usize, 0usize);
     for chunk in targets.chunks(n) {
