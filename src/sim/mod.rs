@@ -2,16 +2,19 @@
 //!
 //! - [`SimRobot`]: a [`crate::kinematics::RobotModel`] prepared for simulation (links merged
 //!   across fixed joints, actuated joints in model order, feet, EE, collision classes);
-//! - [`World`]: one rapier world (floating multibody, explicit PD, contacts, readouts);
+//! - [`World`]: one rapier world (floating multibody, implicit or explicit PD, contacts,
+//!   readouts);
 //! - [`BatchSim`]: N independent worlds stepped in parallel with rayon, with domain
 //!   randomization, perturbations, resets and divergence handling;
-//! - options: [`SimOptions`], [`RandomizationOptions`], [`PerturbationOptions`].
+//! - options: [`SimOptions`], [`RandomizationOptions`], [`PerturbationOptions`];
+//! - [`checks`]: the fidelity scenarios (stance, PD step, drop, push) settings are judged by.
 //!
 //! Units: SI; frames: z up, the trunk frame as in the URDF (x forward, y left). Joint vectors
 //! follow [`SimRobot::joints`] (for the built-in Aliengo+Z1: the 12 leg joints FR, FL, RR, RL ×
 //! hip, thigh, calf, then the arm's `joint1`…`joint6`).
 
 mod batch;
+pub mod checks;
 mod convert;
 mod options;
 mod randomization;
@@ -21,7 +24,7 @@ mod world;
 
 pub use batch::{BatchSim, BatchSimOptions, ResetNoise, StepReport, WorldSnapshot};
 pub use convert::{from_gpose, to_gpose};
-pub use options::{ExplosionLimits, Gains, PdOptions, SimOptions};
+pub use options::{ExplosionLimits, Gains, PdIntegration, PdOptions, SimOptions};
 pub use randomization::{
     Disturbance, EnvParams, PerturbationOptions, PerturbationState, RandomizationOptions, Range,
 };

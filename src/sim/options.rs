@@ -14,6 +14,28 @@ pub struct Gains {
     pub kd: Real,
 }
 
+/// How the PD torque of a joint enters rapier's dynamics.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PdIntegration {
+    /// The torque `clamp(Kp (q* − q) − Kd q̇ + τ_ff, ±τ_max)` from the state at the start of
+    /// each substep, applied as an external torque pair and held over the substep. Stable only
+    /// while `Kd·dt / I` and `Kp·dt² / I` stay small on the lightest link (5 ms substeps for
+    /// the Z1 wrist at the default gains).
+    Explicit,
+    /// Backward Euler inside rapier's multibody solve (the default): `Kp` becomes a joint
+    /// spring with rest `q*` and `Kd` a joint damping, both put on the mass-matrix diagonal
+    /// (`dt² Kp`, `dt Kd`), so the applied torque is `Kp (q* − q⁺) − Kd q̇⁺ + τ_ff` at the *end*
+    /// of each rapier substep — the drive of Isaac Gym / legged_gym's position targets. It
+    /// stays stable at any step size. A joint whose explicit PD torque at the start of the
+    /// control substep reaches `τ_max` is driven explicitly with the clamped torque for that
+    /// substep, so the effort limit keeps its meaning; within one substep the implicit torque
+    /// can move past the limit by what the state changes in that substep (the readout reports
+    /// the torque actually applied).
+    #[default]
+    Implicit,
+}
+
 /// Joint PD gains: one pair for the legs, one for the arm, per-joint overrides by name.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -32,6 +54,8 @@ pub struct PdOptions {
     /// limit. Without it Kp 40 lets the arm sag: an arm commanded to exact IK solutions ends a
     /// median 0.16 m from its targets (`examples/ik_oracle`).
     pub arm_gravity_compensation: bool,
+    /// Explicit or implicit (default) PD, see [`PdIntegration`].
+    pub integration: PdIntegration,
 }
 
 impl Default for PdOptions {
@@ -42,6 +66,7 @@ impl Default for PdOptions {
             overrides: BTreeMap::new(),
             effort_scale: 1.0,
             arm_gravity_compensation: true,
+            integration: PdIntegration::Implicit,
         }
     }
 }
@@ -72,14 +97,29 @@ impl Default for ExplosionLimits {
 }
 
 /// Physics settings of every world.
+///
+/// # Why these defaults
+/// One 20 ms rapier step per 50 Hz control step with the PD inside the solve
+/// ([`PdIntegration::Implicit`]). rapier rebuilds and factors the multibody's dense 24×24 mass
+/// matrix once per (sub)step — half of a step's time — so the substep count sets the speed:
+/// 256 worlds on 2 threads run 3.3k control steps/s at the earlier 5 ms × 4 explicit settings
+/// ([`SimOptions::reference`]) and about 3× that here (`cargo bench --bench sim`). The
+/// explicit PD needs the short substeps to stay stable on the light wrist links; the implicit
+/// one does not. What was checked to stay the same (`tests/sim.rs`,
+/// `examples/sim_settings`): the 10 s stance (height within 1 cm, Σ foot force within 5 % of
+/// m·g), the PD step response, free fall, EE kinematics against rapier's links, determinism for
+/// any thread count, the drop and push outcomes of [`super::checks`]. Take `dt: 0.005,
+/// decimation: 4` for finer contact transients (4× the cost).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimOptions {
-    /// Physics substep \[s\] (default 0.005).
+    /// Physics step \[s\] (default 0.02).
     pub dt: Real,
-    /// Substeps per control step (default 4: 50 Hz control).
+    /// Physics steps per control step (default 1: 50 Hz control).
     pub decimation: usize,
-    /// rapier `num_solver_iterations` (default 1; the expensive knob for multibodies).
+    /// rapier `num_solver_iterations` (default 1): rapier's internal substeps per physics step,
+    /// each rebuilding the multibody mass matrix (as costly as a physics step, less the
+    /// collision detection).
     pub solver_iterations: usize,
     /// rapier `num_internal_pgs_iterations` (default 4; cheap, and needed for a clean stance).
     pub pgs_iterations: usize,
@@ -104,8 +144,8 @@ pub struct SimOptions {
 impl Default for SimOptions {
     fn default() -> Self {
         SimOptions {
-            dt: 0.005,
-            decimation: 4,
+            dt: 0.02,
+            decimation: 1,
             solver_iterations: 1,
             pgs_iterations: 4,
             armature: 0.01,
@@ -120,6 +160,23 @@ impl Default for SimOptions {
 }
 
 impl SimOptions {
+    /// The settings every simulator figure before the implicit drive was measured with: explicit
+    /// PD, 5 ms × 4 substeps, 1 solver iteration, 4 PGS iterations. The fidelity checks compare
+    /// the defaults against these.
+    pub fn reference() -> Self {
+        SimOptions {
+            dt: 0.005,
+            decimation: 4,
+            solver_iterations: 1,
+            pgs_iterations: 4,
+            pd: PdOptions {
+                integration: PdIntegration::Explicit,
+                ..PdOptions::default()
+            },
+            ..SimOptions::default()
+        }
+    }
+
     /// Control period `dt · decimation` \[s\].
     pub fn control_dt(&self) -> Real {
         self.dt * self.decimation as Real

@@ -8,7 +8,7 @@
 //! armature 0.01, contacts between jointed neighbours off.
 
 use super::convert::{from_gpose, from_gvec, to_gmat, to_gpose, to_gvec};
-use super::options::SimOptions;
+use super::options::{PdIntegration, SimOptions};
 use super::randomization::{Disturbance, EnvParams};
 use super::robot::{BodyClass, SimRobot};
 use super::state::{CollisionCounts, EnvState, FootReadout, Readout};
@@ -63,6 +63,29 @@ struct FootMemory {
     contact_time: Real,
 }
 
+/// Where one actuated joint lives in the multibody.
+#[derive(Clone, Copy, Debug)]
+struct JointDof {
+    /// Multibody link id of the joint's child body.
+    link: usize,
+    /// Index of the DoF in the multibody's generalized coordinates.
+    assembly: usize,
+    /// The free axis in rapier's 6-D joint layout (0 = `LinX`, 3 = `AngX`).
+    axis: usize,
+    /// rapier's own passive damping on the DoF (0.1 on angular DoFs).
+    base_damping: f32,
+    /// Position limits `[lower, upper]`, where the model has finite ones.
+    limits: Option<[f32; 2]>,
+}
+
+/// PD law of one joint, motor strength folded in: `τ = clamp(Kp (q* − q) − Kd q̇ + τ_ff, ±τ_max)`.
+#[derive(Clone, Copy, Debug)]
+struct JointGains {
+    kp: Real,
+    kd: Real,
+    tau_max: Real,
+}
+
 /// One simulated robot in its own rapier world.
 pub struct World {
     robot: Arc<SimRobot>,
@@ -73,16 +96,25 @@ pub struct World {
     ground: ColliderHandle,
     foot_colliders: Vec<ColliderHandle>,
     multibody: MultibodyIndex,
-    /// Multibody link id of each actuated joint's child body.
-    link_ids: Vec<usize>,
-    /// `(Kp, Kd, τ_max)` per joint, motor strength folded in.
-    gains: Vec<(Real, Real, Real)>,
+    /// Each actuated joint's place in the multibody.
+    dofs: Vec<JointDof>,
+    /// PD gains per joint.
+    gains: Vec<JointGains>,
     /// Gravity-compensated joints: `(joint, bodies it carries)` (empty when off).
     gravity_subtrees: Vec<(usize, Vec<usize>)>,
     /// World centre of mass of each carried body this substep (`None`: not carried).
     gravity_com: Vec<Option<Vec3>>,
     targets: Vec<Real>,
+    /// Torque applied on each joint in the last substep (PD + feedforward) [N·m or N].
     tau: Vec<Real>,
+    /// Joint positions and velocities after the last substep (scratch, refreshed each substep).
+    q: Vec<Real>,
+    qd: Vec<Real>,
+    /// Gravity feedforward and explicitly applied torque of each joint this substep (scratch).
+    feedforward: Vec<Real>,
+    explicit: Vec<Real>,
+    /// Whether the joint's PD runs as rapier's implicit spring-damper this substep.
+    implicit: Vec<bool>,
     feet_memory: Vec<FootMemory>,
     readout: Readout,
     reset_position: Vec3,
@@ -114,8 +146,10 @@ impl World {
         ip.num_internal_pgs_iterations = options.pgs_iterations;
 
         let ground = physics.insert_collider(
-            ColliderBuilder::cuboid(500.0, 500.0, 0.5)
-                .translation(Vector::new(0.0, 0.0, -0.5))
+            // A half-space (z ≤ 0) rather than a large box: the same flat ground, and its
+            // contacts with balls, boxes and cylinders are closed-form instead of GJK/polygon
+            // clipping.
+            ColliderBuilder::halfspace(nalgebra::Unit::new_unchecked(Vector::Z))
                 .friction(params.friction as f32)
                 .friction_combine_rule(CoefficientCombineRule::Multiply)
                 .collision_groups(InteractionGroups::new(
@@ -218,17 +252,37 @@ impl World {
                 });
             }
         };
-        let link_ids: Vec<usize> = robot
-            .joints
-            .iter()
-            .map(|j| {
-                physics
-                    .multibody_joints
-                    .rigid_body_link(bodies[j.child])
-                    .map(|l| l.id)
-                    .unwrap_or(0)
-            })
-            .collect();
+        let mut dofs = Vec::with_capacity(robot.dof());
+        for j in &robot.joints {
+            let found = physics
+                .multibody_joints
+                .rigid_body_link(bodies[j.child])
+                .and_then(|l| {
+                    let mb = physics.multibody_joints.get_multibody(l.multibody)?;
+                    let link = mb.link(l.id)?;
+                    let assembly = link.assembly_id();
+                    Some(JointDof {
+                        link: l.id,
+                        assembly,
+                        axis: if j.prismatic { 0 } else { 3 },
+                        base_damping: *mb.damping().get(assembly)?,
+                        limits: (j.limits.lower.is_finite() && j.limits.upper.is_finite())
+                            .then_some([j.limits.lower as f32, j.limits.upper as f32]),
+                    })
+                });
+            match found {
+                Some(d) => dofs.push(d),
+                None => {
+                    return Err(crate::Error::InvalidModel {
+                        model: robot.name.clone(),
+                        message: format!(
+                            "joint '{}' has no degree of freedom in rapier's multibody",
+                            j.name
+                        ),
+                    });
+                }
+            }
+        }
 
         let gains = robot
             .joints
@@ -245,7 +299,11 @@ impl World {
                         options.pd.leg
                     });
                 let m = params.motor_strength;
-                (g.kp * m, g.kd * m, j.effort * options.pd.effort_scale * m)
+                JointGains {
+                    kp: g.kp * m,
+                    kd: g.kd * m,
+                    tau_max: j.effort * options.pd.effort_scale * m,
+                }
             })
             .collect();
 
@@ -260,7 +318,13 @@ impl World {
                 gravity_com[b] = Some(Vec3::zeros());
             }
         }
+        let n = robot.dof();
         let mut world = World {
+            q: vec![0.0; n],
+            qd: vec![0.0; n],
+            feedforward: vec![0.0; n],
+            explicit: vec![0.0; n],
+            implicit: vec![false; n],
             gravity_subtrees,
             gravity_com,
             robot,
@@ -271,7 +335,7 @@ impl World {
             ground,
             foot_colliders,
             multibody,
-            link_ids,
+            dofs,
             gains,
             targets: state.q.clone(),
             tau: vec![0.0; state.q.len()],
@@ -305,10 +369,8 @@ impl World {
             return;
         };
         let mut disp = vec![0.0f32; mb.ndofs()];
-        for (k, &lid) in self.link_ids.iter().enumerate() {
-            if let Some(link) = mb.link(lid) {
-                disp[link.assembly_id()] = state.q[k] as f32;
-            }
+        for (k, d) in self.dofs.iter().enumerate() {
+            disp[d.assembly] = state.q[k] as f32;
         }
         mb.apply_displacements(&disp);
         for i in 6..mb.ndofs() {
@@ -327,15 +389,10 @@ impl World {
                 vel[3 + a] = state.trunk_ang_vel[a] as f32;
             }
         }
-        let assembly: Vec<usize> = self
-            .link_ids
-            .iter()
-            .map(|&lid| mb.link(lid).map(|l| l.assembly_id()).unwrap_or(0))
-            .collect();
         {
             let mut vel = mb.generalized_velocity_mut();
-            for (k, &a) in assembly.iter().enumerate() {
-                vel[a] = state.qd[k] as f32;
+            for (k, d) in self.dofs.iter().enumerate() {
+                vel[d.assembly] = state.qd[k] as f32;
             }
         }
         mb.forward_kinematics(&self.physics.bodies, true);
@@ -456,25 +513,80 @@ impl World {
         (w, v)
     }
 
-    fn joint_state(&self) -> (Vec<Real>, Vec<Real>) {
-        let n = self.link_ids.len();
-        let mut q = vec![0.0; n];
-        let mut qd = vec![0.0; n];
-        if let Some(mb) = self.physics.multibody_joints.get_multibody(self.multibody) {
-            let vel = mb.generalized_velocity();
-            for (k, &lid) in self.link_ids.iter().enumerate() {
-                if let Some(link) = mb.link(lid) {
-                    let c = link.joint.coords();
-                    q[k] = if self.robot.joints[k].prismatic {
-                        c[0]
-                    } else {
-                        c[3]
-                    } as Real;
-                    qd[k] = vel[link.assembly_id()] as Real;
-                }
+    /// Reads the joint positions and velocities of the multibody into `self.q`, `self.qd`.
+    fn read_joints(&mut self) {
+        let Some(mb) = self.physics.multibody_joints.get_multibody(self.multibody) else {
+            return;
+        };
+        let vel = mb.generalized_velocity();
+        for (k, d) in self.dofs.iter().enumerate() {
+            if let Some(link) = mb.link(d.link) {
+                self.q[k] = link.joint.coords()[d.axis] as Real;
+                self.qd[k] = vel[d.assembly] as Real;
             }
         }
-        (q, qd)
+    }
+
+    /// Chooses, per joint, how this substep's PD is applied (see [`PdIntegration`]) from the
+    /// current `q`, `q̇` and feedforward, and writes rapier's joint springs and dampings.
+    fn set_drive(&mut self) {
+        let implicit_mode = self.options.pd.integration == PdIntegration::Implicit;
+        for k in 0..self.q.len() {
+            let g = self.gains[k];
+            let t = g.kp * (self.targets[k] - self.q[k]) - g.kd * self.qd[k] + self.feedforward[k];
+            self.implicit[k] = implicit_mode && t.abs() < g.tau_max;
+            self.explicit[k] = if self.implicit[k] {
+                self.feedforward[k]
+            } else {
+                t.clamp(-g.tau_max, g.tau_max)
+            };
+            self.tau[k] = self.explicit[k];
+        }
+        let Some(mb) = self
+            .physics
+            .multibody_joints
+            .get_multibody_mut(self.multibody)
+        else {
+            return;
+        };
+        // rapier's limit row only pushes while the substep starts past a limit (its impulse
+        // bounds are [0, 0] inside), yet costs a mass-matrix solve every substep; so the row
+        // is kept only where it can act. Same dynamics, far fewer solves.
+        for d in &self.dofs {
+            let (Some([lo, hi]), Some(link)) = (d.limits, mb.link_mut(d.link)) else {
+                continue;
+            };
+            let x = link.joint.coords()[d.axis];
+            let mask = JointAxesMask::from_bits_truncate(1 << d.axis);
+            link.joint.data.limit_axes.set(mask, x < lo || x > hi);
+        }
+        if !implicit_mode {
+            return;
+        }
+        for (k, d) in self.dofs.iter().enumerate() {
+            let g = self.gains[k];
+            let (kp, kd) = if self.implicit[k] {
+                (g.kp as f32, g.kd as f32)
+            } else {
+                (0.0, 0.0)
+            };
+            mb.damping_mut()[d.assembly] = d.base_damping + kd;
+            if let Some(link) = mb.link_mut(d.link) {
+                link.joint.set_spring(d.axis, kp, self.targets[k] as f32);
+            }
+        }
+    }
+
+    /// After a substep: the torque the implicit joints received, `Kp (q* − q⁺) − Kd q̇⁺ + τ_ff`
+    /// (backward Euler evaluates the spring-damper at the end of rapier's last substep).
+    fn record_implicit_torques(&mut self) {
+        for k in 0..self.q.len() {
+            if self.implicit[k] {
+                let g = self.gains[k];
+                self.tau[k] =
+                    g.kp * (self.targets[k] - self.q[k]) - g.kd * self.qd[k] + self.feedforward[k];
+            }
+        }
     }
 
     /// The torques that hold the gravity-compensated joints' subtrees against gravity in the
@@ -525,15 +637,12 @@ impl World {
         let nfeet = self.robot.feet.len();
         let mut impulse = vec![0.0; nfeet];
         let robot = self.robot.clone();
-        let mut feedforward = vec![0.0; robot.joints.len()];
+        self.read_joints();
         for _ in 0..self.options.decimation {
-            let (q, qd) = self.joint_state();
+            let mut feedforward = std::mem::take(&mut self.feedforward);
             self.gravity_feedforward(&mut feedforward);
-            for k in 0..q.len() {
-                let (kp, kd, tmax) = self.gains[k];
-                let t = kp * (self.targets[k] - q[k]) - kd * qd[k] + feedforward[k];
-                self.tau[k] = t.clamp(-tmax, tmax);
-            }
+            self.feedforward = feedforward;
+            self.set_drive();
             for &h in &self.bodies {
                 let b = &mut self.physics.bodies[h];
                 b.reset_forces(false);
@@ -543,7 +652,7 @@ impl World {
                 let (ph, ch) = (self.bodies[j.parent], self.bodies[j.child]);
                 let child = &self.physics.bodies[ch];
                 let axis_w = *child.rotation() * to_gvec(&j.axis);
-                let tau = self.tau[k] as f32;
+                let tau = self.explicit[k] as f32;
                 if j.prismatic {
                     let at = child.position().translation;
                     self.physics.bodies[ch].add_force_at_point(axis_w * tau, at, false);
@@ -564,6 +673,8 @@ impl World {
                     }
                 }
             }
+            self.read_joints();
+            self.record_implicit_torques();
         }
         self.steps += 1;
         let readout = self.read(disturbance, Some(&impulse));
@@ -590,7 +701,8 @@ impl World {
     fn read(&mut self, disturbance: &Disturbance, impulse: Option<&[Real]>) -> Readout {
         let cdt = self.options.control_dt();
         let robot = self.robot.clone();
-        let (q, qd) = self.joint_state();
+        self.read_joints();
+        let (q, qd) = (self.q.clone(), self.qd.clone());
         let trunk_rb = &self.physics.bodies[self.bodies[0]];
         let trunk_pose = from_gpose(trunk_rb.position());
         let (trunk_ang_vel, trunk_lin_vel) = self.trunk_twist(&trunk_pose);

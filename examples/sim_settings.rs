@@ -1,0 +1,147 @@
+//! Simulator settings side by side: speed of 256 randomized worlds on this machine's threads
+//! (the `cargo bench --bench sim` workload) next to the fidelity scenarios of `pfg::sim::checks`
+//! (10 s stance, PD step, drops, pushes) for the reference settings (explicit PD, 5 ms × 4), the
+//! defaults and the other candidates. Each speed is the median of `--repeats` timed runs of
+//! `--steps` control steps after a warm-up.
+//!
+//! `cargo run --release --example sim_settings [-- --worlds 256 --steps 25 --repeats 5]`
+
+mod common;
+
+use pfg::math::Real;
+use pfg::sim::checks::{self, Outcome};
+use pfg::sim::{BatchSim, BatchSimOptions, PdIntegration, SimOptions, SimRobot};
+use std::time::Instant;
+
+fn candidates() -> Vec<(&'static str, SimOptions)> {
+    let r = SimOptions::reference();
+    let implicit = |dt: Real, decimation: usize, solver: usize, pgs: usize| SimOptions {
+        dt,
+        decimation,
+        solver_iterations: solver,
+        pgs_iterations: pgs,
+        pd: pfg::sim::PdOptions {
+            integration: PdIntegration::Implicit,
+            ..r.pd.clone()
+        },
+        ..r.clone()
+    };
+    vec![
+        ("reference: explicit 5 ms x 4", r.clone()),
+        (
+            "explicit 10 ms x 2",
+            SimOptions {
+                dt: 0.01,
+                decimation: 2,
+                ..r.clone()
+            },
+        ),
+        ("implicit 5 ms x 4", implicit(0.005, 4, 1, 4)),
+        ("implicit 10 ms x 2", implicit(0.01, 2, 1, 4)),
+        ("implicit 20 ms x 1", implicit(0.02, 1, 1, 4)),
+        (
+            "implicit 20 ms x 1, 2 solver substeps",
+            implicit(0.02, 1, 2, 4),
+        ),
+        (
+            "implicit 20 ms x 1, 2 solver substeps, 2 PGS",
+            implicit(0.02, 1, 2, 2),
+        ),
+        ("defaults", SimOptions::default()),
+    ]
+}
+
+fn wave(sim: &BatchSim, k: usize) -> Vec<Real> {
+    let dof = sim.robot().dof();
+    let q0 = &sim.nominal_state().q;
+    (0..sim.num_envs() * dof)
+        .map(|i| q0[i % dof] + 0.2 * ((k as Real) * 0.1 + (i % dof) as Real).sin())
+        .collect()
+}
+
+fn speed(sim: &SimOptions, worlds: usize, steps: usize, repeats: usize) -> pfg::Result<Real> {
+    let mut b = BatchSim::new(
+        SimRobot::aliengo_z1(),
+        BatchSimOptions {
+            num_envs: worlds,
+            seed: 1,
+            sim: sim.clone(),
+            ..Default::default()
+        },
+    )?;
+    let mut k = 0;
+    let mut run = |b: &mut BatchSim, n: usize| -> pfg::Result<()> {
+        for _ in 0..n {
+            let t = wave(b, k);
+            k += 1;
+            b.step(&t)?;
+        }
+        Ok(())
+    };
+    run(&mut b, steps)?;
+    let mut times = Vec::with_capacity(repeats);
+    for _ in 0..repeats {
+        let t = Instant::now();
+        run(&mut b, steps)?;
+        times.push(t.elapsed().as_secs_f64());
+    }
+    times.sort_by(|a, b| a.total_cmp(b));
+    Ok((worlds * steps) as Real / times[times.len() / 2])
+}
+
+fn class(o: Outcome) -> &'static str {
+    match o {
+        Outcome::Stands => "stands",
+        Outcome::Falls => "falls",
+    }
+}
+
+fn run() -> pfg::Result<()> {
+    let worlds: usize = common::arg("--worlds", 256);
+    let steps: usize = common::arg("--steps", 25);
+    let repeats: usize = common::arg("--repeats", 5);
+    println!(
+        "{worlds} worlds, {} rayon threads; stance 10 s; drops from 0.1 / 0.5 m; sideways pushes of 0.5 / 3 m/s",
+        rayon::current_num_threads()
+    );
+    println!(
+        "| settings | control steps/s | stance height (drift) | Σ foot force / m·g | PD step error 0.2 s / 1 s | drop 0.1 / 0.5 m | push 0.5 / 3 m/s |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for (name, sim) in candidates() {
+        let rate = speed(&sim, worlds, steps, repeats)?;
+        let stance = checks::stance(&sim, 10.0);
+        let stance_cell = match &stance {
+            Ok(s) => format!(
+                "{:.3} m ({:.1} mm){}",
+                s.height,
+                s.height_drift * 1e3,
+                if s.feet_planted { "" } else { ", feet slip" }
+            ),
+            Err(e) => format!("{e}"),
+        };
+        let force = stance
+            .map(|s| format!("{:.3}", s.force_ratio))
+            .unwrap_or_default();
+        let pd = match checks::arm_step(&sim) {
+            Ok((a, b)) => format!("{a:.3} / {b:.4} rad"),
+            Err(e) => format!("{e}"),
+        };
+        let drops = format!(
+            "{} / {}",
+            class(checks::drop(&sim, 0.1)?),
+            class(checks::drop(&sim, 0.5)?)
+        );
+        let pushes = format!(
+            "{} / {}",
+            class(checks::push(&sim, 0.5)?),
+            class(checks::push(&sim, 3.0)?)
+        );
+        println!("| {name} | {rate:.0} | {stance_cell} | {force} | {pd} | {drops} | {pushes} |");
+    }
+    Ok(())
+}
+
+fn main() {
+    common::main_with(run);
+}
