@@ -1,7 +1,10 @@
-//! Control steps per second of the batched rapier simulator (built-in Aliengo + Z1, 4 substeps of
-//! 5 ms per control step, domain randomization and perturbations on, every joint driven by a
-//! slow sinusoid around the stance). One criterion iteration = one batched control step of N
-//! worlds; the throughput column is control steps/s (N per iteration).
+//! Control steps per second of the batched rapier simulator (built-in Aliengo + Z1, the default
+//! settings: one 20 ms step per 50 Hz control step with the implicit PD; domain randomization
+//! and perturbations on, every joint driven by a slow sinusoid around the stance). One
+//! criterion iteration = one batched control step of N worlds; the throughput column is
+//! control steps/s (N per iteration). `sim_control_step_reference` runs the same workload at
+//! the earlier settings (`SimOptions::reference()`: explicit PD, 5 ms × 4) for the ratio.
+//! The MuJoCo peer of this workload is `benches/peers/mujoco_sim.py`.
 //!
 //! `cargo bench --bench sim`; `RAYON_NUM_THREADS` sets the thread count (2 on the CI machine).
 
@@ -55,13 +58,13 @@ fn sim_benches(c: &mut Criterion) {
         SimOptions::default(),
         &[1, 64, 256, 1024],
     );
-    // The same 50 Hz control with half the substeps (dt 0.01 × 2): what coarser physics buys.
-    let coarse = SimOptions {
-        dt: 0.01,
-        decimation: 2,
-        ..SimOptions::default()
-    };
-    bench_batch(c, "sim_control_step_dt10ms_x2", coarse, &[256]);
+    // The settings before the implicit drive, for the speed-up measured in the same run.
+    bench_batch(
+        c,
+        "sim_control_step_reference",
+        SimOptions::reference(),
+        &[1, 256],
+    );
 }
 
 criterion_group! {

@@ -1,25 +1,30 @@
 //! Simulator settings side by side: speed of 256 randomized worlds on this machine's threads
 //! (the `cargo bench --bench sim` workload) next to the fidelity scenarios of `pfg::sim::checks`
-//! (10 s stance, PD step, drops, pushes) for the reference settings (explicit PD, 5 ms × 4), the
-//! defaults and the other candidates. Each speed is the median of `--repeats` timed runs of
-//! `--steps` control steps after a warm-up.
+//! (10 s stance, PD step, drops, pushes) and the task under random actions (64 envs × 3 s of
+//! Gaussian actions with the initial policy's std 1: episode terminations and non-foot contact
+//! points per env step — what a policy meets at the start of training), for the reference
+//! settings (explicit PD, 5 ms × 4), the defaults and the other candidates. Each speed is the
+//! median of `--repeats` timed runs of `--steps` control steps after a warm-up.
 //!
 //! `cargo run --release --example sim_settings [-- --worlds 256 --steps 25 --repeats 5]`
 
 mod common;
 
 use pfg::math::Real;
+use pfg::rl::VecEnv;
 use pfg::sim::checks::{self, Outcome};
 use pfg::sim::{BatchSim, BatchSimOptions, PdIntegration, SimOptions, SimRobot};
+use pfg::task::{LocoManip, LocoManipConfig};
+use rand::{Rng, SeedableRng};
 use std::time::Instant;
 
 fn candidates() -> Vec<(&'static str, SimOptions)> {
     let r = SimOptions::reference();
-    let implicit = |dt: Real, decimation: usize, solver: usize, pgs: usize| SimOptions {
+    let implicit = |dt: Real, decimation: usize, solver: usize, prediction: Real| SimOptions {
         dt,
         decimation,
         solver_iterations: solver,
-        pgs_iterations: pgs,
+        contact_prediction: prediction,
         pd: pfg::sim::PdOptions {
             integration: PdIntegration::Implicit,
             ..r.pd.clone()
@@ -36,19 +41,45 @@ fn candidates() -> Vec<(&'static str, SimOptions)> {
                 ..r.clone()
             },
         ),
-        ("implicit 5 ms x 4", implicit(0.005, 4, 1, 4)),
-        ("implicit 10 ms x 2", implicit(0.01, 2, 1, 4)),
-        ("implicit 20 ms x 1", implicit(0.02, 1, 1, 4)),
+        ("implicit 5 ms x 4", implicit(0.005, 4, 1, 0.02)),
+        ("implicit 10 ms x 2", implicit(0.01, 2, 1, 0.02)),
+        ("implicit 20 ms x 1", implicit(0.02, 1, 1, 0.02)),
         (
-            "implicit 20 ms x 1, 2 solver substeps",
-            implicit(0.02, 1, 2, 4),
+            "implicit 20 ms x 1, prediction 10 cm",
+            implicit(0.02, 1, 1, 0.1),
         ),
         (
-            "implicit 20 ms x 1, 2 solver substeps, 2 PGS",
-            implicit(0.02, 1, 2, 2),
+            "implicit 20 ms x 1, 2 solver substeps, prediction 10 cm",
+            implicit(0.02, 1, 2, 0.1),
         ),
         ("defaults", SimOptions::default()),
     ]
+}
+
+/// Terminations and non-foot contact points per env step of the task under Gaussian actions.
+fn random_actions(sim: &SimOptions) -> pfg::Result<(usize, Real)> {
+    let mut cfg = LocoManipConfig::default();
+    cfg.sim.sim = sim.clone();
+    let n = 64;
+    let steps = (3.0 / sim.control_dt()).round() as usize;
+    let mut env = LocoManip::new(cfg, n)?;
+    env.reset(1)?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let (mut ends, mut contacts) = (0, 0.0);
+    for _ in 0..steps {
+        let a: Vec<f32> = (0..n * 18)
+            .map(|_| {
+                let (u1, u2): (f32, f32) = (1.0 - rng.random::<f32>(), rng.random());
+                (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+            })
+            .collect();
+        let step = env.step(&a)?;
+        ends += step.terminated.iter().filter(|t| **t).count();
+        contacts += (0..n)
+            .map(|i| env.sim().readout(i).collisions.total() as Real)
+            .sum::<Real>();
+    }
+    Ok((ends, contacts / (n * steps) as Real))
 }
 
 fn wave(sim: &BatchSim, k: usize) -> Vec<Real> {
@@ -105,9 +136,9 @@ fn run() -> pfg::Result<()> {
         rayon::current_num_threads()
     );
     println!(
-        "| settings | control steps/s | stance height (drift) | Σ foot force / m·g | PD step error 0.2 s / 1 s | drop 0.1 / 0.5 m | push 0.5 / 3 m/s |"
+        "| settings | control steps/s | stance height (drift) | Σ foot force / m·g | PD step error 0.2 s / 1 s | drop 0.1 / 0.5 m | push 0.5 / 3 m/s | random actions: terminations / contacts per step |"
     );
-    println!("|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|");
     for (name, sim) in candidates() {
         let rate = speed(&sim, worlds, steps, repeats)?;
         let stance = checks::stance(&sim, 10.0);
@@ -137,7 +168,10 @@ fn run() -> pfg::Result<()> {
             class(checks::push(&sim, 0.5)?),
             class(checks::push(&sim, 3.0)?)
         );
-        println!("| {name} | {rate:.0} | {stance_cell} | {force} | {pd} | {drops} | {pushes} |");
+        let (ends, contacts) = random_actions(&sim)?;
+        println!(
+            "| {name} | {rate:.0} | {stance_cell} | {force} | {pd} | {drops} | {pushes} | {ends} / {contacts:.3} |"
+        );
     }
     Ok(())
 }

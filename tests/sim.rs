@@ -497,3 +497,163 @@ fn bad_robot_options_are_named() {
         .to_string();
     assert!(toml_err.contains("substeps"), "{toml_err}");
 }
+
+#[test]
+fn implicit_pd_torque_is_the_pd_law_at_the_end_of_the_step() {
+    // The default drive is backward Euler: the torque a leg joint (no feedforward) received is
+    // Kp (q* − q⁺) − Kd q̇⁺ on the state the step ended in, which is the readout's state.
+    assert_eq!(
+        SimOptions::default().pd.integration,
+        PdIntegration::Implicit
+    );
+    let mut sim = BatchSim::new(SimRobot::aliengo_z1(), quiet(1)).unwrap();
+    let mut q = sim.nominal_state().q.clone();
+    let legs: Vec<usize> = (0..sim.robot().dof())
+        .filter(|&k| !sim.robot().joints[k].is_arm)
+        .collect();
+    for (i, &k) in legs.iter().enumerate() {
+        q[k] += 0.1 * ((i as Real) * 1.3).sin();
+    }
+    let gains = sim.options().sim.pd.leg;
+    let mut checked = 0;
+    for (_, r) in hold(&mut sim, &q, 0.4) {
+        for &k in &legs {
+            let law = gains.kp * (q[k] - r.q[k]) - gains.kd * r.qd[k];
+            if law.abs() < sim.robot().joints[k].effort {
+                assert!(
+                    (r.tau[k] - law).abs() < 1e-9,
+                    "joint {k}: τ {} vs the PD law on the end state {law}",
+                    r.tau[k]
+                );
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked > 100, "only {checked} unsaturated samples");
+}
+
+#[test]
+fn torque_limit_binds_where_the_pd_saturates() {
+    // A 1.5 rad step on a thigh asks for 120 N·m from Kp 80; the effort limit caps it (the
+    // joint is then driven explicitly with the clamped torque), and per-joint gains apply.
+    let mut opts = quiet(1);
+    opts.sim
+        .pd
+        .overrides
+        .insert("joint1".into(), Gains { kp: 0.0, kd: 1.0 });
+    let mut sim = BatchSim::new(SimRobot::aliengo_z1(), opts).unwrap();
+    let robot = sim.robot().clone();
+    let thigh = robot.joint_index("FR_thigh_joint").unwrap();
+    let j1 = robot.joint_index("joint1").unwrap();
+    let mut q = sim.nominal_state().q.clone();
+    let start = q.clone();
+    q[thigh] += 1.5;
+    q[j1] += 0.5;
+    let trace = hold(&mut sim, &q, 0.1);
+    let limit = robot.joints[thigh].effort;
+    let first = &trace[0].1;
+    assert!(
+        (first.tau[thigh].abs() - limit).abs() < 1e-9,
+        "saturated thigh τ {} vs limit {limit}",
+        first.tau[thigh]
+    );
+    for (_, r) in &trace {
+        for (k, j) in robot.joints.iter().enumerate() {
+            assert!(
+                r.tau[k].abs() <= j.effort * 1.05,
+                "{}: τ {}",
+                j.name,
+                r.tau[k]
+            );
+        }
+    }
+    // Kp 0 on joint1: its target does not pull it (only the yaw-free feedforward acts).
+    let moved = (trace.last().unwrap().1.q[j1] - start[j1]).abs();
+    assert!(
+        moved < 0.02,
+        "joint1 with Kp 0 moved {moved} rad toward its target"
+    );
+}
+
+#[test]
+fn drop_and_push_outcomes_match_the_reference_settings() {
+    // The outcome class of each scenario is the same under the defaults (implicit PD, 20 ms)
+    // as under the reference settings every earlier figure used (explicit PD, 5 ms × 4).
+    let new = SimOptions::default();
+    let old = SimOptions::reference();
+    assert_ne!(new, old);
+    use checks::Outcome::{Falls, Stands};
+    for (what, expected, run) in [
+        (
+            "drop 0.1 m",
+            Stands,
+            Box::new(|s: &SimOptions| checks::drop(s, 0.1))
+                as Box<dyn Fn(&SimOptions) -> pfg::Result<checks::Outcome>>,
+        ),
+        (
+            "drop 0.5 m",
+            Stands,
+            Box::new(|s: &SimOptions| checks::drop(s, 0.5)),
+        ),
+        (
+            "push 0.5 m/s",
+            Stands,
+            Box::new(|s: &SimOptions| checks::push(s, 0.5)),
+        ),
+        (
+            "push 3 m/s",
+            Falls,
+            Box::new(|s: &SimOptions| checks::push(s, 3.0)),
+        ),
+    ] {
+        let (a, b) = (run(&old).unwrap(), run(&new).unwrap());
+        assert_eq!(a, expected, "{what} under the reference settings");
+        assert_eq!(b, a, "{what}: defaults {b:?}, reference {a:?}");
+    }
+    // And the stance and PD step of the two agree.
+    let (s_old, s_new) = (
+        checks::stance(&old, 10.0).unwrap(),
+        checks::stance(&new, 10.0).unwrap(),
+    );
+    assert!(
+        (s_old.height - s_new.height).abs() < 0.005,
+        "{s_old:?} vs {s_new:?}"
+    );
+    assert!((s_new.force_ratio - 1.0).abs() < 0.05 && s_new.feet_planted);
+    let (e_old, e_new) = (
+        checks::arm_step(&old).unwrap(),
+        checks::arm_step(&new).unwrap(),
+    );
+    assert!(
+        e_new.1 < 0.01 && e_old.1 < 0.01,
+        "settled errors {e_old:?} / {e_new:?}"
+    );
+    assert!(
+        (e_new.0 - e_old.0).abs() < 0.05,
+        "0.2 s errors {e_old:?} / {e_new:?}"
+    );
+}
+
+#[test]
+fn explicit_pd_is_what_needs_the_short_substeps() {
+    // The reason for the implicit default: at one 20 ms step the explicit PD on the light wrist
+    // links is unstable, the implicit one holds the stance.
+    let explicit = SimOptions {
+        dt: 0.02,
+        decimation: 1,
+        pd: PdOptions {
+            integration: PdIntegration::Explicit,
+            ..PdOptions::default()
+        },
+        ..SimOptions::default()
+    };
+    let bad = checks::stance(&explicit, 2.0);
+    let ok = checks::stance(&SimOptions::default(), 2.0).unwrap();
+    assert!(
+        bad.as_ref()
+            .map(|s| s.height_drift > 0.01 || !s.feet_planted)
+            .unwrap_or(true),
+        "explicit PD at 20 ms held: {bad:?}"
+    );
+    assert!(ok.height_drift < 0.01 && ok.feet_planted, "{ok:?}");
+}

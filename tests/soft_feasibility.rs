@@ -315,3 +315,106 @@ fn custom_op_and_tensor_op_paths_agree() {
         }
     }
 }
+
+#[test]
+fn lean_direction_matches_finite_differences_and_candle_autograd() {
+    // `evaluate_with_lean` (nalgebra, the training path) against central differences of F_soft
+    // over body-frame trunk perturbations T → T·exp(±h eᵢ), and against candle's gradient of
+    // `evaluate` projected onto the same six directions. The envelope-theorem gradient is exact
+    // at a stationary minimiser; the finite differences are checked where q* lies inside the
+    // joint limits (at an active bound the box-constrained LM iterate need not be stationary).
+    let sf = SoftFeasibility::aliengo_z1();
+    let arm = sf.chain().clone();
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let dev = Device::Cpu;
+    let (mut inside, mut outside, mut fd_checked) = (0, 0, 0);
+    for case in 0..24 {
+        let trunk = pfg::math::pose_from_xyz_rpy(
+            [0.2, -0.1, rng.random_range(0.25..0.5)],
+            [
+                rng.random_range(-0.2..0.2),
+                rng.random_range(-0.4..0.4),
+                0.7,
+            ],
+        );
+        let q = arm.sample_uniform(&mut rng);
+        let reach = trunk * sf.mount() * arm.forward(&q).unwrap();
+        let off = (case % 4) as Real * 0.08;
+        let target = Pose::from_parts(
+            (reach.translation.vector + Vec3::new(off, 0.4 * off, -0.6 * off)).into(),
+            reach.rotation,
+        );
+        // Warm-started over a few calls, as every control step of training is: q* converges.
+        let mut q_star = q.clone();
+        for _ in 0..4 {
+            sf.evaluate_with_lean(&[trunk], &[target], &mut q_star)
+                .unwrap();
+        }
+        let p = sf
+            .evaluate_with_lean(&[trunk], &[target], &mut q_star)
+            .unwrap()[0];
+        assert!(p.value > 0.0 && p.value <= 1.0);
+        if p.rho2 < 1e-6 {
+            inside += 1;
+        } else {
+            outside += 1;
+        }
+        let interior = arm
+            .joints()
+            .iter()
+            .zip(&q_star)
+            .all(|(j, q)| *q > j.limits.lower + 1e-6 && *q < j.limits.upper - 1e-6);
+        let h = 1e-6;
+        for i in (0..6).filter(|_| interior) {
+            let mut d = Twist::zeros();
+            d[i] = h;
+            let at = |t: Pose| {
+                let mut w = q_star.clone();
+                sf.evaluate_with_lean(&[t], &[target], &mut w).unwrap()[0].value
+            };
+            let fd = (at(trunk * se3::exp(&d)) - at(trunk * se3::exp(&-d))) / (2.0 * h);
+            let g = p.trunk_gradient[i];
+            assert!(
+                (g - fd).abs() < 1e-5 + 1e-3 * fd.abs(),
+                "case {case} direction {i}: lean {g} vs fd {fd} (F = {})",
+                p.value
+            );
+        }
+        fd_checked += interior as usize;
+        fd_checked += interior as usize;
+        if !interior {
+            continue;
+        }
+        // candle: d F / d A for the trunk matrix A, projected on A·hat(eᵢ).
+        let tv = Var::from_tensor(&poses_to_tensor(&[trunk], &dev, DType::F64).unwrap()).unwrap();
+        let gt = poses_to_tensor(&[target], &dev, DType::F64).unwrap();
+        let f = sf
+            .evaluate(tv.as_tensor(), &gt, &mut q_star.clone())
+            .unwrap();
+        let grads = f.sum_all().unwrap().backward().unwrap();
+        let ga: Vec<Real> = grads
+            .get(tv.as_tensor())
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        let ga = pfg::math::Mat4::from_row_slice(&ga);
+        for i in 0..6 {
+            let mut e = Twist::zeros();
+            e[i] = 1.0;
+            let dir = se3::to_matrix(&trunk) * se3::hat(&e);
+            let g: Real = ga.component_mul(&dir).sum();
+            assert!(
+                (g - p.trunk_gradient[i]).abs() < 1e-9 + 1e-6 * g.abs(),
+                "case {case} direction {i}: candle {g} vs lean {}",
+                p.trunk_gradient[i]
+            );
+        }
+    }
+    assert!(
+        inside > 0 && outside > 0,
+        "{inside} inside, {outside} outside"
+    );
+    assert!(fd_checked >= 12, "only {fd_checked} interior minimisers");
+}

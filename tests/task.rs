@@ -252,6 +252,7 @@ fn reward_terms_on_hand_cases() {
             q_ideal_arm: q_ideal,
             arm_joints: &arm,
             params: &params,
+            soft_feasibility: None,
         };
         rewards::kinematics(&c)
     };
@@ -271,6 +272,7 @@ fn reward_terms_on_hand_cases() {
         q_ideal_arm: &q_arm,
         arm_joints: &arm,
         params: &params,
+        soft_feasibility: None,
     };
     assert!((rewards::linear_velocity(&c) - (-0.2f64 / 0.25).exp()).abs() < 1e-12);
     assert!((rewards::angular_velocity(&c) - (-0.04f64 / 0.25).exp()).abs() < 1e-12);

@@ -18,7 +18,9 @@ mod soft_feasibility;
 pub use self::chain::{TensorChain, poses_from_tensor, poses_to_tensor};
 pub use self::fk_op::FkOp;
 pub use self::layers::{IkLayer, JointLimitHead};
-pub use self::soft_feasibility::{RhoSquaredOp, SoftFeasibility, SoftFeasibilityOptions};
+pub use self::soft_feasibility::{
+    RhoSquaredOp, SoftFeasibility, SoftFeasibilityOptions, SoftPoint,
+};
 
 /// The matrix gradient `G = P⁻ᵀ [[½[g_ω], g_v], [0, 0]]` of a scalar whose derivative along the
 /// body perturbations `P → P·exp(δ)` is `g · δ`: then `⟨G, P·[δ]⟩ = g · δ` for every tangent

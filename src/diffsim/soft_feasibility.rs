@@ -82,6 +82,20 @@ impl SoftFeasibilityOptions {
     }
 }
 
+/// `F_soft` of one (trunk, target) pair and its gradient with respect to the trunk pose, from
+/// [`SoftFeasibility::evaluate_with_lean`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SoftPoint {
+    /// `F_soft ∈ (0, 1]`.
+    pub value: Real,
+    /// `ρ²`, the weighted squared distance to the reachable set.
+    pub rho2: Real,
+    /// `∂F_soft/∂δ` for a body-frame trunk perturbation `ᵂT_trunk → ᵂT_trunk · exp(δ)`,
+    /// ordered `(ω, v)`: the direction the trunk should lean or move, in its own frame, to make
+    /// the target more reachable ("lean direction").
+    pub trunk_gradient: Twist,
+}
+
 /// The soft feasibility term for one arm on a trunk.
 #[derive(Clone, Debug)]
 pub struct SoftFeasibility {
@@ -202,6 +216,51 @@ impl SoftFeasibility {
             .reshape((1, 6))?;
         let rho2 = e.sqr()?.broadcast_mul(&w)?.sum(1)?;
         self.squash(&rho2)
+    }
+
+    /// `F_soft` and its trunk gradient for world-frame trunk poses and targets, batched with
+    /// rayon and without tensors (the training path). `q_warm` `(B, n)` holds the warm starts on
+    /// entry and the minimisers `q*` on exit. The gradient is the envelope-theorem one the
+    /// candle path differentiates ([`SoftFeasibility::evaluate`]'s backward, same kernel):
+    /// `∂F/∂δ = F'(ρ²) · (−Ad_{(M x)⁻¹})ᵀ ∂ρ²/∂δₓ`, `F'(ρ²) = −F / (2σ√(ρ² + κ²))`.
+    pub fn evaluate_with_lean(
+        &self,
+        trunks_world: &[Pose],
+        targets_world: &[Pose],
+        q_warm: &mut [Real],
+    ) -> Result<Vec<SoftPoint>> {
+        if trunks_world.len() != targets_world.len() {
+            return Err(Error::len_mismatch(
+                "soft feasibility trunk poses (one per target)",
+                targets_world.len(),
+                trunks_world.len(),
+            ));
+        }
+        let xs: Vec<Pose> = trunks_world
+            .iter()
+            .zip(targets_world)
+            .map(|(a, g)| (a * self.mount).inverse() * g)
+            .collect();
+        self.solve(&xs, q_warm)?;
+        let reached = self.reached_poses(xs.len(), q_warm)?;
+        let w = Twist::from_column_slice(&self.options.weights);
+        let (k, sigma) = (self.options.kappa, self.options.sigma);
+        Ok(xs
+            .iter()
+            .zip(&reached)
+            .map(|(x, t)| {
+                let (rho2, gx) = rho2_and_tangent_grad(x, t, &w);
+                let root = (rho2 + k * k).sqrt();
+                let value = (-(root - k) / sigma).exp();
+                let d_rho2 = -value / (2.0 * sigma * root);
+                let g_trunk = -(se3::adjoint(&(self.mount * x).inverse()).transpose() * gx);
+                SoftPoint {
+                    value,
+                    rho2,
+                    trunk_gradient: g_trunk * d_rho2,
+                }
+            })
+            .collect())
     }
 
     /// `F_soft (B,)` for trunk poses and world targets `(B, 4, 4)`: moves the targets into the arm

@@ -132,6 +132,14 @@ pub struct SimOptions {
     pub ground: bool,
     /// Nominal ground friction coefficient (default 1.0; randomized per world when enabled).
     pub ground_friction: Real,
+    /// Distance within which rapier creates speculative contacts \[m\] (rapier's
+    /// `normalized_prediction_distance`; default 0.1, rapier's own 0.02). With one 20 ms step
+    /// per control step a foot or shank moving at 2 m/s covers 4 cm between collision
+    /// detections; contacts found only once they penetrate push links through the ground and
+    /// tip the robot (random actions: 114 terminations and 0.76 link–ground contact points per
+    /// step at 2 cm, 88 and 0.04 at 10 cm, against 88 and 0.04 at the reference settings;
+    /// `examples/sim_settings`).
+    pub contact_prediction: Real,
     /// Joint PD drive.
     pub pd: PdOptions,
     /// Divergence detection.
@@ -149,6 +157,7 @@ impl Default for SimOptions {
             solver_iterations: 1,
             pgs_iterations: 4,
             armature: 0.01,
+            contact_prediction: 0.1,
             gravity: 9.81,
             ground: true,
             ground_friction: 1.0,
@@ -169,6 +178,7 @@ impl SimOptions {
             decimation: 4,
             solver_iterations: 1,
             pgs_iterations: 4,
+            contact_prediction: 0.02,
             pd: PdOptions {
                 integration: PdIntegration::Explicit,
                 ..PdOptions::default()
@@ -198,6 +208,12 @@ impl SimOptions {
         }
         if self.solver_iterations == 0 {
             return bad("solver_iterations must be at least 1");
+        }
+        if !(self.contact_prediction >= 0.0 && self.contact_prediction.is_finite()) {
+            return bad(&format!(
+                "contact_prediction must be a finite distance >= 0 m, got {}",
+                self.contact_prediction
+            ));
         }
         if self.armature < 0.0 {
             return bad("armature must be non-negative");

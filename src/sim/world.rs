@@ -144,6 +144,7 @@ impl World {
         ip.dt = options.dt as f32;
         ip.num_solver_iterations = options.solver_iterations;
         ip.num_internal_pgs_iterations = options.pgs_iterations;
+        ip.normalized_prediction_distance = options.contact_prediction as f32;
 
         let ground = physics.insert_collider(
             // A half-space (z ≤ 0) rather than a large box: the same flat ground, and its

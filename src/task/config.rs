@@ -3,6 +3,7 @@
 
 use super::planner::PlannerOptions;
 use super::rewards::{RewardParams, default_weights};
+use crate::diffsim::SoftFeasibilityOptions;
 use crate::math::Real;
 use crate::sim::BatchSimOptions;
 use serde::{Deserialize, Serialize};
@@ -122,6 +123,81 @@ impl Default for RewardOptions {
     }
 }
 
+/// How the arm's six actions become joint targets.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ArmAction {
+    /// `q* = q_nominal + arm_action_scale · a`, as the legs (the paper).
+    #[default]
+    JointOffset,
+    /// An IK prior (a physics-constrained output, the library's extension):
+    /// `q* = clamp(q_ik + arm_action_scale · a, q_min, q_max)`, `q_ik` the minimiser of
+    /// [`crate::diffsim::SoftFeasibility`] for the current reference pose from the current trunk
+    /// pose (warm-started every control step): an IK solution where `FS = 1`, the closest
+    /// reachable configuration where not. Zero actions track the planner.
+    IkResidual,
+}
+
+/// How `F_soft` enters the reward (the `soft_feasibility` term).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SoftReward {
+    /// No term (default: the paper's reward).
+    #[default]
+    Off,
+    /// `r = F_soft(s′)` each control step.
+    Plain,
+    /// Potential-based shaping `r = γ Φ(s′) − Φ(s)`, `Φ = F_soft`, `Φ = 0` after a
+    /// termination (Ng, Harada & Russell 1999: the optimal policy is unchanged, and a positive
+    /// per-step term does not double as a survival bonus).
+    Potential,
+}
+
+/// The soft feasibility term on the training path (the library's extensions; all off by
+/// default): `F_soft(trunk pose, reference EE pose)` of [`crate::diffsim::SoftFeasibility`] for
+/// every env every control step, batched and warm-started.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SoftFeasibilityTerm {
+    /// Reward form (default [`SoftReward::Off`]).
+    pub reward: SoftReward,
+    /// Weight of the `soft_feasibility` term (default 0.3; stream `arm`).
+    pub weight: Real,
+    /// `γ` of the potential form (default 0.99, the PPO discount).
+    pub gamma: Real,
+    /// Adds `soft_lean`, `∂F_soft/∂(trunk pose)` in the trunk frame `(ω, v)`, to the critic's
+    /// observation (default false).
+    pub critic_lean: bool,
+    /// Adds `soft_lean` to the actor's observation (default false; computed from the exact
+    /// state, without noise or latency).
+    pub actor_lean: bool,
+    /// The inner minimiser and the shape of `F_soft`.
+    pub options: SoftFeasibilityOptions,
+}
+
+impl Default for SoftFeasibilityTerm {
+    fn default() -> Self {
+        SoftFeasibilityTerm {
+            reward: SoftReward::Off,
+            weight: 0.3,
+            gamma: 0.99,
+            critic_lean: false,
+            actor_lean: false,
+            options: SoftFeasibilityOptions::default(),
+        }
+    }
+}
+
+impl SoftFeasibilityTerm {
+    /// Whether anything asks for `F_soft` each step.
+    pub fn needed(&self, arm_action: ArmAction) -> bool {
+        self.reward != SoftReward::Off
+            || self.critic_lean
+            || self.actor_lean
+            || arm_action == ArmAction::IkResidual
+    }
+}
+
 /// The whole task.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -134,6 +210,10 @@ pub struct LocoManipConfig {
     /// travel 2.6–5.4 rad, so reaching a target often needs offsets over 1 rad from the
     /// nominal pose).
     pub arm_action_scale: Real,
+    /// How the arm actions map to joint targets (default [`ArmAction::JointOffset`]).
+    pub arm_action: ArmAction,
+    /// The soft feasibility term, lean item and IK prior (off by default).
+    pub soft_feasibility: SoftFeasibilityTerm,
     /// Actions are clipped to `±action_clip` first (default 10).
     pub action_clip: Real,
     /// Actor observation latency in control steps, drawn per episode in `[lo, hi]` (default
@@ -159,6 +239,8 @@ impl Default for LocoManipConfig {
             episode_length_s: 20.0,
             action_scale: 0.25,
             arm_action_scale: 0.5,
+            arm_action: ArmAction::JointOffset,
+            soft_feasibility: SoftFeasibilityTerm::default(),
             action_clip: 10.0,
             latency_steps: [0, 1],
             commands: CommandOptions::default(),

@@ -2,13 +2,17 @@
 //! the feasible-state check (Algorithm 1 IK warm-started every control step for every env), the
 //! Table I observations and the Table II rewards.
 
-use super::config::LocoManipConfig;
-use super::observations::{ACTOR_ITEMS, CRITIC_ITEMS, ObsWriter, layout_dim};
+use super::config::{ArmAction, LocoManipConfig, SoftReward};
+use super::observations::{ACTOR_ITEMS, CRITIC_ITEMS, ObsItem, ObsWriter, layout_dim};
 use super::planner::{
     EeTrajectory, PlannerOptions, curriculum_level, proj_frame, sample_end_pose, toward_init,
     trunk_origin_in_proj, uniform_in,
 };
-use super::rewards::{RewardContext, Stream, Term, VelocityCommand, builtin_terms};
+use super::rewards::{
+    RewardContext, Stream, Term, VelocityCommand, builtin_terms, soft_feasibility,
+    soft_feasibility_value,
+};
+use crate::diffsim::SoftFeasibility;
 use crate::error::{Error, Result};
 use crate::kinematics::{ArmFeasibility, so3};
 use crate::math::{NnReal, Pose, Real, Vec3};
@@ -40,7 +44,22 @@ struct EnvTask {
     steps: usize,
     term_sums: Vec<Real>,
     feasible_steps: usize,
+    /// Warm start and minimiser `q*` of the soft feasibility term (arm joints, chain order).
+    #[serde(default)]
+    q_soft: Vec<Real>,
+    /// `F_soft` at the current state and reference.
+    #[serde(default)]
+    soft_value: Real,
+    /// `∂F_soft/∂(trunk pose)`, trunk frame, `(ω, v)`.
+    #[serde(default)]
+    soft_lean: [Real; 6],
 }
+
+/// The optional observation item: the soft feasibility term's trunk gradient.
+const SOFT_LEAN: ObsItem = ObsItem {
+    name: "soft_lean",
+    dim: 6,
+};
 
 /// What one env's step produced.
 struct EnvOutcome {
@@ -65,6 +84,11 @@ pub struct LocoManip {
     seed: u64,
     /// Target-distance curriculum level (see [`PlannerOptions::curriculum_iterations`]).
     target_level: Real,
+    /// `F_soft` and its minimiser, where a soft feature is on.
+    soft: Option<SoftFeasibility>,
+    /// Observation layouts: Table I plus the optional items.
+    actor_layout: Vec<ObsItem>,
+    critic_layout: Vec<ObsItem>,
 }
 
 impl LocoManip {
@@ -106,7 +130,42 @@ impl LocoManip {
                     .into(),
             });
         }
-        let terms = builtin_terms(&cfg.rewards.weights)?;
+        let mut terms = builtin_terms(&cfg.rewards.weights)?;
+        let soft_cfg = &cfg.soft_feasibility;
+        if !(soft_cfg.weight.is_finite() && soft_cfg.gamma > 0.0 && soft_cfg.gamma <= 1.0) {
+            return Err(Error::InvalidArgument {
+                what: "env.soft_feasibility".into(),
+                message: format!(
+                    "weight must be finite and gamma in (0, 1]; got weight {}, gamma {}",
+                    soft_cfg.weight, soft_cfg.gamma
+                ),
+            });
+        }
+        if soft_cfg.reward != SoftReward::Off {
+            terms.push(Term {
+                name: "soft_feasibility".into(),
+                weight: soft_cfg.weight,
+                stream: Stream::Arm,
+                f: std::sync::Arc::new(soft_feasibility),
+            });
+        }
+        let soft = if soft_cfg.needed(cfg.arm_action) {
+            Some(SoftFeasibility::new(
+                fs.chain().clone(),
+                *fs.mount(),
+                soft_cfg.options.clone(),
+            )?)
+        } else {
+            None
+        };
+        let mut actor_layout = ACTOR_ITEMS.to_vec();
+        let mut critic_layout = CRITIC_ITEMS.to_vec();
+        if soft_cfg.actor_lean {
+            actor_layout.push(SOFT_LEAN);
+        }
+        if soft_cfg.critic_lean {
+            critic_layout.push(SOFT_LEAN);
+        }
         let mut sim_cfg = cfg.sim.clone();
         sim_cfg.num_envs = num_envs;
         let sim = BatchSim::new(robot.clone(), sim_cfg)?;
@@ -128,8 +187,8 @@ impl LocoManip {
         };
         let spec = EnvSpec {
             num_envs,
-            actor_obs: layout_dim(&ACTOR_ITEMS),
-            critic_obs: layout_dim(&CRITIC_ITEMS),
+            actor_obs: layout_dim(&actor_layout),
+            critic_obs: layout_dim(&critic_layout),
             actions: 18,
             reward_streams: streams,
             max_episode_steps: max_steps,
@@ -147,6 +206,9 @@ impl LocoManip {
             arm,
             seed: 0,
             target_level: 1.0,
+            soft,
+            actor_layout,
+            critic_layout,
         };
         env.init_tasks(0)?;
         Ok(env)
@@ -210,6 +272,24 @@ impl LocoManip {
     /// order) \[rad\]; meaningful where [`Self::ee_target`] says feasible.
     pub fn q_ideal(&self, i: usize) -> &[Real] {
         &self.tasks[i].q_ideal
+    }
+
+    /// Env `i`'s `F_soft` for its current state and reference and the trunk gradient (trunk
+    /// frame, `(ω, v)`); `None` unless a soft feasibility option is on.
+    pub fn soft_feasibility(&self, i: usize) -> Option<(Real, [Real; 6])> {
+        self.soft
+            .as_ref()
+            .map(|_| (self.tasks[i].soft_value, self.tasks[i].soft_lean))
+    }
+
+    /// The actor's observation layout (Table I, then the optional items).
+    pub fn actor_layout(&self) -> &[ObsItem] {
+        &self.actor_layout
+    }
+
+    /// The critic's observation layout (Table I, then the optional items).
+    pub fn critic_layout(&self) -> &[ObsItem] {
+        &self.critic_layout
     }
 
     /// The target-distance curriculum level in use (1: the paper's target distribution).
@@ -287,6 +367,9 @@ impl LocoManip {
             trajectory_t: 0.0,
             hold_s,
             ee_target: r.ee_pose,
+            q_soft: q_arm.clone(),
+            soft_value: 0.0,
+            soft_lean: [0.0; 6],
             q_ideal: q_arm,
             feasible: false,
             last_actions: [vec![0.0; 18], vec![0.0; 18]],
@@ -304,14 +387,15 @@ impl LocoManip {
         let n = self.spec.num_envs;
         let sim = &self.sim;
         let (cfg, arm, q_nom, fs) = (&self.cfg, &self.arm, &self.q_nominal, &self.fs);
+        let (al, cl) = (&self.actor_layout, &self.critic_layout);
         let rows: Vec<Result<(Vec<NnReal>, Vec<NnReal>)>> = self
             .tasks
             .par_iter_mut()
             .enumerate()
             .map(|(i, t)| {
                 let r = sim.readout(i);
-                let actor = actor_one(cfg, r, t, q_nom)?;
-                Ok((actor, critic_one(r, sim, i, t, arm, q_nom, fs)?))
+                let actor = actor_one(cfg, al, r, t, q_nom)?;
+                Ok((actor, critic_one(cl, r, sim, i, t, arm, q_nom, fs)?))
             })
             .collect();
         let mut obs = Observations {
@@ -388,6 +472,7 @@ fn command_item(r: &Readout, t: &EnvTask) -> Vec<Real> {
 /// (call once per control step).
 fn actor_one(
     cfg: &LocoManipConfig,
+    layout: &[ObsItem],
     r: &Readout,
     t: &mut EnvTask,
     q_nom: &[Real],
@@ -428,8 +513,8 @@ fn actor_one(
     }
     let delayed = t.sensors.front().cloned().unwrap_or_default();
 
-    let mut actor = Vec::with_capacity(layout_dim(&ACTOR_ITEMS));
-    let mut w = ObsWriter::new(&ACTOR_ITEMS, &mut actor);
+    let mut actor = Vec::with_capacity(layout_dim(layout));
+    let mut w = ObsWriter::new(layout, &mut actor);
     w.push("command", &command)?;
     let mut k = 0;
     for item in &ACTOR_ITEMS[1..6] {
@@ -437,12 +522,17 @@ fn actor_one(
         k += item.dim;
     }
     w.push("last_action", &t.last_actions[0])?;
+    if layout.contains(&SOFT_LEAN) {
+        w.push(SOFT_LEAN.name, &t.soft_lean)?;
+    }
     w.finish()?;
     Ok(actor)
 }
 
 /// The critic's (exact, privileged) observation of one env; reads only.
+#[allow(clippy::too_many_arguments)]
 fn critic_one(
+    layout: &[ObsItem],
     r: &Readout,
     sim: &BatchSim,
     i: usize,
@@ -452,8 +542,8 @@ fn critic_one(
     fs: &ArmFeasibility,
 ) -> Result<Vec<NnReal>> {
     let trunk_inv = r.trunk_pose.inverse();
-    let mut critic = Vec::with_capacity(layout_dim(&CRITIC_ITEMS));
-    let mut w = ObsWriter::new(&CRITIC_ITEMS, &mut critic);
+    let mut critic = Vec::with_capacity(layout_dim(layout));
+    let mut w = ObsWriter::new(layout, &mut critic);
     w.push("command", &command_item(r, t))?;
     let mut joints = Vec::with_capacity(72);
     joints.extend(r.q.iter().zip(q_nom).map(|(q, q0)| q - q0));
@@ -520,6 +610,9 @@ fn critic_one(
         }
     }
     w.push("arm_jacobian", &jv)?;
+    if layout.contains(&SOFT_LEAN) {
+        w.push(SOFT_LEAN.name, &t.soft_lean)?;
+    }
     w.finish()?;
     Ok(critic)
 }
@@ -569,18 +662,28 @@ impl VecEnv for LocoManip {
         }
         let clip = self.cfg.action_clip;
         let scale = &self.action_scales;
+        let ik_prior = self.cfg.arm_action == ArmAction::IkResidual;
         let mut targets = Vec::with_capacity(n * na);
         for (e, t) in self.tasks.iter_mut().enumerate() {
             let a: Vec<Real> = actions[e * na..(e + 1) * na]
                 .iter()
                 .map(|&x| (x as Real).clamp(-clip, clip))
                 .collect();
+            let start = targets.len();
             targets.extend(
                 a.iter()
                     .zip(&self.q_nominal)
                     .zip(scale)
                     .map(|((a, q0), k)| q0 + k * a),
             );
+            if ik_prior {
+                // q* = clamp(q_ik + scale · a) on the arm joints.
+                for (k, &j) in self.arm.iter().enumerate() {
+                    let lim = &self.robot.joints[j].limits;
+                    let q = t.q_soft[k] + scale[j] * a[j];
+                    targets[start + j] = q.clamp(lim.lower, lim.upper);
+                }
+            }
             t.last_actions.swap(0, 1);
             t.last_actions[0] = a;
         }
@@ -590,6 +693,7 @@ impl VecEnv for LocoManip {
             eprintln!("env {i}: simulator diverged ({d}); the env was reset");
         }
         self.advance_commands_and_planner();
+        let soft_prev: Vec<Real> = self.tasks.iter().map(|t| t.soft_value).collect();
         self.update_targets_and_ik()?;
 
         // Rewards and terminations.
@@ -597,12 +701,27 @@ impl VecEnv for LocoManip {
         let max_steps = self.spec.max_episode_steps;
         let (sim, terms, robot, arm, cfg) =
             (&self.sim, &self.terms, &self.robot, &self.arm, &self.cfg);
+        let soft_form = cfg.soft_feasibility.reward;
         let outcomes: Vec<EnvOutcome> = self
             .tasks
             .par_iter_mut()
             .enumerate()
             .map(|(i, t)| {
                 let r = sim.readout(i);
+                let tc = &cfg.termination;
+                let fell = r.roll.abs() > tc.max_roll
+                    || r.pitch.abs() > tc.max_pitch
+                    || r.trunk_pose.translation.z < tc.min_height
+                    || (tc.trunk_contact && r.collisions.trunk_ground > 0);
+                let soft = (soft_form != SoftReward::Off).then(|| {
+                    soft_feasibility_value(
+                        soft_form,
+                        cfg.soft_feasibility.gamma,
+                        soft_prev[i],
+                        t.soft_value,
+                        fell,
+                    )
+                });
                 let ctx = RewardContext {
                     readout: r,
                     robot,
@@ -612,6 +731,7 @@ impl VecEnv for LocoManip {
                     q_ideal_arm: &t.q_ideal,
                     arm_joints: arm,
                     params: &cfg.rewards.params,
+                    soft_feasibility: soft,
                 };
                 let mut rewards = [0.0; 2];
                 for (k, term) in terms.iter().enumerate() {
@@ -632,11 +752,6 @@ impl VecEnv for LocoManip {
                 if t.feasible {
                     t.feasible_steps += 1;
                 }
-                let tc = &cfg.termination;
-                let fell = r.roll.abs() > tc.max_roll
-                    || r.pitch.abs() > tc.max_pitch
-                    || r.trunk_pose.translation.z < tc.min_height
-                    || (tc.trunk_contact && r.collisions.trunk_ground > 0);
                 EnvOutcome {
                     rewards,
                     terminated: fell,
@@ -668,6 +783,7 @@ impl VecEnv for LocoManip {
             // Final critic observations before the reset (for time-out bootstrapping).
             for &i in &done {
                 let c = critic_one(
+                    &self.critic_layout,
                     self.sim.readout(i),
                     &self.sim,
                     i,
@@ -809,6 +925,26 @@ impl LocoManip {
             let t = &mut self.tasks[i];
             t.feasible = reports[k].success;
             t.q_ideal.copy_from_slice(&q_ideal[k * 6..(k + 1) * 6]);
+        }
+        if let Some(sf) = &self.soft {
+            // Warm start from each env's last minimiser (the measured arm where it has none).
+            let mut q_soft = Vec::with_capacity(n * 6);
+            for (k, &i) in ids.iter().enumerate() {
+                let t = &self.tasks[i];
+                if t.q_soft.len() == 6 {
+                    q_soft.extend(&t.q_soft);
+                } else {
+                    q_soft.extend(&q_real[k * 6..(k + 1) * 6]);
+                }
+            }
+            let points = sf.evaluate_with_lean(&trunks, &targets, &mut q_soft)?;
+            for (k, &i) in ids.iter().enumerate() {
+                let t = &mut self.tasks[i];
+                t.q_soft = q_soft[k * 6..(k + 1) * 6].to_vec();
+                t.soft_value = points[k].value;
+                t.soft_lean
+                    .copy_from_slice(points[k].trunk_gradient.as_slice());
+            }
         }
         Ok(())
     }

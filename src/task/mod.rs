@@ -15,7 +15,8 @@ pub mod planner;
 pub mod rewards;
 
 pub use config::{
-    CommandOptions, LocoManipConfig, NoiseOptions, RewardOptions, TerminationOptions,
+    ArmAction, CommandOptions, LocoManipConfig, NoiseOptions, RewardOptions, SoftFeasibilityTerm,
+    SoftReward, TerminationOptions,
 };
 pub use env::LocoManip;
 pub use eval::{EvalOptions, EvalReport, evaluate_pose_tracking, evaluate_velocity_tracking};

@@ -78,7 +78,7 @@ pub fn item_range(items: &[ObsItem], name: &str) -> Option<std::ops::Range<usize
 
 /// Appends the items of one layout, in order, to an observation buffer.
 pub struct ObsWriter<'a> {
-    items: &'static [ObsItem],
+    items: &'a [ObsItem],
     out: &'a mut Vec<NnReal>,
     next: usize,
     start_len: usize,
@@ -86,7 +86,7 @@ pub struct ObsWriter<'a> {
 
 impl<'a> ObsWriter<'a> {
     /// A writer appending to `out`.
-    pub fn new(items: &'static [ObsItem], out: &'a mut Vec<NnReal>) -> Self {
+    pub fn new(items: &'a [ObsItem], out: &'a mut Vec<NnReal>) -> Self {
         let start_len = out.len();
         ObsWriter {
             items,

@@ -130,6 +130,9 @@ pub struct RewardContext<'a> {
     pub arm_joints: &'a [usize],
     /// Shape parameters.
     pub params: &'a RewardParams,
+    /// The `soft_feasibility` term's value this step ([`soft_feasibility_value`]), where the
+    /// task computes `F_soft`; `None` otherwise.
+    pub soft_feasibility: Option<Real>,
 }
 
 /// A reward term: name, value head and the pure function.
@@ -257,6 +260,29 @@ pub fn lift_time(c: &RewardContext) -> Real {
 /// `Σ s_i`: horizontal speed of the feet in contact \[m/s\].
 pub fn slip(c: &RewardContext) -> Real {
     c.readout.feet.iter().map(|f| f.slip_speed).sum()
+}
+
+/// The `soft_feasibility` term: `F_soft(s′)` (plain form) or `γ Φ(s′) − Φ(s)` with `Φ = F_soft`
+/// and `Φ(s′) = 0` when the step ended the episode by a termination (potential form).
+pub fn soft_feasibility_value(
+    form: crate::task::SoftReward,
+    gamma: Real,
+    previous: Real,
+    next: Real,
+    terminated: bool,
+) -> Real {
+    use crate::task::SoftReward;
+    match form {
+        SoftReward::Off => 0.0,
+        SoftReward::Plain => next,
+        SoftReward::Potential => gamma * if terminated { 0.0 } else { next } - previous,
+    }
+}
+
+/// The library's `soft_feasibility` term as a reward function: the value the task put into
+/// the context.
+pub fn soft_feasibility(c: &RewardContext) -> Real {
+    c.soft_feasibility.unwrap_or(0.0)
 }
 
 /// Every term of Table II with the paper's weight (X20-Z1 column) and its value head.

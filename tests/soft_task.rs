@@ -1,0 +1,203 @@
+//! The library's extensions on the training path: the `soft_feasibility` reward term (plain and
+//! potential-based), the `soft_lean` observation item and the IK-prior arm actions.
+
+use pfg::kinematics::{ArmFeasibility, se3};
+use pfg::math::{Pose, Real};
+use pfg::rl::VecEnv;
+use pfg::sim::{PerturbationOptions, RandomizationOptions};
+use pfg::task::planner::proj_frame;
+use pfg::task::rewards::soft_feasibility_value;
+use pfg::task::{ArmAction, LocoManip, LocoManipConfig, SoftReward, Stream};
+
+fn quiet_cfg() -> LocoManipConfig {
+    let mut cfg = LocoManipConfig::default();
+    cfg.sim.randomization = RandomizationOptions::disabled();
+    cfg.sim.perturbation = PerturbationOptions::disabled();
+    cfg.sim.reset_noise = pfg::sim::ResetNoise::none();
+    cfg.noise.enabled = false;
+    cfg
+}
+
+fn actions(k: usize, n: usize) -> Vec<f32> {
+    (0..n * 18)
+        .map(|i| (((k * 31 + i * 7) % 13) as f32 - 6.0) * 0.05)
+        .collect()
+}
+
+/// Step rewards of `steps` seeded steps and `F_soft` of every env before each step.
+fn run(cfg: &LocoManipConfig, n: usize, steps: usize) -> (Vec<f32>, Vec<Vec<Real>>) {
+    let mut env = LocoManip::new(cfg.clone(), n).unwrap();
+    env.reset(3).unwrap();
+    let mut rewards = Vec::new();
+    let mut soft = Vec::new();
+    for k in 0..steps {
+        soft.push(
+            (0..n)
+                .map(|i| env.soft_feasibility(i).map(|s| s.0).unwrap_or(Real::NAN))
+                .collect(),
+        );
+        rewards.extend(env.step(&actions(k, n)).unwrap().rewards);
+    }
+    soft.push(
+        (0..n)
+            .map(|i| env.soft_feasibility(i).map(|s| s.0).unwrap_or(Real::NAN))
+            .collect(),
+    );
+    (rewards, soft)
+}
+
+#[test]
+fn soft_term_is_weighted_logged_and_pays_what_its_form_says() {
+    let n = 3;
+    let base = quiet_cfg();
+    assert_eq!(base.soft_feasibility.reward, SoftReward::Off);
+    let plain = {
+        let mut c = base.clone();
+        c.soft_feasibility.reward = SoftReward::Plain;
+        c
+    };
+    let env = LocoManip::new(plain.clone(), n).unwrap();
+    let term = env
+        .reward_terms()
+        .iter()
+        .find(|t| t.name == "soft_feasibility")
+        .expect("the term is registered when its reward is on");
+    assert_eq!((term.weight, term.stream), (0.3, Stream::Arm));
+    assert!(
+        LocoManip::new(base.clone(), n)
+            .unwrap()
+            .reward_terms()
+            .iter()
+            .all(|t| t.name != "soft_feasibility")
+    );
+    // The term does not act on the dynamics, so the same seed gives the same trajectory; the
+    // step rewards then differ by exactly w · r_soft.
+    let (r0, _) = run(&base, n, 120);
+    let (r1, soft) = run(&plain, n, 120);
+    let mut potential = plain.clone();
+    potential.soft_feasibility.reward = SoftReward::Potential;
+    let (r2, soft2) = run(&potential, n, 120);
+    assert_eq!(soft, soft2);
+    let mut informative = 0;
+    for k in 0..120 {
+        for i in 0..n {
+            let (prev, next) = (soft[k][i], soft[k + 1][i]);
+            assert!(next > 0.0 && next <= 1.0, "F_soft {next}");
+            let d1 = (r1[k * n + i] - r0[k * n + i]) as Real;
+            assert!(
+                (d1 - 0.3 * next).abs() < 1e-5,
+                "plain: {d1} vs {}",
+                0.3 * next
+            );
+            let d2 = (r2[k * n + i] - r0[k * n + i]) as Real;
+            let want = 0.3 * soft_feasibility_value(SoftReward::Potential, 0.99, prev, next, false);
+            assert!((d2 - want).abs() < 1e-5, "potential: {d2} vs {want}");
+            informative += (next < 0.999) as usize;
+        }
+    }
+    assert!(informative > 10, "F_soft was ~1 on almost every step");
+    // Termination: Φ(s′) = 0.
+    assert_eq!(
+        soft_feasibility_value(SoftReward::Potential, 0.9, 0.5, 0.8, true),
+        -0.5
+    );
+    assert!(
+        (soft_feasibility_value(SoftReward::Potential, 0.9, 0.5, 0.8, false) - 0.22).abs() < 1e-12
+    );
+    assert_eq!(
+        soft_feasibility_value(SoftReward::Off, 0.9, 0.5, 0.8, false),
+        0.0
+    );
+}
+
+#[test]
+fn lean_item_is_appended_to_the_layouts_it_is_asked_for() {
+    let mut cfg = quiet_cfg();
+    cfg.soft_feasibility.critic_lean = true;
+    let mut env = LocoManip::new(cfg.clone(), 2).unwrap();
+    assert_eq!(env.spec().critic_obs, 236);
+    assert_eq!(env.spec().actor_obs, 77);
+    assert_eq!(
+        env.critic_layout().last().map(|i| (i.name, i.dim)),
+        Some(("soft_lean", 6))
+    );
+    env.reset(1).unwrap();
+    let s = env.step(&actions(0, 2)).unwrap();
+    for i in 0..2 {
+        let (_, lean) = env.soft_feasibility(i).unwrap();
+        let row = &s.obs.critic[i * 236..(i + 1) * 236];
+        for k in 0..6 {
+            assert_eq!(row[230 + k], lean[k] as f32);
+        }
+        assert!(lean.iter().all(|x| x.is_finite()));
+    }
+    cfg.soft_feasibility.actor_lean = true;
+    let env = LocoManip::new(cfg, 2).unwrap();
+    assert_eq!(env.spec().actor_obs, 83);
+    assert_eq!(env.actor_layout().last().map(|i| i.name), Some("soft_lean"));
+}
+
+/// Largest weighted pose error `‖T_target ⊖ T_ee‖` over the last second of a 4 s run in which
+/// env 0 follows a 2 s trajectory to `end` (in {Proj}) with zero actions.
+fn follow(arm_action: ArmAction, end: &Pose) -> Real {
+    let mut cfg = quiet_cfg();
+    cfg.arm_action = arm_action;
+    let mut env = LocoManip::new(cfg, 1).unwrap();
+    env.reset(0).unwrap();
+    for _ in 0..25 {
+        env.step(&[0.0; 18]).unwrap();
+    }
+    env.set_ee_goal(0, *end, 2.0, 1e9);
+    let mut worst: Real = 0.0;
+    for k in 0..200 {
+        env.step(&[0.0; 18]).unwrap();
+        if k >= 150 {
+            let r = env.sim().readout(0);
+            let target = proj_frame(&r.trunk_pose) * end;
+            worst = worst.max(se3::ominus(&target, &r.ee_pose).norm());
+        }
+    }
+    worst
+}
+
+#[test]
+fn ik_prior_with_zero_actions_follows_a_reachable_trajectory() {
+    // A target the arm reaches from the standing trunk: FK of the home pose moved on the
+    // shoulder and elbow, placed in {Proj} of the nominal stance.
+    let fs = ArmFeasibility::aliengo_z1();
+    let env = LocoManip::new(quiet_cfg(), 1).unwrap();
+    let trunk = env.sim().nominal_state().trunk_pose;
+    let arm = env.sim().robot().arm_joint_indices();
+    let q0: Vec<Real> = arm.iter().map(|&j| env.q_nominal()[j]).collect();
+    let q: Vec<Real> = q0
+        .iter()
+        .zip([0.6, 0.5, -0.4, 0.3, -0.3, 0.5])
+        .map(|(a, d)| a + d)
+        .collect();
+    let end = proj_frame(&trunk).inverse() * trunk * fs.mount() * fs.chain().forward(&q).unwrap();
+    let prior = follow(ArmAction::IkResidual, &end);
+    let offset = follow(ArmAction::JointOffset, &end);
+    // FS tolerance: ½‖e‖² ≤ 10⁻³, i.e. ‖e‖ ≤ 0.045.
+    assert!(
+        prior <= (2e-3f64).sqrt(),
+        "IK prior ends {prior} from the target"
+    );
+    assert!(
+        offset > 0.3,
+        "zero joint offsets should stay home, ended {offset} away"
+    );
+}
+
+#[test]
+fn soft_options_are_checked() {
+    let mut cfg = quiet_cfg();
+    cfg.soft_feasibility.gamma = 1.5;
+    let e = LocoManip::new(cfg, 1).err().unwrap().to_string();
+    assert!(
+        e.contains("env.soft_feasibility") && e.contains("gamma"),
+        "{e}"
+    );
+    let cfg: Result<LocoManipConfig, _> =
+        toml::from_str("[soft_feasibility]\nreward = \"sometimes\"\n");
+    assert!(cfg.is_err());
+}
