@@ -1,5 +1,5 @@
 //! Control steps per second of the batched rapier simulator (built-in Aliengo + Z1, the default
-//! settings: one 20 ms step per 50 Hz control step with the implicit PD; domain randomization
+//! settings: two 10 ms steps per 50 Hz control step with the implicit PD; domain randomization
 //! and perturbations on, every joint driven by a slow sinusoid around the stance). One
 //! criterion iteration = one batched control step of N worlds; the throughput column is
 //! control steps/s (N per iteration). `sim_control_step_reference` runs the same workload at

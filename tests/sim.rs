@@ -530,6 +530,29 @@ fn implicit_pd_torque_is_the_pd_law_at_the_end_of_the_step() {
         }
     }
     assert!(checked > 100, "only {checked} unsaturated samples");
+    // And what rapier integrates is that PD: the joint1 step response at 10 ms steps follows
+    // the explicit PD integrated finely (1 ms × 20), the continuous-time reference; a wrong
+    // gain or sign would not.
+    let fine = SimOptions {
+        dt: 0.001,
+        decimation: 20,
+        pd: PdOptions {
+            integration: PdIntegration::Explicit,
+            ..PdOptions::default()
+        },
+        ..SimOptions::default()
+    };
+    let (e_fine, e_new) = (
+        checks::arm_step(&fine).unwrap(),
+        checks::arm_step(&SimOptions::default()).unwrap(),
+    );
+    // (0.127 vs 0.105 rad of the 0.5 rad step: backward Euler responds a little faster.)
+    assert!(
+        (e_fine.0 - e_new.0).abs() < 0.03,
+        "joint1 error after 0.2 s: {} (1 ms explicit) vs {} (10 ms implicit)",
+        e_fine.0,
+        e_new.0
+    );
 }
 
 #[test]
@@ -577,7 +600,7 @@ fn torque_limit_binds_where_the_pd_saturates() {
 
 #[test]
 fn drop_and_push_outcomes_match_the_reference_settings() {
-    // The outcome class of each scenario is the same under the defaults (implicit PD, 20 ms)
+    // The outcome class of each scenario is the same under the defaults (implicit PD, 10 ms × 2)
     // as under the reference settings every earlier figure used (explicit PD, 5 ms × 4).
     let new = SimOptions::default();
     let old = SimOptions::reference();
@@ -656,4 +679,23 @@ fn explicit_pd_is_what_needs_the_short_substeps() {
         "explicit PD at 20 ms held: {bad:?}"
     );
     assert!(ok.height_drift < 0.01 && ok.feet_planted, "{ok:?}");
+}
+
+#[test]
+fn stiff_arm_gains_settle_only_with_the_implicit_drive() {
+    // At the default 10 ms steps the explicit PD still works at the default gains, but not at
+    // stiffer ones: with Kp 300 / Kd 3 on the arm a 0.5 rad step of joint1 keeps oscillating
+    // (about 0.02 rad after 1 s), while the implicit drive settles.
+    let at = |integration: PdIntegration| {
+        let mut s = SimOptions::default();
+        s.pd.integration = integration;
+        s.pd.arm = Gains { kp: 300.0, kd: 3.0 };
+        checks::arm_step(&s).unwrap().1
+    };
+    let (explicit, implicit) = (at(PdIntegration::Explicit), at(PdIntegration::Implicit));
+    assert!(
+        explicit > 0.01,
+        "explicit PD at 10 ms settled to {explicit} rad"
+    );
+    assert!(implicit < 1e-3, "implicit PD left {implicit} rad");
 }

@@ -381,7 +381,6 @@ fn lean_direction_matches_finite_differences_and_candle_autograd() {
             );
         }
         fd_checked += interior as usize;
-        fd_checked += interior as usize;
         if !interior {
             continue;
         }

@@ -36,7 +36,11 @@ fn run(cfg: &LocoManipConfig, n: usize, steps: usize) -> (Vec<f32>, Vec<Vec<Real
                 .map(|i| env.soft_feasibility(i).map(|s| s.0).unwrap_or(Real::NAN))
                 .collect(),
         );
-        rewards.extend(env.step(&actions(k, n)).unwrap().rewards);
+        let step = env.step(&actions(k, n)).unwrap();
+        // The comparisons below pair a step's reward with F_soft after it, which a reset would
+        // replace by the next episode's.
+        assert!(step.terminated.iter().chain(&step.truncated).all(|d| !d));
+        rewards.extend(step.rewards);
     }
     soft.push(
         (0..n)
@@ -197,7 +201,55 @@ fn soft_options_are_checked() {
         e.contains("env.soft_feasibility") && e.contains("gamma"),
         "{e}"
     );
+    let mut cfg = quiet_cfg();
+    cfg.soft_feasibility.reward = SoftReward::Potential;
+    cfg.rewards.only_positive = true;
+    let e = LocoManip::new(cfg, 1).err().unwrap().to_string();
+    assert!(
+        e.contains("only_positive") && e.contains("potential"),
+        "{e}"
+    );
     let cfg: Result<LocoManipConfig, _> =
         toml::from_str("[soft_feasibility]\nreward = \"sometimes\"\n");
     assert!(cfg.is_err());
+}
+
+#[test]
+fn shipped_soft_config_turns_the_extensions_on() {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/aac_pfg_soft.toml");
+    let c = pfg::config::TrainConfig::load(&p, &[]).unwrap();
+    assert_eq!(c.env.arm_action, ArmAction::IkResidual);
+    assert_eq!(c.env.soft_feasibility.reward, SoftReward::Plain);
+    assert!(c.env.soft_feasibility.critic_lean && !c.env.soft_feasibility.actor_lean);
+    let paper = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/aac_pfg.toml");
+    let d = pfg::config::TrainConfig::load(&paper, &[]).unwrap();
+    assert_eq!(d.env.arm_action, ArmAction::JointOffset);
+    assert_eq!(d.env.soft_feasibility.reward, SoftReward::Off);
+}
+
+#[test]
+fn a_checkpoint_without_minimisers_resumes_with_the_ik_prior() {
+    // A state saved with the soft options off (or before they existed) has no q*; restoring it
+    // into an env with the IK prior computes them before the first step.
+    let mut paper = LocoManip::new(quiet_cfg(), 2).unwrap();
+    paper.reset(4).unwrap();
+    paper.step(&actions(0, 2)).unwrap();
+    let mut state = paper.save_state().unwrap();
+    for t in state["tasks"].as_array_mut().unwrap() {
+        let t = t.as_object_mut().unwrap();
+        t.remove("q_soft");
+        t.remove("soft_value");
+        t.remove("soft_lean");
+    }
+    let mut cfg = quiet_cfg();
+    cfg.arm_action = ArmAction::IkResidual;
+    cfg.soft_feasibility.critic_lean = true;
+    let mut env = LocoManip::new(cfg, 2).unwrap();
+    env.reset(9).unwrap();
+    env.load_state(&state).unwrap();
+    for i in 0..2 {
+        let (f, lean) = env.soft_feasibility(i).unwrap();
+        assert!(f > 0.0 && f <= 1.0 && lean.iter().all(|x| x.is_finite()));
+    }
+    env.step(&actions(1, 2)).unwrap();
 }

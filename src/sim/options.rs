@@ -26,12 +26,14 @@ pub enum PdIntegration {
     /// Backward Euler inside rapier's multibody solve (the default): `Kp` becomes a joint
     /// spring with rest `q*` and `Kd` a joint damping, both put on the mass-matrix diagonal
     /// (`dt² Kp`, `dt Kd`), so the applied torque is `Kp (q* − q⁺) − Kd q̇⁺ + τ_ff` at the *end*
-    /// of each rapier substep — the drive of Isaac Gym / legged_gym's position targets. It
-    /// stays stable at any step size. A joint whose explicit PD torque at the start of the
+    /// of each rapier step — as PhysX's implicit joint drives (Isaac Gym / Isaac Lab
+    /// `stiffness`/`damping` actuators) do; legged_gym's own PD is explicit. It stays stable at
+    /// any step size and gain. A joint whose explicit PD torque at the start of the
     /// control substep reaches `τ_max` is driven explicitly with the clamped torque for that
     /// substep, so the effort limit keeps its meaning; within one substep the implicit torque
-    /// can move past the limit by what the state changes in that substep (the readout reports
-    /// the torque actually applied).
+    /// can move past the limit by what the state changes in that substep. The readout reports
+    /// the spring-damper torque at the end of the last rapier substep (the one applied there;
+    /// with `solver_iterations > 1` earlier substeps applied others).
     #[default]
     Implicit,
 }
@@ -99,23 +101,26 @@ impl Default for ExplosionLimits {
 /// Physics settings of every world.
 ///
 /// # Why these defaults
-/// One 20 ms rapier step per 50 Hz control step with the PD inside the solve
+/// Two 10 ms rapier steps per 50 Hz control step with the PD inside the solve
 /// ([`PdIntegration::Implicit`]). rapier rebuilds and factors the multibody's dense 24×24 mass
-/// matrix once per (sub)step — half of a step's time — so the substep count sets the speed:
-/// 256 worlds on 2 threads run 3.3k control steps/s at the earlier 5 ms × 4 explicit settings
-/// ([`SimOptions::reference`]) and about 3× that here (`cargo bench --bench sim`). The
-/// explicit PD needs the short substeps to stay stable on the light wrist links; the implicit
-/// one does not. What was checked to stay the same (`tests/sim.rs`,
-/// `examples/sim_settings`): the 10 s stance (height within 1 cm, Σ foot force within 5 % of
-/// m·g), the PD step response, free fall, EE kinematics against rapier's links, determinism for
-/// any thread count, the drop and push outcomes of [`super::checks`]. Take `dt: 0.005,
-/// decimation: 4` for finer contact transients (4× the cost).
+/// matrix once per step — about half of a step's time — so the step count sets the speed: the
+/// earlier settings ([`SimOptions::reference`]: explicit PD, 5 ms × 4) take four. The
+/// explicit PD is unstable at one 20 ms step (`explicit_pd_is_what_needs_the_short_substeps`
+/// in `tests/sim.rs`) and at 10 ms holds the default gains but not stiffer ones (arm Kp 300
+/// keeps oscillating, `stiff_arm_gains_settle_only_with_the_implicit_drive`); the implicit
+/// drive is stable at any step and gain.
+/// One 20 ms step would be faster still, but a policy trained on it learned slower
+/// (`examples/sim_settings` and the README list the candidates with their speed, fidelity
+/// scenarios and learning results). What was checked to stay the same (`tests/sim.rs`): the
+/// 10 s stance (height within 1 cm, Σ foot force within 5 % of m·g), the PD step response, free
+/// fall, EE kinematics against rapier's links, determinism for any thread count, the drop and
+/// push outcomes of [`super::checks`] against the reference settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimOptions {
-    /// Physics step \[s\] (default 0.02).
+    /// Physics step \[s\] (default 0.01).
     pub dt: Real,
-    /// Physics steps per control step (default 1: 50 Hz control).
+    /// Physics steps per control step (default 2: 50 Hz control).
     pub decimation: usize,
     /// rapier `num_solver_iterations` (default 1): rapier's internal substeps per physics step,
     /// each rebuilding the multibody mass matrix (as costly as a physics step, less the
@@ -133,12 +138,10 @@ pub struct SimOptions {
     /// Nominal ground friction coefficient (default 1.0; randomized per world when enabled).
     pub ground_friction: Real,
     /// Distance within which rapier creates speculative contacts \[m\] (rapier's
-    /// `normalized_prediction_distance`; default 0.1, rapier's own 0.02). With one 20 ms step
-    /// per control step a foot or shank moving at 2 m/s covers 4 cm between collision
-    /// detections; contacts found only once they penetrate push links through the ground and
-    /// tip the robot (random actions: 114 terminations and 0.76 link–ground contact points per
-    /// step at 2 cm, 88 and 0.04 at 10 cm, against 88 and 0.04 at the reference settings;
-    /// `examples/sim_settings`).
+    /// `normalized_prediction_distance`; default 0.02, rapier's own). Longer steps need more:
+    /// at one 20 ms step per control step, 2 cm let shanks reach the ground between collision
+    /// detections (random actions: 114 terminations against the reference's 88), 10 cm
+    /// restored the reference's termination count (`examples/sim_settings`).
     pub contact_prediction: Real,
     /// Joint PD drive.
     pub pd: PdOptions,
@@ -152,12 +155,12 @@ pub struct SimOptions {
 impl Default for SimOptions {
     fn default() -> Self {
         SimOptions {
-            dt: 0.02,
-            decimation: 1,
+            dt: 0.01,
+            decimation: 2,
             solver_iterations: 1,
             pgs_iterations: 4,
             armature: 0.01,
-            contact_prediction: 0.1,
+            contact_prediction: 0.02,
             gravity: 9.81,
             ground: true,
             ground_friction: 1.0,

@@ -550,16 +550,27 @@ impl World {
         else {
             return;
         };
-        // rapier's limit row only pushes while the substep starts past a limit (its impulse
-        // bounds are [0, 0] inside), yet costs a mass-matrix solve every substep; so the row
-        // is kept only where it can act. Same dynamics, far fewer solves.
-        for d in &self.dofs {
+        // rapier's limit row only pushes while the step starts past a limit (its impulse
+        // bounds are [0, 0] inside), yet costs a mass-matrix solve every step; so the row is
+        // kept only where it can act: same dynamics, far fewer solves. With rapier substeps
+        // (`solver_iterations > 1`) the rows are counted once per step but re-evaluated at
+        // every substep, so there they all stay.
+        let toggle_limits = self.options.solver_iterations == 1;
+        for d in self.dofs.iter().filter(|_| toggle_limits) {
             let (Some([lo, hi]), Some(link)) = (d.limits, mb.link_mut(d.link)) else {
                 continue;
             };
             let x = link.joint.coords()[d.axis];
             let mask = JointAxesMask::from_bits_truncate(1 << d.axis);
             link.joint.data.limit_axes.set(mask, x < lo || x > hi);
+        }
+        if !toggle_limits {
+            for d in self.dofs.iter().filter(|d| d.limits.is_some()) {
+                if let Some(link) = mb.link_mut(d.link) {
+                    let mask = JointAxesMask::from_bits_truncate(1 << d.axis);
+                    link.joint.data.limit_axes.insert(mask);
+                }
+            }
         }
         if !implicit_mode {
             return;

@@ -141,6 +141,15 @@ impl LocoManip {
                 ),
             });
         }
+        if soft_cfg.reward == SoftReward::Potential && cfg.rewards.only_positive {
+            return Err(Error::InvalidArgument {
+                what: "env.soft_feasibility.reward".into(),
+                message: "\"potential\" with env.rewards.only_positive = true: clipping the step \
+                          reward at zero breaks the potential-based shaping's invariance; use \
+                          \"plain\" or turn only_positive off"
+                    .into(),
+            });
+        }
         if soft_cfg.reward != SoftReward::Off {
             terms.push(Term {
                 name: "soft_feasibility".into(),
@@ -702,6 +711,7 @@ impl VecEnv for LocoManip {
         let (sim, terms, robot, arm, cfg) =
             (&self.sim, &self.terms, &self.robot, &self.arm, &self.cfg);
         let soft_form = cfg.soft_feasibility.reward;
+        let diverged_set = &diverged;
         let outcomes: Vec<EnvOutcome> = self
             .tasks
             .par_iter_mut()
@@ -719,7 +729,7 @@ impl VecEnv for LocoManip {
                         cfg.soft_feasibility.gamma,
                         soft_prev[i],
                         t.soft_value,
-                        fell,
+                        fell || diverged_set.contains(&i),
                     )
                 });
                 let ctx = RewardContext {
@@ -872,7 +882,12 @@ impl LocoManip {
         self.sim.restore(&worlds)?;
         self.tasks = tasks;
         self.seed = v["seed"].as_u64().unwrap_or(0);
-        Ok(())
+        // A checkpoint written without the soft options holds no minimisers: compute them now,
+        // before a step reads them.
+        let missing: Vec<usize> = (0..self.tasks.len())
+            .filter(|&i| self.tasks[i].q_soft.len() != 6)
+            .collect();
+        self.update_soft_of(&missing)
     }
 
     /// Advances command timers and trajectories by one control step; resamples what expired.
@@ -926,25 +941,38 @@ impl LocoManip {
             t.feasible = reports[k].success;
             t.q_ideal.copy_from_slice(&q_ideal[k * 6..(k + 1) * 6]);
         }
-        if let Some(sf) = &self.soft {
-            // Warm start from each env's last minimiser (the measured arm where it has none).
-            let mut q_soft = Vec::with_capacity(n * 6);
-            for (k, &i) in ids.iter().enumerate() {
-                let t = &self.tasks[i];
-                if t.q_soft.len() == 6 {
-                    q_soft.extend(&t.q_soft);
-                } else {
-                    q_soft.extend(&q_real[k * 6..(k + 1) * 6]);
-                }
+        self.update_soft_of(ids)
+    }
+
+    /// `F_soft`, its trunk gradient and the minimiser `q*` for the listed envs' current state
+    /// and reference (nothing where no soft option is on). Warm-started from each env's last
+    /// minimiser, or from the measured arm where it has none (a fresh env, or a checkpoint
+    /// written without the soft options).
+    fn update_soft_of(&mut self, ids: &[usize]) -> Result<()> {
+        let Some(sf) = &self.soft else {
+            return Ok(());
+        };
+        let n = ids.len();
+        let mut trunks = Vec::with_capacity(n);
+        let mut targets = Vec::with_capacity(n);
+        let mut q_soft = Vec::with_capacity(n * 6);
+        for &i in ids {
+            let (r, t) = (self.sim.readout(i), &self.tasks[i]);
+            trunks.push(r.trunk_pose);
+            targets.push(t.ee_target);
+            if t.q_soft.len() == 6 {
+                q_soft.extend(&t.q_soft);
+            } else {
+                q_soft.extend(self.arm.iter().map(|&j| r.q[j]));
             }
-            let points = sf.evaluate_with_lean(&trunks, &targets, &mut q_soft)?;
-            for (k, &i) in ids.iter().enumerate() {
-                let t = &mut self.tasks[i];
-                t.q_soft = q_soft[k * 6..(k + 1) * 6].to_vec();
-                t.soft_value = points[k].value;
-                t.soft_lean
-                    .copy_from_slice(points[k].trunk_gradient.as_slice());
-            }
+        }
+        let points = sf.evaluate_with_lean(&trunks, &targets, &mut q_soft)?;
+        for (k, &i) in ids.iter().enumerate() {
+            let t = &mut self.tasks[i];
+            t.q_soft = q_soft[k * 6..(k + 1) * 6].to_vec();
+            t.soft_value = points[k].value;
+            t.soft_lean
+                .copy_from_slice(points[k].trunk_gradient.as_slice());
         }
         Ok(())
     }
