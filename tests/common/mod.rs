@@ -4,7 +4,8 @@
 use std::path::PathBuf;
 
 /// The vendor robot folder `../shared/robots` beside the checkout (or `$PFG_SHARED_ROBOTS`),
-/// when present. Prints why a test is skipped when it is not.
+/// when present. Prints why a test is skipped when it is not — unless `$PFG_REQUIRE_VENDOR` is
+/// set (CI sets it: there the files must be present), when a missing file fails the test.
 pub fn vendor_file(rel: &str, test: &str) -> Option<PathBuf> {
     let dir = std::env::var_os("PFG_SHARED_ROBOTS")
         .map(PathBuf::from)
@@ -12,6 +13,11 @@ pub fn vendor_file(rel: &str, test: &str) -> Option<PathBuf> {
     let p = dir.join(rel);
     if p.is_file() {
         Some(p)
+    } else if std::env::var_os("PFG_REQUIRE_VENDOR").is_some() {
+        panic!(
+            "{test}: vendor file {} not found and PFG_REQUIRE_VENDOR is set",
+            p.display()
+        );
     } else {
         eprintln!(
             "SKIPPED {test}: vendor file {} not found (set PFG_SHARED_ROBOTS or place ../shared/robots beside the checkout)",
