@@ -1,7 +1,8 @@
 //! One control step of the loco-manipulation task (`LocoManip::step`: simulator, planner, FS,
-//! rewards, observations) at 128 envs, the paper's configuration against the same with every
-//! soft-feasibility option on (`F_soft` reward, the `soft_lean` items, IK-prior arm actions):
-//! the cost of putting the soft term on the training path.
+//! rewards, observations) at 128 envs: the paper's configuration; the same with the `F_soft`
+//! reward and both `soft_lean` items (`soft_terms`: the same actions give the same motion, so
+//! the difference is the soft term's own cost); and with the IK-prior arm actions as well
+//! (`soft_all`: the arm then moves differently, so the simulator's share changes too).
 //!
 //! `cargo bench --bench task`; `RAYON_NUM_THREADS` sets the thread count.
 
@@ -12,10 +13,11 @@ use std::time::Duration;
 
 fn bench(c: &mut Criterion) {
     let n = 128;
-    let mut soft = LocoManipConfig::default();
-    soft.soft_feasibility.reward = SoftReward::Plain;
-    soft.soft_feasibility.critic_lean = true;
-    soft.soft_feasibility.actor_lean = true;
+    let mut terms = LocoManipConfig::default();
+    terms.soft_feasibility.reward = SoftReward::Plain;
+    terms.soft_feasibility.critic_lean = true;
+    terms.soft_feasibility.actor_lean = true;
+    let mut soft = terms.clone();
     soft.arm_action = ArmAction::IkResidual;
     let mut group = c.benchmark_group("task_step");
     group
@@ -23,7 +25,11 @@ fn bench(c: &mut Criterion) {
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(5))
         .throughput(Throughput::Elements(n as u64));
-    for (name, cfg) in [("paper", LocoManipConfig::default()), ("soft_all", soft)] {
+    for (name, cfg) in [
+        ("paper", LocoManipConfig::default()),
+        ("soft_terms", terms),
+        ("soft_all", soft),
+    ] {
         let mut env = match LocoManip::new(cfg, n) {
             Ok(e) => e,
             Err(e) => panic!("building the task failed: {e}"),
