@@ -9,17 +9,9 @@
 //! `cargo bench --bench sim`; `RAYON_NUM_THREADS` sets the thread count (2 on the CI machine).
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use pfg::math::Real;
+use pfg::sim::checks::sinusoid_targets;
 use pfg::sim::{BatchSim, BatchSimOptions, SimOptions, SimRobot};
 use std::time::Duration;
-
-fn wave(sim: &BatchSim, k: usize) -> Vec<Real> {
-    let dof = sim.robot().dof();
-    let q0 = &sim.nominal_state().q;
-    (0..sim.num_envs() * dof)
-        .map(|i| q0[i % dof] + 0.2 * ((k as Real) * 0.1 + (i % dof) as Real).sin())
-        .collect()
-}
 
 fn bench_batch(c: &mut Criterion, name: &str, sim_options: SimOptions, sizes: &[usize]) {
     let mut group = c.benchmark_group(name);
@@ -42,7 +34,7 @@ fn bench_batch(c: &mut Criterion, name: &str, sim_options: SimOptions, sizes: &[
         let mut k = 0;
         group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
             b.iter(|| {
-                let t = wave(&sim, k);
+                let t = sinusoid_targets(&sim, k);
                 k += 1;
                 sim.step(&t).map(|r| r.diverged.len()).unwrap_or(usize::MAX)
             })

@@ -82,14 +82,6 @@ fn random_actions(sim: &SimOptions) -> pfg::Result<(usize, Real)> {
     Ok((ends, contacts / (n * steps) as Real))
 }
 
-fn wave(sim: &BatchSim, k: usize) -> Vec<Real> {
-    let dof = sim.robot().dof();
-    let q0 = &sim.nominal_state().q;
-    (0..sim.num_envs() * dof)
-        .map(|i| q0[i % dof] + 0.2 * ((k as Real) * 0.1 + (i % dof) as Real).sin())
-        .collect()
-}
-
 fn speed(sim: &SimOptions, worlds: usize, steps: usize, repeats: usize) -> pfg::Result<Real> {
     let mut b = BatchSim::new(
         SimRobot::aliengo_z1(),
@@ -103,7 +95,7 @@ fn speed(sim: &SimOptions, worlds: usize, steps: usize, repeats: usize) -> pfg::
     let mut k = 0;
     let mut run = |b: &mut BatchSim, n: usize| -> pfg::Result<()> {
         for _ in 0..n {
-            let t = wave(b, k);
+            let t = checks::sinusoid_targets(b, k);
             k += 1;
             b.step(&t)?;
         }

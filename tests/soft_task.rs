@@ -4,19 +4,13 @@
 use pfg::kinematics::{ArmFeasibility, se3};
 use pfg::math::{Pose, Real};
 use pfg::rl::VecEnv;
-use pfg::sim::{PerturbationOptions, RandomizationOptions};
 use pfg::task::planner::proj_frame;
 use pfg::task::rewards::soft_feasibility_value;
 use pfg::task::{ArmAction, LocoManip, LocoManipConfig, SoftReward, Stream};
 
-fn quiet_cfg() -> LocoManipConfig {
-    let mut cfg = LocoManipConfig::default();
-    cfg.sim.randomization = RandomizationOptions::disabled();
-    cfg.sim.perturbation = PerturbationOptions::disabled();
-    cfg.sim.reset_noise = pfg::sim::ResetNoise::none();
-    cfg.noise.enabled = false;
-    cfg
-}
+mod common;
+
+use common::quiet_task_cfg as quiet_cfg;
 
 fn actions(k: usize, n: usize) -> Vec<f32> {
     (0..n * 18)

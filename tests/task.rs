@@ -1,10 +1,12 @@
 //! The loco-manipulation task: planner, observation layout, reward terms, env behaviour and the
 //! evaluation helpers.
 
+mod common;
+
 use pfg::kinematics::se3;
 use pfg::math::{Pose, Real, Vec3, pose_from_xyz_rpy};
 use pfg::rl::VecEnv;
-use pfg::sim::{PerturbationOptions, RandomizationOptions, Readout, SimRobot};
+use pfg::sim::{Readout, SimRobot};
 use pfg::task::planner::{
     EeTrajectory, PlannerOptions, cubic_scaling, curriculum_level, proj_frame, sample_end_pose,
     toward_init, trunk_origin_in_proj, uniform_rotation,
@@ -219,14 +221,7 @@ fn standing_readout() -> (Readout, SimRobot) {
     (env.sim().readout(0).clone(), SimRobot::aliengo_z1())
 }
 
-fn quiet_cfg() -> LocoManipConfig {
-    let mut cfg = LocoManipConfig::default();
-    cfg.sim.randomization = RandomizationOptions::disabled();
-    cfg.sim.perturbation = PerturbationOptions::disabled();
-    cfg.sim.reset_noise = pfg::sim::ResetNoise::none();
-    cfg.noise.enabled = false;
-    cfg
-}
+use common::quiet_task_cfg as quiet_cfg;
 
 #[test]
 fn reward_terms_on_hand_cases() {

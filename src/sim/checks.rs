@@ -144,6 +144,17 @@ pub fn push(sim: &SimOptions, dv: Real) -> Result<Outcome> {
     Ok(outcome(&b))
 }
 
+/// The benchmark workload's PD targets for control step `k` (`cargo bench --bench sim`,
+/// `examples/sim_settings`): every joint of every world on a slow sinusoid of ±0.2 rad around
+/// the nominal stance, row-major `num_envs × dof`.
+pub fn sinusoid_targets(sim: &BatchSim, k: usize) -> Vec<Real> {
+    let dof = sim.robot().dof();
+    let q0 = &sim.nominal_state().q;
+    (0..sim.num_envs() * dof)
+        .map(|i| q0[i % dof] + 0.2 * ((k as Real) * 0.1 + (i % dof) as Real).sin())
+        .collect()
+}
+
 /// Step response of arm joint `joint1` (yaw, no gravity load) to a +0.5 rad target step from
 /// the stance: its error after 0.2 s and after 1 s \[rad\].
 pub fn arm_step(sim: &SimOptions) -> Result<(Real, Real)> {

@@ -27,6 +27,16 @@ pub fn vendor_file(rel: &str, test: &str) -> Option<PathBuf> {
     }
 }
 
+/// The task without domain randomization, perturbations, reset noise or observation noise.
+pub fn quiet_task_cfg() -> pfg::task::LocoManipConfig {
+    let mut cfg = pfg::task::LocoManipConfig::default();
+    cfg.sim.randomization = pfg::sim::RandomizationOptions::disabled();
+    cfg.sim.perturbation = pfg::sim::PerturbationOptions::disabled();
+    cfg.sim.reset_noise = pfg::sim::ResetNoise::none();
+    cfg.noise.enabled = false;
+    cfg
+}
+
 /// Maximum absolute difference between two poses' homogeneous matrices.
 pub fn pose_diff(a: &pfg::math::Pose, b: &pfg::math::Pose) -> f64 {
     (a.to_homogeneous() - b.to_homogeneous()).amax()
