@@ -346,6 +346,7 @@ impl World {
             steps: 0,
         };
         world.set_coordinates(state);
+        world.read_joints();
         world.readout = world.read(&Disturbance::default(), None);
         world.feet_memory = world
             .readout
@@ -712,8 +713,8 @@ impl World {
 
     fn read(&mut self, disturbance: &Disturbance, impulse: Option<&[Real]>) -> Readout {
         let cdt = self.options.control_dt();
+        // `self.q`, `self.qd` are current: the last substep (or the build) read them.
         let robot = self.robot.clone();
-        self.read_joints();
         let (q, qd) = (self.q.clone(), self.qd.clone());
         let trunk_rb = &self.physics.bodies[self.bodies[0]];
         let trunk_pose = from_gpose(trunk_rb.position());

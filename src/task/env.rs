@@ -702,7 +702,12 @@ impl VecEnv for LocoManip {
             eprintln!("env {i}: simulator diverged ({d}); the env was reset");
         }
         self.advance_commands_and_planner();
-        let soft_prev: Vec<Real> = self.tasks.iter().map(|t| t.soft_value).collect();
+        // Φ(s) of the potential form, before the update below overwrites it.
+        let soft_prev: Vec<Real> = if self.cfg.soft_feasibility.reward == SoftReward::Potential {
+            self.tasks.iter().map(|t| t.soft_value).collect()
+        } else {
+            Vec::new()
+        };
         self.update_targets_and_ik()?;
 
         // Rewards and terminations.
@@ -727,7 +732,7 @@ impl VecEnv for LocoManip {
                     soft_feasibility_value(
                         soft_form,
                         cfg.soft_feasibility.gamma,
-                        soft_prev[i],
+                        soft_prev.get(i).copied().unwrap_or(0.0),
                         t.soft_value,
                         fell || diverged_set.contains(&i),
                     )
