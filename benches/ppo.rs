@@ -3,7 +3,7 @@
 //! AdamW step (`cargo bench --bench ppo`).
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use pfg::rl::{EnvSpec, PolicyConfig, Ppo, PpoConfig, Rollout};
+use pfg::rl::{EnvSpec, MlpKernels, PolicyConfig, Ppo, PpoConfig, Rollout};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -21,7 +21,6 @@ fn step(c: &mut Criterion) {
         minibatches: 1,
         ..PpoConfig::default()
     };
-    let mut ppo = Ppo::new(cfg, &PolicyConfig::default(), &spec, 0).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut v = |n: usize| {
         (0..n)
@@ -45,9 +44,18 @@ fn step(c: &mut Criterion) {
         episodes: 0,
         episode_terms: vec![],
     };
-    c.bench_function("ppo_train_step_4096", |bch| {
-        bch.iter(|| ppo.update(&r).unwrap())
-    });
+    // The default faer kernels and candle's own ops (the reference), in one run.
+    for (name, kernels) in [
+        ("ppo_train_step_4096", MlpKernels::Faer),
+        ("ppo_train_step_4096_candle_kernels", MlpKernels::Candle),
+    ] {
+        let policy = PolicyConfig {
+            kernels,
+            ..PolicyConfig::default()
+        };
+        let mut ppo = Ppo::new(cfg.clone(), &policy, &spec, 0).unwrap();
+        c.bench_function(name, |bch| bch.iter(|| ppo.update(&r).unwrap()));
+    }
 }
 
 criterion_group! {

@@ -249,60 +249,61 @@ mod fused {
     use candle_nn::{VarBuilder, VarMap};
     use pfg::rl::Mlp;
 
-    /// The MLP (fused bias+ELU on CPU f32) against the same layers written with candle's ops,
-    /// values and parameter gradients.
+    /// The MLP (one fused faer dense op per layer on CPU f32) against the same layers written
+    /// with candle's ops: values, parameter gradients and the input gradient, at a size that
+    /// runs single-threaded and one above the parallel threshold.
     #[test]
     fn fused_mlp_matches_unfused_reference() {
         let dev = Device::Cpu;
-        let vm = VarMap::new();
-        let mlp = Mlp::new(
-            5,
-            &[7, 3],
-            2,
-            VarBuilder::from_varmap(&vm, DType::F32, &dev),
-        )
-        .unwrap();
-        let x = Var::from_tensor(&Tensor::randn(0f32, 2.0, (130, 5), &dev).unwrap()).unwrap();
-        let y = mlp.forward(x.as_tensor()).unwrap();
-        let params = vm.data().lock().unwrap().clone();
-        let p = |n: &str| params.get(n).unwrap().as_tensor().clone();
-        let mut h = x.as_tensor().clone();
-        for (i, last) in [(0, false), (1, false), (2, true)] {
-            h = h
-                .matmul(&p(&format!("l{i}.weight")).t().unwrap())
-                .unwrap()
-                .broadcast_add(&p(&format!("l{i}.bias")))
-                .unwrap();
-            if !last {
-                h = h.elu(1.0).unwrap();
+        for (input, hidden, output, rows) in
+            [(5, vec![7, 3], 2, 130), (77, vec![512, 256], 18, 300)]
+        {
+            let vm = VarMap::new();
+            let mlp = Mlp::new(
+                input,
+                &hidden,
+                output,
+                VarBuilder::from_varmap(&vm, DType::F32, &dev),
+            )
+            .unwrap();
+            let x =
+                Var::from_tensor(&Tensor::randn(0f32, 2.0, (rows, input), &dev).unwrap()).unwrap();
+            let y = mlp.forward(x.as_tensor()).unwrap();
+            let params = vm.data().lock().unwrap().clone();
+            let p = |n: &str| params.get(n).unwrap().as_tensor().clone();
+            let mut h = x.as_tensor().clone();
+            for i in 0..=hidden.len() {
+                h = h
+                    .matmul(&p(&format!("l{i}.weight")).t().unwrap())
+                    .unwrap()
+                    .broadcast_add(&p(&format!("l{i}.bias")))
+                    .unwrap();
+                if i < hidden.len() {
+                    h = h.elu(1.0).unwrap();
+                }
             }
-        }
-        let (a, b): (Vec<f32>, Vec<f32>) = (
-            y.flatten_all().unwrap().to_vec1().unwrap(),
-            h.flatten_all().unwrap().to_vec1().unwrap(),
-        );
-        for (u, v) in a.iter().zip(&b) {
-            assert!((u - v).abs() < 1e-5 * (1.0 + v.abs()));
-        }
-        let ga = (y.sqr().unwrap().sum_all().unwrap()).backward().unwrap();
-        let gb = (h.sqr().unwrap().sum_all().unwrap()).backward().unwrap();
-        for (name, var) in params.iter() {
-            let u: Vec<f32> = ga
-                .get(var.as_tensor())
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .to_vec1()
-                .unwrap();
-            let v: Vec<f32> = gb
-                .get(var.as_tensor())
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .to_vec1()
-                .unwrap();
-            for (s, t) in u.iter().zip(&v) {
-                assert!((s - t).abs() < 1e-4 * (1.0 + t.abs()), "{name}: {s} vs {t}");
+            let (a, b): (Vec<f32>, Vec<f32>) = (
+                y.flatten_all().unwrap().to_vec1().unwrap(),
+                h.flatten_all().unwrap().to_vec1().unwrap(),
+            );
+            assert_eq!(a.len(), rows * output);
+            for (u, v) in a.iter().zip(&b) {
+                assert!((u - v).abs() < 1e-5 * (1.0 + v.abs()), "{u} vs {v}");
+            }
+            let ga = (y.sqr().unwrap().sum_all().unwrap()).backward().unwrap();
+            let gb = (h.sqr().unwrap().sum_all().unwrap()).backward().unwrap();
+            let mut checked: Vec<(String, &Tensor)> = params
+                .iter()
+                .map(|(n, v)| (n.clone(), v.as_tensor()))
+                .collect();
+            checked.push(("x".into(), x.as_tensor()));
+            for (name, t) in checked {
+                let u: Vec<f32> = ga.get(t).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+                let v: Vec<f32> = gb.get(t).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+                let scale = v.iter().fold(0f32, |m, t| m.max(t.abs()));
+                for (s, t) in u.iter().zip(&v) {
+                    assert!((s - t).abs() < 1e-4 * (1.0 + scale), "{name}: {s} vs {t}");
+                }
             }
         }
     }

@@ -1,33 +1,251 @@
-//! Fused CPU kernels for the MLPs: bias addition and ELU in one parallel pass, forward and
-//! backward, replacing candle's separate broadcast-add, ELU and their backward ops (each a
-//! single-threaded pass over the activations).
+//! Fused CPU kernels for the MLPs.
 //!
-//! Forward: `y = elu(h + b)`, `elu(v) = v` for `v > 0`, `eᵛ - 1` otherwise.
-//! Backward: `elu'(v) = 1` for `v > 0`, `eᵛ = y + 1` otherwise (read from the output), so
-//! `∂L/∂h = g ⊙ elu'`, `∂L/∂b = Σ_rows g ⊙ elu'`.
+//! - [`linear`]: one dense layer `y = act(x Wᵀ + b)` as a single candle op, forward and backward,
+//!   whose matrix products run on faer's matmul and whose bias and ELU are one parallel pass;
+//!   the backward skips the input gradient of untracked inputs (the observations). The default
+//!   ([`crate::rl::MlpKernels::Faer`]).
+//! - [`bias_elu`]: only the bias and ELU fused, after candle's matmul
+//!   ([`crate::rl::MlpKernels::Candle`], the kernels of earlier releases, kept so their seeded
+//!   runs reproduce bit for bit).
+//!
+//! Shapes: `x (B, k)`, `W (n, k)` (candle-nn's `Linear` layout), `b (n,)`, `y (B, n)`; `F32`, CPU,
+//! contiguous (the MLP makes its inputs contiguous).
+//!
+//! Forward: `v = x Wᵀ + b`, `y = elu(v)` (`v` for `v > 0`, `eᵛ − 1` otherwise) or `y = v`.
+//! Backward, with `g = ∂L/∂y`: `d = g ⊙ act'(v)` where `elu'(v) = 1` for `v > 0` and
+//! `eᵛ = y + 1` otherwise (read from the output), then `∂L/∂x = d W (B, k)`,
+//! `∂L/∂W = dᵀ x (n, k)`, `∂L/∂b = Σ_rows d (n,)`. Inputs that candle does not track (the
+//! observations of the first layer) get no gradient, which saves that layer's `d W` product.
+//!
+//! Numerics: faer sums the products in its own order, so values differ from candle's matmul by
+//! float rounding (≤ 1e-5 relative in `tests/rl_math.rs`); for one thread count a run is
+//! reproducible (faer splits the output, not the sum, across threads; the bias gradient is
+//! reduced in a fixed chunk order).
 
 use candle_core::backend::BackendStorage;
-use candle_core::{CpuStorage, CustomOp2, Layout, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Storage, Tensor};
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
 use rayon::prelude::*;
 
-/// `elu(h + b)` for `h (B, n)` and `b (n,)`, `F32`, CPU.
+/// The activation after a fused dense layer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Activation {
+    /// `y = v` (the output layer).
+    Identity,
+    /// `y = elu(v)` with `α = 1` (the hidden layers).
+    Elu,
+}
+
+/// `act(x Wᵀ + b)` for `x (B, k)`, `w (n, k)`, `b (n,)`, `F32`, CPU; differentiable in all three.
+pub fn linear(x: &Tensor, w: &Tensor, b: &Tensor, act: Activation) -> candle_core::Result<Tensor> {
+    x.contiguous()?
+        .apply_op3(&w.contiguous()?, &b.contiguous()?, Dense { act })
+}
+
+struct Dense {
+    act: Activation,
+}
+
+/// Rows per parallel task of the elementwise passes (fixed, so the bias-gradient reduction order
+/// does not depend on the thread pool).
+const ROWS_PER_TASK: usize = 64;
+
+/// Products below this many multiply-adds run on one thread (the rollout's 128-row inference):
+/// spawning costs more than it saves there.
+const PARALLEL_MIN_FLOPS: usize = 1 << 20;
+
+fn par_for(m: usize, n: usize, k: usize) -> Par {
+    if m.saturating_mul(n).saturating_mul(k) >= PARALLEL_MIN_FLOPS {
+        Par::rayon(0)
+    } else {
+        Par::Seq
+    }
+}
+
+fn f32s<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> candle_core::Result<&'a [f32]> {
+    let (start, end) = l.contiguous_offsets().ok_or_else(|| {
+        candle_core::Error::Msg(format!("fused linear: {what} must be contiguous"))
+    })?;
+    match s {
+        CpuStorage::F32(v) => Ok(&v[start..end]),
+        _ => candle_core::bail!("fused linear supports F32, {what} is {:?}", s.dtype()),
+    }
+}
+
+/// Runs `f` on the contiguous `F32` CPU data of `t`.
+fn with_data<R>(
+    t: &Tensor,
+    what: &str,
+    f: impl FnOnce(&[f32]) -> candle_core::Result<R>,
+) -> candle_core::Result<R> {
+    let (storage, layout) = t.storage_and_layout();
+    match &*storage {
+        Storage::Cpu(s) => f(f32s(s, layout, what)?),
+        _ => candle_core::bail!("fused linear runs on the CPU, {what} is not on it"),
+    }
+}
+
+/// `(rows, cols)` of a 2-D layout, with an error naming the argument otherwise.
+fn dims2(l: &Layout, what: &str) -> candle_core::Result<(usize, usize)> {
+    match l.shape().dims() {
+        [r, c] => Ok((*r, *c)),
+        d => candle_core::bail!("fused linear: {what} must be 2-D, has shape {d:?}"),
+    }
+}
+
+fn elu(v: f32) -> f32 {
+    if v > 0.0 { v } else { v.exp() - 1.0 }
+}
+
+impl CustomOp3 for Dense {
+    fn name(&self) -> &'static str {
+        "pfg-dense"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let (rows, k) = dims2(l1, "x")?;
+        let (n, kw) = dims2(l2, "weight")?;
+        let (x, w, b) = (
+            f32s(s1, l1, "x")?,
+            f32s(s2, l2, "weight")?,
+            f32s(s3, l3, "bias")?,
+        );
+        if kw != k || b.len() != n {
+            candle_core::bail!(
+                "fused linear: x is ({rows}, {k}), weight ({n}, {kw}), bias ({}): need weight \
+                 (n, {k}) and bias (n)",
+                b.len()
+            );
+        }
+        // v = b broadcast over the rows, then v += x Wᵀ.
+        let mut out: Vec<f32> = Vec::with_capacity(rows * n);
+        for _ in 0..rows {
+            out.extend_from_slice(b);
+        }
+        if rows > 0 && n > 0 && k > 0 {
+            matmul(
+                MatMut::from_row_major_slice_mut(&mut out, rows, n),
+                Accum::Add,
+                MatRef::from_row_major_slice(x, rows, k),
+                MatRef::from_row_major_slice(w, n, k).transpose(),
+                1.0f32,
+                par_for(rows, n, k),
+            );
+        }
+        if self.act == Activation::Elu && n > 0 {
+            out.par_chunks_mut(n * ROWS_PER_TASK)
+                .for_each(|c| c.iter_mut().for_each(|v| *v = elu(*v)));
+        }
+        Ok((CpuStorage::F32(out), Shape::from((rows, n))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        b: &Tensor,
+        res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (rows, n) = res.dims2()?;
+        let k = x.dim(1)?;
+        let grad = grad.contiguous()?;
+        // d = g ⊙ act'(v)
+        let d: Vec<f32> = match self.act {
+            Activation::Identity => with_data(&grad, "gradient", |g| Ok(g.to_vec()))?,
+            Activation::Elu => with_data(&grad, "gradient", |g| {
+                with_data(res, "output", |y| {
+                    let mut d = vec![0f32; g.len()];
+                    d.par_chunks_mut(n.max(1) * ROWS_PER_TASK)
+                        .zip(g.par_chunks(n.max(1) * ROWS_PER_TASK))
+                        .zip(y.par_chunks(n.max(1) * ROWS_PER_TASK))
+                        .for_each(|((dc, gc), yc)| {
+                            for ((dv, &gv), &yv) in dc.iter_mut().zip(gc).zip(yc) {
+                                *dv = if yv > 0.0 { gv } else { gv * (yv + 1.0) };
+                            }
+                        });
+                    Ok(d)
+                })
+            })?,
+        };
+        let d_ref = MatRef::from_row_major_slice(&d, rows, n);
+
+        let gx = if x.track_op() {
+            let mut gx = vec![0f32; rows * k];
+            with_data(w, "weight", |wv| {
+                matmul(
+                    MatMut::from_row_major_slice_mut(&mut gx, rows, k),
+                    Accum::Replace,
+                    d_ref,
+                    MatRef::from_row_major_slice(wv, n, k),
+                    1.0f32,
+                    par_for(rows, k, n),
+                );
+                Ok(())
+            })?;
+            Some(Tensor::from_vec(gx, (rows, k), x.device())?)
+        } else {
+            None
+        };
+
+        let gw = if w.track_op() {
+            let mut gw = vec![0f32; n * k];
+            with_data(x, "x", |xv| {
+                matmul(
+                    MatMut::from_row_major_slice_mut(&mut gw, n, k),
+                    Accum::Replace,
+                    d_ref.transpose(),
+                    MatRef::from_row_major_slice(xv, rows, k),
+                    1.0f32,
+                    par_for(n, k, rows),
+                );
+                Ok(())
+            })?;
+            Some(Tensor::from_vec(gw, w.shape(), w.device())?)
+        } else {
+            None
+        };
+
+        let gb = if b.track_op() && n > 0 {
+            let partial: Vec<Vec<f32>> = d
+                .par_chunks(n * ROWS_PER_TASK)
+                .map(|c| {
+                    let mut s = vec![0f32; n];
+                    for row in c.chunks(n) {
+                        s.iter_mut().zip(row).for_each(|(a, v)| *a += v);
+                    }
+                    s
+                })
+                .collect();
+            // Fixed-order reduction of the per-task partial sums.
+            let mut gb = vec![0f32; n];
+            for p in &partial {
+                gb.iter_mut().zip(p).for_each(|(a, v)| *a += v);
+            }
+            Some(Tensor::from_vec(gb, b.shape(), b.device())?)
+        } else {
+            None
+        };
+        Ok((gx, gw, gb))
+    }
+}
+
+/// `elu(h + b)` for `h (B, n)` and `b (n,)`, `F32`, CPU. Backward: `elu'(v) = 1` for `v > 0`,
+/// `eᵛ = y + 1` otherwise, so `∂L/∂h = g ⊙ elu'` and `∂L/∂b = Σ_rows g ⊙ elu'`.
 pub fn bias_elu(h: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
     h.contiguous()?.apply_op2(&b.contiguous()?, BiasElu)
 }
 
 struct BiasElu;
-
-fn f32s<'a>(s: &'a CpuStorage, l: &Layout) -> candle_core::Result<&'a [f32]> {
-    let (start, end) = l
-        .contiguous_offsets()
-        .ok_or_else(|| candle_core::Error::Msg("bias_elu needs contiguous inputs".into()))?;
-    match s {
-        CpuStorage::F32(v) => Ok(&v[start..end]),
-        _ => candle_core::bail!("bias_elu supports F32, got {:?}", s.dtype()),
-    }
-}
-
-const ROWS_PER_TASK: usize = 64;
 
 impl CustomOp2 for BiasElu {
     fn name(&self) -> &'static str {
@@ -41,8 +259,8 @@ impl CustomOp2 for BiasElu {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let h = f32s(s1, l1)?;
-        let b = f32s(s2, l2)?;
+        let h = f32s(s1, l1, "activations")?;
+        let b = f32s(s2, l2, "bias")?;
         let n = b.len();
         if n == 0 || h.len() % n != 0 {
             candle_core::bail!(

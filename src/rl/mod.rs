@@ -13,7 +13,7 @@ mod deploy;
 mod device;
 mod env;
 pub mod envs;
-mod fused;
+pub mod fused;
 mod gae;
 pub mod loss;
 mod normalizer;
@@ -29,7 +29,7 @@ pub use self::device::ComputeDevice;
 pub use self::env::{EnvSpec, Observations, Step, VecEnv};
 pub use self::gae::{GaeInputs, gae};
 pub use self::normalizer::RunningNormalizer;
-pub use self::policy::{ActorCritic, Mlp, PolicyConfig};
+pub use self::policy::{ActorCritic, Mlp, MlpKernels, PolicyConfig};
 pub use self::ppo::{
     AdvantageMixing, LrSchedule, Ppo, PpoConfig, Rollout, UpdateStats, deterministic_init,
 };

@@ -1,6 +1,7 @@
 //! The actor-critic: an MLP actor with a state-independent Gaussian head and an MLP critic on the
 //! privileged observations with one value output per reward stream (ELU, candle-nn layers).
 
+use super::fused::Activation;
 use crate::error::{Error, Result};
 use crate::math::NnReal;
 use candle_core::{DType, Tensor};
@@ -27,6 +28,22 @@ pub struct PolicyConfig {
     pub min_std: NnReal,
     /// Upper bound of the standard deviation. Default 5.0.
     pub max_std: NnReal,
+    /// The CPU kernels of the dense layers: `"faer"` (default; one fused op per layer, faer's
+    /// matmul) or `"candle"` (candle's matmul with the bias and ELU fused: the kernels before
+    /// 0.1's faer path, which reproduce those runs bit for bit). The two differ by float rounding
+    /// only. GPU tensors always use candle's ops.
+    pub kernels: MlpKernels,
+}
+
+/// Which CPU kernels an [`Mlp`] runs on (see [`PolicyConfig::kernels`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MlpKernels {
+    /// One fused dense op per layer: faer matmul, bias and ELU in one pass (forward and backward).
+    #[default]
+    Faer,
+    /// candle's matmul, then the fused bias + ELU pass.
+    Candle,
 }
 
 impl Default for PolicyConfig {
@@ -38,6 +55,7 @@ impl Default for PolicyConfig {
             init_std_per_action: Vec::new(),
             min_std: 0.05,
             max_std: 5.0,
+            kernels: MlpKernels::default(),
         }
     }
 }
@@ -85,6 +103,7 @@ impl PolicyConfig {
 #[derive(Clone, Debug)]
 pub struct Mlp {
     layers: Vec<Linear>,
+    kernels: MlpKernels,
 }
 
 impl Mlp {
@@ -98,7 +117,16 @@ impl Mlp {
             .enumerate()
             .map(|(i, w)| candle_nn::linear(w[0], w[1], vb.pp(format!("l{i}"))))
             .collect::<candle_core::Result<_>>()?;
-        Ok(Mlp { layers })
+        Ok(Mlp {
+            layers,
+            kernels: MlpKernels::default(),
+        })
+    }
+
+    /// The same layers on the given CPU kernels.
+    pub fn with_kernels(mut self, kernels: MlpKernels) -> Self {
+        self.kernels = kernels;
+        self
     }
 }
 
@@ -106,15 +134,26 @@ impl Module for Mlp {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let mut h = x.clone();
         for (i, l) in self.layers.iter().enumerate() {
-            let z = h.matmul(&l.weight().t()?)?;
-            h = match (l.bias(), i + 1 < self.layers.len()) {
-                (Some(b), true) if z.dtype() == candle_core::DType::F32 && z.device().is_cpu() => {
-                    super::fused::bias_elu(&z, b)?
+            let hidden = i + 1 < self.layers.len();
+            let cpu_f32 = h.dtype() == candle_core::DType::F32 && h.device().is_cpu();
+            h = match (l.bias(), self.kernels) {
+                // One fused op per layer (faer products, bias and ELU in one pass).
+                (Some(b), MlpKernels::Faer) if cpu_f32 => {
+                    let act = if hidden {
+                        Activation::Elu
+                    } else {
+                        Activation::Identity
+                    };
+                    super::fused::linear(&h, l.weight(), b, act)?
                 }
-                (Some(b), true) => z.broadcast_add(b)?.elu(1.0)?,
-                (Some(b), false) => z.broadcast_add(b)?,
-                (None, true) => z.elu(1.0)?,
-                (None, false) => z,
+                // candle's matmul, then bias and ELU fused (the kernels of earlier releases).
+                (Some(b), MlpKernels::Candle) if cpu_f32 && hidden => {
+                    super::fused::bias_elu(&h.matmul(&l.weight().t()?)?, b)?
+                }
+                _ => {
+                    let z = l.forward(&h)?;
+                    if hidden { z.elu(1.0)? } else { z }
+                }
             };
         }
         Ok(h)
@@ -160,8 +199,10 @@ impl ActorCritic {
             &cfg.actor_hidden,
             actions,
             vb.pp("actor"),
-        )?;
-        let critic = Mlp::new(critic_obs, &cfg.critic_hidden, value_heads, vb.pp("critic"))?;
+        )?
+        .with_kernels(cfg.kernels);
+        let critic = Mlp::new(critic_obs, &cfg.critic_hidden, value_heads, vb.pp("critic"))?
+            .with_kernels(cfg.kernels);
         let per_action = &cfg.init_std_per_action;
         if !per_action.is_empty() && per_action.len() != actions {
             return Err(Error::InvalidArgument {

@@ -1,0 +1,69 @@
+//! GEMM rate of faer's matmul and candle's CPU matmul at the MLP's shapes (f32, row-major,
+//! `C (m, n) = A (m, k) · B (k, n)`), medians of 15 runs, GFLOP/s = 2mnk / time:
+//! `cargo run --release --example gemm_rate`.
+use candle_core::{Device, Tensor};
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
+use std::time::Instant;
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    v[v.len() / 2]
+}
+
+fn main() -> candle_core::Result<()> {
+    let shapes = [
+        (4096, 512, 77),
+        (4096, 256, 512),
+        (4096, 128, 256),
+        (512, 256, 4096),
+        (4096, 512, 256),
+    ];
+    println!("threads {}", rayon::current_num_threads());
+    println!(
+        "{:>18} {:>10} {:>10} {:>10}",
+        "m×n×k", "faer", "faer seq", "candle"
+    );
+    for (m, n, k) in shapes {
+        let a: Vec<f32> = (0..m * k)
+            .map(|i| ((i * 7919) % 1000) as f32 * 1e-3)
+            .collect();
+        let b: Vec<f32> = (0..k * n)
+            .map(|i| ((i * 104729) % 1000) as f32 * 1e-3)
+            .collect();
+        let mut c = vec![0f32; m * n];
+        let flops = 2.0 * (m * n * k) as f64;
+        let mut rate = |par: Par| {
+            let t: Vec<f64> = (0..15)
+                .map(|_| {
+                    let s = Instant::now();
+                    matmul(
+                        MatMut::from_row_major_slice_mut(&mut c, m, n),
+                        Accum::Replace,
+                        MatRef::from_row_major_slice(&a, m, k),
+                        MatRef::from_row_major_slice(&b, k, n),
+                        1.0f32,
+                        par,
+                    );
+                    s.elapsed().as_secs_f64()
+                })
+                .collect();
+            flops / median(t) / 1e9
+        };
+        let (f, fs) = (rate(Par::rayon(0)), rate(Par::Seq));
+        let ta = Tensor::from_vec(a.clone(), (m, k), &Device::Cpu)?;
+        let tb = Tensor::from_vec(b.clone(), (k, n), &Device::Cpu)?;
+        let mut t = Vec::new();
+        for _ in 0..15 {
+            let s = Instant::now();
+            let _c = ta.matmul(&tb)?;
+            t.push(s.elapsed().as_secs_f64());
+        }
+        let cr = flops / median(t) / 1e9;
+        println!(
+            "{:>18} {f:>10.1} {fs:>10.1} {cr:>10.1}",
+            format!("{m}×{n}×{k}")
+        );
+    }
+    Ok(())
+}
