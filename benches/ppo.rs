@@ -42,6 +42,7 @@ fn step(c: &mut Criterion) {
         history: vec![],
         episode_returns: vec![0.0],
         episodes: 0,
+        diverged: 0,
         episode_terms: vec![],
     };
     // The default faer kernels and candle's own ops (the reference), in one run.

@@ -120,8 +120,17 @@ impl TrainConfig {
         let cfg: TrainConfig = toml::Value::Table(table)
             .try_into()
             .map_err(|e| parse_err(origin, e))?;
-        cfg.policy.validate()?;
+        cfg.validate()?;
         Ok(cfg)
+    }
+
+    /// Checks every numeric field against its range and the conditions between fields
+    /// ([`crate::ranges::check_train_config`]); the error lists each bad field with its value
+    /// and range. [`TrainConfig::from_toml_str`] and [`TrainConfig::load`] call it.
+    pub fn validate(&self) -> Result<()> {
+        let mut c = crate::ranges::Checker::new();
+        crate::ranges::check_train_config(self, &mut c);
+        c.finish("config")
     }
 
     /// Reads a TOML file and applies `overrides`.

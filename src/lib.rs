@@ -7,6 +7,7 @@ pub mod error;
 pub mod kinematics;
 pub mod math;
 pub mod plot;
+pub mod ranges;
 pub mod rl;
 pub mod sim;
 pub mod task;

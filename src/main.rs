@@ -38,8 +38,12 @@ enum Command {
         #[arg(long)]
         resume: bool,
     },
-    /// Print the default configuration as TOML.
-    Config,
+    /// Print the default configuration as TOML (or, with --ranges, every numeric field's range).
+    Config {
+        /// Print the allowed range of every numeric field instead (the check `train` runs).
+        #[arg(long)]
+        ranges: bool,
+    },
     /// The main job on the built-in robot, small: train AAC+PFG on the Aliengo + Z1 for a short
     /// budget (configs/aac_pfg.toml with fewer envs and iterations), then print the eval table.
     Quickstart {
@@ -119,8 +123,20 @@ enum Command {
 
 fn run(cli: Cli) -> pfg::Result<()> {
     match cli.command {
-        Command::Config => {
+        Command::Config { ranges: false } => {
             print!("{}", TrainConfig::default().to_toml()?);
+            Ok(())
+        }
+        Command::Config { ranges: true } => {
+            // The defaults, and every optional section switched on, so each range is listed.
+            let mut all = TrainConfig::default();
+            all.ppo.advantage_mixing = Some(Default::default());
+            all.ppo.roa = Some(Default::default());
+            all.policy.init_std_per_action = vec![all.policy.init_std; 1];
+            print!(
+                "{}",
+                pfg::ranges::range_table(&[TrainConfig::default(), all])
+            );
             Ok(())
         }
         Command::Quickstart {

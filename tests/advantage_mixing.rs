@@ -78,6 +78,7 @@ impl VecEnv for TwinPendulum {
             truncated: sa.truncated,
             final_critic_obs: finals,
             episode_terms: terms,
+            diverged: sa.diverged,
         })
     }
 }

@@ -335,4 +335,54 @@ mod resume {
         assert!(e.to_string().contains("checkpoint.json"), "{e}");
         let _ = std::fs::remove_dir_all(&d);
     }
+
+    /// A checkpoint written for 4 envs, loaded into a learner for 6: the error names the
+    /// mismatched field instead of a panic in the next rollout; Adam refuses extra moments.
+    #[test]
+    fn a_checkpoint_of_another_size_is_a_named_error() {
+        let (cfg, pol) = small();
+        let d = dir("sizes");
+        std::fs::create_dir_all(&d).unwrap();
+        let tensors = d.join("state.safetensors");
+        let four = Ppo::new(cfg.clone(), &pol, Pendulum::new(4).spec(), 1).unwrap();
+        let state = four.save_state(&tensors).unwrap();
+        let mut six = Ppo::new(cfg.clone(), &pol, Pendulum::new(6).spec(), 1).unwrap();
+        let e = six.load_state(&tensors, &state).unwrap_err().to_string();
+        assert!(
+            e.contains("episode_acc") && e.contains("has 4 values where this learner has 6"),
+            "{e}"
+        );
+        // The same size loads.
+        let mut again = Ppo::new(cfg, &pol, Pendulum::new(4).spec(), 2).unwrap();
+        again.load_state(&tensors, &state).unwrap();
+        // A normaliser of another width.
+        let mut bad = state.clone();
+        bad["actor_normalizer"]["mean"] = serde_json::json!([0.0, 0.0]);
+        bad["actor_normalizer"]["m2"] = serde_json::json!([0.0, 0.0]);
+        let e = again.load_state(&tensors, &bad).unwrap_err().to_string();
+        assert!(
+            e.contains("actor_normalizer") && e.contains("has 2 values"),
+            "{e}"
+        );
+        bad["actor_normalizer"]["m2"] = serde_json::json!([0.0]);
+        let e = again.load_state(&tensors, &bad).unwrap_err().to_string();
+        assert!(e.contains("inconsistent normaliser"), "{e}");
+        let _ = std::fs::remove_dir_all(&d);
+
+        let vm = VarMap::new();
+        let lin = candle_nn::linear(2, 3, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))
+            .unwrap();
+        let _ = lin;
+        let vars = vm.all_vars();
+        let mut adam = pfg::rl::optim::Adam::new(vars.clone(), 1e-3, 0.0).unwrap();
+        let z = |v: &candle_core::Var| v.as_tensor().zeros_like().unwrap();
+        let mut m: Vec<Tensor> = vars.iter().map(z).collect();
+        m.push(Tensor::zeros(7, DType::F32, &Device::Cpu).unwrap());
+        let v: Vec<Tensor> = vars.iter().map(z).collect();
+        let e = adam.set_moments(m, v).unwrap_err().to_string();
+        assert!(
+            e.contains("3 first and 2 second moments for 2 parameters"),
+            "{e}"
+        );
+    }
 }

@@ -362,6 +362,38 @@ fn env_steps_deterministically_with_named_errors() {
     );
 }
 
+/// A divergence is reported in the step (env, reason), ends the episode, and is counted in the
+/// rollout the runner logs, without printing.
+#[test]
+fn divergences_are_reported_in_the_step_and_counted_in_the_rollout() {
+    let mut cfg = quiet_cfg();
+    cfg.sim.num_envs = 2;
+    // Any joint moving faster than 1 mm/s counts as an explosion: the first steps diverge.
+    cfg.sim.sim.explosion.max_joint_speed = 1e-3;
+    let mut env = LocoManip::new(cfg.clone(), 2).unwrap();
+    env.reset(3).unwrap();
+    let s = env.step(&[0.5f32; 2 * 18]).unwrap();
+    assert!(!s.diverged.is_empty(), "no divergence reported");
+    for (i, reason) in &s.diverged {
+        assert!(s.terminated[*i], "diverged env {i} not terminated");
+        assert!(reason.contains("joint"), "{reason}");
+    }
+    let mut env = LocoManip::new(cfg, 2).unwrap();
+    let mut obs = env.reset(3).unwrap();
+    let ppo_cfg = pfg::rl::PpoConfig {
+        steps_per_env: 4,
+        ..Default::default()
+    };
+    let pol = pfg::rl::PolicyConfig {
+        actor_hidden: vec![8],
+        critic_hidden: vec![8],
+        ..Default::default()
+    };
+    let mut ppo = pfg::rl::Ppo::new(ppo_cfg, &pol, env.spec(), 1).unwrap();
+    let r = ppo.collect(&mut env, &mut obs).unwrap();
+    assert!(r.diverged > 0 && r.diverged <= 8, "{} diverged", r.diverged);
+}
+
 #[test]
 fn ik_status_is_feasible_at_the_start_and_the_first_target_is_the_current_pose() {
     let mut env = LocoManip::new(quiet_cfg(), 2).unwrap();

@@ -51,6 +51,10 @@ pub struct Step {
     pub final_critic_obs: Vec<(usize, Vec<NnReal>)>,
     /// Per-term reward sums of the episodes that ended this step: `(name, mean over them)`.
     pub episode_terms: Vec<(String, NnReal)>,
+    /// Envs whose simulation diverged this step (non-finite or exploding state) and were reset,
+    /// with the reason: `(env, reason)`. They are also `terminated`. The runner counts them in
+    /// `log.csv` (`diverged`); library code reports them here instead of printing.
+    pub diverged: Vec<(usize, String)>,
 }
 
 /// A batch of environments stepped together.

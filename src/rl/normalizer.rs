@@ -35,6 +35,27 @@ impl RunningNormalizer {
         }
     }
 
+    /// Checks a deserialised normaliser: `mean` and `M2` of one length, finite, `count ≥ 0`.
+    pub fn check(&self, what: &str) -> crate::Result<()> {
+        let ok = self.mean.len() == self.m2.len()
+            && self.count >= 0.0
+            && self.count.is_finite()
+            && self.mean.iter().chain(&self.m2).all(|v| v.is_finite());
+        if ok {
+            Ok(())
+        } else {
+            Err(crate::Error::InvalidArgument {
+                what: what.into(),
+                message: format!(
+                    "inconsistent normaliser: {} means, {} second moments, count {}",
+                    self.mean.len(),
+                    self.m2.len(),
+                    self.count
+                ),
+            })
+        }
+    }
+
     /// Number of features.
     pub fn dim(&self) -> usize {
         self.mean.len()

@@ -79,6 +79,17 @@ impl Adam {
 
     /// Replaces the moments (from a checkpoint); shapes must match the variables.
     pub fn set_moments(&mut self, m: Vec<Tensor>, v: Vec<Tensor>) -> Result<()> {
+        if m.len() != self.vars.len() || v.len() != self.vars.len() {
+            return Err(crate::Error::InvalidArgument {
+                what: "Adam moments".into(),
+                message: format!(
+                    "{} first and {} second moments for {} parameters",
+                    m.len(),
+                    v.len(),
+                    self.vars.len()
+                ),
+            });
+        }
         for (i, (a, b)) in m.iter().zip(&v).enumerate() {
             let want = self.vars[i].as_tensor().dims();
             if a.dims() != want || b.dims() != want {
@@ -88,13 +99,6 @@ impl Adam {
                     got: format!("{:?} / {:?}", a.dims(), b.dims()),
                 });
             }
-        }
-        if m.len() != self.vars.len() || v.len() != self.vars.len() {
-            return Err(crate::Error::len_mismatch(
-                "Adam moments",
-                self.vars.len(),
-                m.len().min(v.len()),
-            ));
         }
         self.m = m;
         self.v = v;

@@ -178,6 +178,8 @@ pub struct Rollout {
     pub episode_returns: Vec<NnReal>,
     /// Number of finished episodes.
     pub episodes: usize,
+    /// Env steps whose simulation diverged (the env was reset; [`crate::rl::Step::diverged`]).
+    pub diverged: usize,
     /// Mean per-term reward sums of the finished episodes, as the environment reports them.
     pub episode_terms: Vec<(String, f64)>,
 }
@@ -496,10 +498,6 @@ impl Ppo {
             }
             opt.set_moments(m, v)
         };
-        restore(&self.names, &self.vars, &mut self.opt)?;
-        if let Some(r) = self.roa.as_mut() {
-            restore(&r.names, &r.vars, &mut r.opt)?;
-        }
         let field = |k: &str| {
             state.get(k).cloned().ok_or_else(|| Error::InvalidArgument {
                 what: "checkpoint state".into(),
@@ -510,26 +508,88 @@ impl Ppo {
             what: format!("checkpoint state field '{k}'"),
             message: e.to_string(),
         };
-        self.lr =
+        // Decoded and size-checked before anything below is replaced.
+        let lr: f64 =
             serde_json::from_value(field("learning_rate")?).map_err(|e| bad("learning_rate", e))?;
-        self.opt.lr = self.lr;
-        self.opt.step =
+        let adam_step =
             serde_json::from_value(field("adam_step")?).map_err(|e| bad("adam_step", e))?;
-        self.rng = serde_json::from_value(field("rng")?).map_err(|e| bad("rng", e))?;
-        if let Some(r) = self.roa.as_mut() {
-            r.opt.step = serde_json::from_value(field("roa_adam_step")?)
-                .map_err(|e| bad("roa_adam_step", e))?;
-            r.history =
-                serde_json::from_value(field("roa_history")?).map_err(|e| bad("roa_history", e))?;
-        }
-        self.iterations =
+        let rng = serde_json::from_value(field("rng")?).map_err(|e| bad("rng", e))?;
+        let iterations =
             serde_json::from_value(field("iterations")?).map_err(|e| bad("iterations", e))?;
-        self.episode_acc =
+        let episode_acc: Vec<f64> =
             serde_json::from_value(field("episode_acc")?).map_err(|e| bad("episode_acc", e))?;
-        self.actor_norm = serde_json::from_value(field("actor_normalizer")?)
+        let actor_norm: RunningNormalizer = serde_json::from_value(field("actor_normalizer")?)
             .map_err(|e| bad("actor_normalizer", e))?;
-        self.critic_norm = serde_json::from_value(field("critic_normalizer")?)
+        let critic_norm: RunningNormalizer = serde_json::from_value(field("critic_normalizer")?)
             .map_err(|e| bad("critic_normalizer", e))?;
+        let size = |k: &str, got: usize, want: usize, means: &str| -> Result<()> {
+            if got == want {
+                Ok(())
+            } else {
+                Err(Error::InvalidArgument {
+                    what: format!("checkpoint state field '{k}'"),
+                    message: format!(
+                        "has {got} values where this learner has {want} ({means}): the \
+                         checkpoint was written for another configuration"
+                    ),
+                })
+            }
+        };
+        size(
+            "episode_acc",
+            episode_acc.len(),
+            self.episode_acc.len(),
+            "num_envs × reward streams",
+        )?;
+        actor_norm.check("checkpoint state field 'actor_normalizer'")?;
+        critic_norm.check("checkpoint state field 'critic_normalizer'")?;
+        size(
+            "actor_normalizer",
+            actor_norm.dim(),
+            self.actor_norm.dim(),
+            "actor observation size",
+        )?;
+        size(
+            "critic_normalizer",
+            critic_norm.dim(),
+            self.critic_norm.dim(),
+            "critic observation size",
+        )?;
+        let mut roa_state = None;
+        if let Some(r) = self.roa.as_ref() {
+            let step: u64 = serde_json::from_value(field("roa_adam_step")?)
+                .map_err(|e| bad("roa_adam_step", e))?;
+            let history: HistoryBuffer =
+                serde_json::from_value(field("roa_history")?).map_err(|e| bad("roa_history", e))?;
+            let (got, want) = (history.shape(), r.history.shape());
+            if got != want {
+                return Err(Error::InvalidArgument {
+                    what: "checkpoint state field 'roa_history'".into(),
+                    message: format!(
+                        "(history length, observation size, values) = {got:?} where this learner \
+                         has {want:?}: the checkpoint was written for another configuration"
+                    ),
+                });
+            }
+            roa_state = Some((step, history));
+        }
+        // The tensors (checked by name and shape), then the state.
+        restore(&self.names, &self.vars, &mut self.opt)?;
+        if let Some(r) = self.roa.as_mut() {
+            restore(&r.names, &r.vars, &mut r.opt)?;
+            if let Some((step, history)) = roa_state {
+                r.opt.step = step;
+                r.history = history;
+            }
+        }
+        self.lr = lr;
+        self.opt.lr = lr;
+        self.opt.step = adam_step;
+        self.rng = rng;
+        self.iterations = iterations;
+        self.episode_acc = episode_acc;
+        self.actor_norm = actor_norm;
+        self.critic_norm = critic_norm;
         Ok(())
     }
 
@@ -733,6 +793,7 @@ impl Ppo {
                 e.1 += ended.len();
             }
             r.episodes += ended.len();
+            r.diverged += step.diverged.len();
             if let Some(roa) = self.roa.as_mut() {
                 for (i, (te, tr)) in step.terminated.iter().zip(&step.truncated).enumerate() {
                     if *te || *tr {

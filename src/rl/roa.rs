@@ -164,4 +164,9 @@ impl HistoryBuffer {
     pub fn flat(&self) -> &[NnReal] {
         &self.data
     }
+
+    /// `(len, dim, stored values)`: what a restored buffer must match.
+    pub fn shape(&self) -> (usize, usize, usize) {
+        (self.len, self.dim, self.data.len())
+    }
 }

@@ -68,6 +68,10 @@ pub struct IterationRecord {
     pub std: f64,
     /// Minibatch steps skipped for non-finite losses or gradients.
     pub skipped_non_finite: usize,
+    /// Env steps of the rollout whose simulation diverged and were reset (0 in logs written
+    /// before the field existed).
+    #[serde(default)]
+    pub diverged: usize,
     /// ROA regularisation term (0 without ROA).
     pub roa_regularization: f64,
     /// ROA history-encoder loss of the adaptation pass (0 when none ran).
@@ -232,7 +236,7 @@ impl<E: VecEnv> Runner<E> {
                 .map(|s| format!("return_{s}"))
                 .collect::<Vec<_>>()
                 .join(",");
-            writeln!(csv, "iteration,env_steps,{streams},episodes,surrogate,value_loss,entropy,kl,learning_rate,std,skipped_non_finite,roa_regularization,adaptation_loss,sim_seconds,update_seconds").map_err(io_err(&csv_path))?;
+            writeln!(csv, "iteration,env_steps,{streams},episodes,surrogate,value_loss,entropy,kl,learning_rate,std,skipped_non_finite,roa_regularization,adaptation_loss,sim_seconds,update_seconds,diverged").map_err(io_err(&csv_path))?;
         }
         // Per-term episode sums (and the env's diagnostics) in their own CSV: the names are
         // known only once episodes end, and a resumed run keeps the header it started with.
@@ -286,6 +290,7 @@ impl<E: VecEnv> Runner<E> {
                 learning_rate: stats.learning_rate,
                 std: stats.std,
                 skipped_non_finite: stats.skipped_non_finite,
+                diverged: rollout.diverged,
                 roa_regularization: stats.roa_regularization,
                 adaptation_loss: stats.adaptation_loss,
                 episode_terms: rollout.episode_terms.clone(),
@@ -298,7 +303,7 @@ impl<E: VecEnv> Runner<E> {
                 .join(",");
             writeln!(
                 csv,
-                "{},{},{rets},{},{},{},{},{},{},{},{},{},{},{:.4},{:.4}",
+                "{},{},{rets},{},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{}",
                 rec.iteration,
                 rec.env_steps,
                 rec.episodes,
@@ -312,7 +317,8 @@ impl<E: VecEnv> Runner<E> {
                 rec.roa_regularization,
                 rec.adaptation_loss,
                 (t1 - t0).as_secs_f64(),
-                (t2 - t1).as_secs_f64()
+                (t2 - t1).as_secs_f64(),
+                rec.diverged
             )
             .map_err(io_err(&csv_path))?;
             if !rec.episode_terms.is_empty() {
@@ -341,7 +347,12 @@ impl<E: VecEnv> Runner<E> {
             }
             let sps = (spec.num_envs * self.ppo_cfg.steps_per_env) as f64
                 / (t1 - t0).as_secs_f64().max(1e-9);
-            bar.set_message(format!("return {rets}  lr {:.1e}  kl {:.4}  std {:.3}  value {:.3}  sim {sps:.0} steps/s, update {:.2} s", rec.learning_rate, rec.kl, rec.std, rec.value_loss, (t2 - t1).as_secs_f64()));
+            let diverged = if rec.diverged > 0 {
+                format!("  diverged {}", rec.diverged)
+            } else {
+                String::new()
+            };
+            bar.set_message(format!("return {rets}  lr {:.1e}  kl {:.4}  std {:.3}  value {:.3}  sim {sps:.0} steps/s, update {:.2} s{diverged}", rec.learning_rate, rec.kl, rec.std, rec.value_loss, (t2 - t1).as_secs_f64()));
             bar.inc(1);
             let mut scalars: Vec<(String, f64)> = spec
                 .reward_streams

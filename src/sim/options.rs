@@ -195,35 +195,72 @@ impl SimOptions {
         self.dt * self.decimation as Real
     }
 
-    /// Checks ranges; the error names the field.
+    /// Checks ranges; the error names the field (`sim.dt = 0: outside (0, 0.1]`).
     pub fn validate(&self) -> crate::Result<()> {
-        let bad = |m: &str| {
-            Err(crate::Error::InvalidArgument {
-                what: "sim options".into(),
-                message: m.into(),
-            })
-        };
-        if !(self.dt > 0.0 && self.dt.is_finite()) {
-            return bad(&format!("dt must be positive, got {}", self.dt));
+        let mut c = crate::ranges::Checker::new();
+        self.check(&mut c, "sim");
+        c.finish("sim options")
+    }
+
+    /// The range of every numeric field, with `at` the options' path in the configuration
+    /// (see [`crate::ranges`]).
+    pub fn check(&self, c: &mut crate::ranges::Checker, at: &str) {
+        use crate::ranges::Interval as I;
+        let f = |name: &str| format!("{at}.{name}");
+        c.real(&f("dt"), self.dt, I::open_closed(0.0, 0.1));
+        c.int(
+            &f("decimation"),
+            self.decimation as u64,
+            I::closed(1.0, 1000.0),
+        );
+        c.int(
+            &f("solver_iterations"),
+            self.solver_iterations as u64,
+            I::closed(1.0, 1000.0),
+        );
+        c.int(
+            &f("pgs_iterations"),
+            self.pgs_iterations as u64,
+            I::closed(1.0, 1000.0),
+        );
+        c.real(&f("armature"), self.armature, I::NON_NEGATIVE);
+        c.real(&f("gravity"), self.gravity, I::NON_NEGATIVE);
+        c.real(&f("ground_friction"), self.ground_friction, I::NON_NEGATIVE);
+        c.real(
+            &f("contact_prediction"),
+            self.contact_prediction,
+            I::NON_NEGATIVE,
+        );
+        c.real(&f("collision_depth"), self.collision_depth, I::NON_NEGATIVE);
+        c.real(&f("pd.effort_scale"), self.pd.effort_scale, I::POSITIVE);
+        for (name, g) in [("leg", &self.pd.leg), ("arm", &self.pd.arm)]
+            .into_iter()
+            .chain(self.pd.overrides.iter().map(|(k, g)| (k.as_str(), g)))
+        {
+            let group = if name == "leg" || name == "arm" {
+                format!("pd.{name}")
+            } else {
+                format!("pd.overrides.{name}")
+            };
+            c.real(&f(&format!("{group}.kp")), g.kp, I::NON_NEGATIVE);
+            c.real(&f(&format!("{group}.kd")), g.kd, I::NON_NEGATIVE);
         }
-        if self.decimation == 0 {
-            return bad("decimation must be at least 1");
-        }
-        if self.solver_iterations == 0 {
-            return bad("solver_iterations must be at least 1");
-        }
-        if !(self.contact_prediction >= 0.0 && self.contact_prediction.is_finite()) {
-            return bad(&format!(
-                "contact_prediction must be a finite distance >= 0 m, got {}",
-                self.contact_prediction
-            ));
-        }
-        if self.armature < 0.0 {
-            return bad("armature must be non-negative");
-        }
-        if self.ground_friction < 0.0 {
-            return bad("ground_friction must be non-negative");
-        }
-        Ok(())
+        let e = &self.explosion;
+        c.real(
+            &f("explosion.max_linear_speed"),
+            e.max_linear_speed,
+            I::POSITIVE,
+        );
+        c.real(
+            &f("explosion.max_angular_speed"),
+            e.max_angular_speed,
+            I::POSITIVE,
+        );
+        c.real(
+            &f("explosion.max_joint_speed"),
+            e.max_joint_speed,
+            I::POSITIVE,
+        );
+        c.real(&f("explosion.max_distance"), e.max_distance, I::POSITIVE);
     }
 }

@@ -10,6 +10,12 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Range(pub Real, pub Real);
 
+impl From<Range> for [Real; 2] {
+    fn from(r: Range) -> Self {
+        [r.0, r.1]
+    }
+}
+
 impl Range {
     /// Uniform sample (returns `lo` when `hi ≤ lo`).
     pub fn sample<R: Rng + ?Sized>(&self, rng: &mut R) -> Real {

@@ -698,9 +698,6 @@ impl VecEnv for LocoManip {
         }
         let report = self.sim.step(&targets)?;
         let diverged: Vec<usize> = report.diverged.iter().map(|(i, _)| *i).collect();
-        for (i, d) in &report.diverged {
-            eprintln!("env {i}: simulator diverged ({d}); the env was reset");
-        }
         self.advance_commands_and_planner();
         // Φ(s) of the potential form, before the update below overwrites it.
         let soft_prev: Vec<Real> = if self.cfg.soft_feasibility.reward == SoftReward::Potential {
@@ -780,6 +777,11 @@ impl VecEnv for LocoManip {
             rewards: Vec::with_capacity(n * streams),
             terminated: Vec::with_capacity(n),
             truncated: Vec::with_capacity(n),
+            diverged: report
+                .diverged
+                .iter()
+                .map(|(i, d)| (*i, d.to_string()))
+                .collect(),
             ..Default::default()
         };
         let mut done = Vec::new();
