@@ -74,6 +74,24 @@ pub struct TrainConfig {
     pub env: crate::task::LocoManipConfig,
 }
 
+/// One field where two configurations differ ([`TrainConfig::differences`]).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct FieldDifference {
+    /// Dotted path (`ppo.learning_rate`).
+    pub path: String,
+    /// The value in the configuration compared from (TOML notation).
+    pub ours: String,
+    /// The value in the other one.
+    pub theirs: String,
+}
+
+/// The fields `pfg train --resume` takes from the command line; the rest come from the run.
+pub const RESUMABLE_FIELDS: [&str; 3] = [
+    "task.iterations",
+    "runner.checkpoint_every",
+    "runner.progress",
+];
+
 fn parse_err(origin: &str, e: impl std::fmt::Display) -> Error {
     Error::InvalidArgument {
         what: format!("config {origin}"),
@@ -131,6 +149,82 @@ impl TrainConfig {
         let mut c = crate::ranges::Checker::new();
         crate::ranges::check_train_config(self, &mut c);
         c.finish("config")
+    }
+
+    /// The fields where `other` differs from `self`, as `(dotted path, self's value, other's
+    /// value)` in TOML notation (a field only one side has shows `-` on the other).
+    pub fn differences(&self, other: &TrainConfig) -> Result<Vec<FieldDifference>> {
+        fn leaves(
+            prefix: &str,
+            v: &toml::Value,
+            out: &mut std::collections::BTreeMap<String, String>,
+        ) {
+            match v {
+                toml::Value::Table(t) => {
+                    for (k, x) in t {
+                        let p = if prefix.is_empty() {
+                            k.clone()
+                        } else {
+                            format!("{prefix}.{k}")
+                        };
+                        leaves(&p, x, out);
+                    }
+                }
+                other => {
+                    out.insert(prefix.into(), other.to_string());
+                }
+            }
+        }
+        let tree = |c: &TrainConfig| -> Result<std::collections::BTreeMap<String, String>> {
+            let v: toml::Value =
+                toml::from_str(&c.to_toml()?).map_err(|e| parse_err("serialisation", e))?;
+            let mut out = std::collections::BTreeMap::new();
+            leaves("", &v, &mut out);
+            Ok(out)
+        };
+        let (a, b) = (tree(self)?, tree(other)?);
+        let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+        keys.sort();
+        keys.dedup();
+        let dash = || "-".to_string();
+        Ok(keys
+            .into_iter()
+            .filter(|k| a.get(*k) != b.get(*k))
+            .map(|k| FieldDifference {
+                path: k.clone(),
+                ours: a.get(k).cloned().unwrap_or_else(dash),
+                theirs: b.get(k).cloned().unwrap_or_else(dash),
+            })
+            .collect())
+    }
+
+    /// The configuration a resumed run continues with: `saved` (the run's `config.toml`) with
+    /// the fields a resume may change taken from `requested` ([`RESUMABLE_FIELDS`]: how many
+    /// more iterations, the checkpoint interval, the progress bar). Any other difference would
+    /// change the trained networks, the learner or the environment, and is an error naming
+    /// each field with both values.
+    pub fn for_resume(saved: &TrainConfig, requested: &TrainConfig) -> Result<TrainConfig> {
+        let mut cfg = saved.clone();
+        cfg.task.iterations = requested.task.iterations;
+        cfg.runner.checkpoint_every = requested.runner.checkpoint_every;
+        cfg.runner.progress = requested.runner.progress;
+        let diff = cfg.differences(requested)?;
+        if diff.is_empty() {
+            return Ok(cfg);
+        }
+        let list: Vec<String> = diff
+            .iter()
+            .map(|d| format!("{} = {} in the run, {} requested", d.path, d.ours, d.theirs))
+            .collect();
+        Err(Error::InvalidArgument {
+            what: "--resume".into(),
+            message: format!(
+                "the run continues with the configuration it was trained with; these fields \
+                 differ: {}. Only {} may change on resume",
+                list.join("; "),
+                RESUMABLE_FIELDS.join(", ")
+            ),
+        })
     }
 
     /// Reads a TOML file and applies `overrides`.

@@ -222,9 +222,18 @@ fn run(cli: Cli) -> pfg::Result<()> {
             overrides,
             resume,
         } => {
-            let cfg = match &config {
+            let requested = match &config {
                 Some(p) => TrainConfig::load(p, &overrides)?,
                 None => TrainConfig::from_toml_str("", "<defaults>", &overrides)?,
+            };
+            // A resumed run continues with its own config.toml (the one it trained with); the
+            // command line may change only what does not touch the networks, learner or env.
+            let cfg = if resume {
+                let path = requested.runner.dir.join("config.toml");
+                let saved = TrainConfig::load(&path, &[])?;
+                TrainConfig::for_resume(&saved, &requested)?
+            } else {
+                requested
             };
             save_config(&cfg)?;
             match cfg.task.name {
@@ -522,7 +531,9 @@ fn ablate(
 
 fn train<E: VecEnv>(env: E, cfg: &TrainConfig, resume: bool) -> pfg::Result<()> {
     let mut runner = if resume {
-        Runner::resume(&cfg.runner.dir, env)?
+        let mut r = Runner::resume(&cfg.runner.dir, env)?;
+        r.set_reporting(cfg.runner.checkpoint_every, cfg.runner.progress);
+        r
     } else {
         Runner::new(env, cfg.ppo.clone(), cfg.policy.clone(), cfg.runner.clone())?
     };

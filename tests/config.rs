@@ -119,6 +119,52 @@ fn pfg_train_runs_logs_checkpoints_and_resumes() {
             .count(),
         5
     ); // header + 2 + 2
+    // Resume tells the truth: an override that would change the learner is an error naming the
+    // field and both values, and config.toml stays the run's; one that may change is applied
+    // and recorded.
+    let saved = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    let out = set(&[
+        "--resume",
+        "--set",
+        "ppo.learning_rate=0.5",
+        "--set",
+        "ppo.epochs=3",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success(),
+        "a changed learning rate was accepted on resume"
+    );
+    assert!(
+        err.contains("ppo.learning_rate = 0.001 in the run, 0.5 requested")
+            && err.contains("ppo.epochs = 1 in the run, 3 requested"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.join("config.toml")).unwrap(),
+        saved
+    );
+    let out = set(&[
+        "--resume",
+        "--set",
+        "task.iterations=1",
+        "--set",
+        "runner.checkpoint_every=1",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let now = TrainConfig::load(&dir.join("config.toml"), &[]).unwrap();
+    let before = TrainConfig::from_toml_str(&saved, "saved", &[]).unwrap();
+    let diff: Vec<String> = before
+        .differences(&now)
+        .unwrap()
+        .into_iter()
+        .map(|d| d.path)
+        .collect();
+    assert_eq!(diff, ["runner.checkpoint_every", "task.iterations"]);
     let bad = std::process::Command::new(env!("CARGO_BIN_EXE_pfg"))
         .args(["train", "--set", "ppo.gama=1"])
         .output()

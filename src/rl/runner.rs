@@ -200,6 +200,13 @@ impl<E: VecEnv> Runner<E> {
         })
     }
 
+    /// Sets how often checkpoints are written and whether a progress bar is shown (what a
+    /// resumed run may change; everything else comes from its checkpoint).
+    pub fn set_reporting(&mut self, checkpoint_every: usize, progress: bool) {
+        self.cfg.checkpoint_every = checkpoint_every;
+        self.cfg.progress = progress;
+    }
+
     /// The learner.
     pub fn ppo(&self) -> &Ppo {
         &self.ppo
