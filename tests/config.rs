@@ -100,7 +100,7 @@ fn pfg_train_runs_logs_checkpoints_and_resumes() {
     for f in [
         "log.csv",
         "checkpoint.json",
-        "checkpoint.safetensors",
+        "checkpoint-000001.safetensors",
         "config.toml",
         "learning_curve.png",
     ] {

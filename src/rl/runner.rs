@@ -2,12 +2,17 @@
 //!
 //! Per iteration the runner appends a row to `<dir>/log.csv` (returns per stream, losses, KL,
 //! learning rate, std, episodes, time split between simulation and update), shows a progress bar,
-//! and every `checkpoint_every` iterations (and at the end) writes `<dir>/checkpoint.safetensors`
-//! (parameters and Adam moments) plus `<dir>/checkpoint.json` (configs, iteration, learner and
-//! environment state, log), and TensorBoard scalars go to `<dir>/events.out.tfevents.*`. Both
-//! checkpoint files are written to a temporary name and renamed, so a crash
-//! never leaves a half-written checkpoint. [`Runner::resume`] continues bit-for-bit. At the end
-//! of [`Runner::train`] the return curves are drawn to `<dir>/learning_curve.png`.
+//! and every `checkpoint_every` iterations (and at the end) writes a checkpoint, and TensorBoard
+//! scalars go to `<dir>/events.out.tfevents.*`. [`Runner::resume`] continues bit-for-bit. At the
+//! end of [`Runner::train`] the return curves are drawn to `<dir>/learning_curve.png`.
+//!
+//! **A checkpoint is one unit**: `<dir>/checkpoint.json` (configs, iteration, learner and
+//! environment state, log) names its tensors file `<dir>/checkpoint-<generation>.safetensors`
+//! (parameters and Adam moments), a new name at every save. The tensors are written first (to a
+//! temporary name, synced, renamed), then the JSON the same way; the JSON's rename is the commit
+//! point, and only after it are the previous tensors deleted. A crash at any moment leaves the
+//! JSON naming a complete tensors file: the newest complete checkpoint. (Runs written before
+//! this layout have `checkpoint.safetensors` and a JSON without the name; they load as before.)
 
 use super::env::{Observations, VecEnv};
 use super::policy::PolicyConfig;
@@ -93,6 +98,35 @@ struct CheckpointMeta {
     learner: serde_json::Value,
     env: serde_json::Value,
     history: Vec<IterationRecord>,
+    /// The tensors file of this checkpoint, in the run folder.
+    #[serde(default = "legacy_tensors")]
+    tensors: String,
+    /// Saves so far (names the tensors file; carried across resumes).
+    #[serde(default)]
+    generation: u64,
+}
+
+fn legacy_tensors() -> String {
+    "checkpoint.safetensors".into()
+}
+
+/// Reads `<dir>/checkpoint.json`, with errors naming the file.
+fn read_meta(dir: &Path) -> Result<CheckpointMeta> {
+    let meta_path = dir.join("checkpoint.json");
+    let text = std::fs::read_to_string(&meta_path).map_err(io_err(&meta_path))?;
+    serde_json::from_str(&text).map_err(|e| Error::InvalidArgument {
+        what: meta_path.display().to_string(),
+        message: e.to_string(),
+    })
+}
+
+/// Writes `bytes` to `path` through a synced temporary file and a rename.
+fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("json.tmp");
+    let mut f = std::fs::File::create(&tmp).map_err(io_err(&tmp))?;
+    f.write_all(bytes).map_err(io_err(&tmp))?;
+    f.sync_all().map_err(io_err(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io_err(path))
 }
 
 /// A trained learner read back from a run folder (for evaluation and deployment).
@@ -111,14 +145,9 @@ pub struct SavedRun {
 /// an environment of `spec`'s sizes (the number of envs may differ from training). A missing or
 /// mismatched checkpoint is an error naming the file.
 pub fn load_run(dir: &Path, spec: &super::EnvSpec) -> Result<SavedRun> {
-    let meta_path = dir.join("checkpoint.json");
-    let text = std::fs::read_to_string(&meta_path).map_err(io_err(&meta_path))?;
-    let meta: CheckpointMeta = serde_json::from_str(&text).map_err(|e| Error::InvalidArgument {
-        what: meta_path.display().to_string(),
-        message: e.to_string(),
-    })?;
+    let meta = read_meta(dir)?;
     let mut ppo = Ppo::new(meta.ppo.clone(), &meta.policy, spec, meta.runner.seed)?;
-    ppo.load_state(&dir.join("checkpoint.safetensors"), &meta.learner)?;
+    ppo.load_state(&dir.join(&meta.tensors), &meta.learner)?;
     Ok(SavedRun {
         ppo,
         iteration: meta.iteration,
@@ -138,6 +167,8 @@ pub struct Runner<E: VecEnv> {
     iteration: usize,
     env_steps: usize,
     history: Vec<IterationRecord>,
+    /// Checkpoints written so far, this run and the runs it resumed.
+    generation: u64,
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
@@ -167,21 +198,16 @@ impl<E: VecEnv> Runner<E> {
             iteration: 0,
             env_steps: 0,
             history: Vec::new(),
+            generation: 0,
         })
     }
 
     /// Continues the run saved in `dir` (its `checkpoint.json` and `checkpoint.safetensors`) on
     /// `env`, which must be built like the original (same number of envs).
     pub fn resume(dir: &Path, mut env: E) -> Result<Self> {
-        let meta_path = dir.join("checkpoint.json");
-        let text = std::fs::read_to_string(&meta_path).map_err(io_err(&meta_path))?;
-        let meta: CheckpointMeta =
-            serde_json::from_str(&text).map_err(|e| Error::InvalidArgument {
-                what: meta_path.display().to_string(),
-                message: e.to_string(),
-            })?;
+        let meta = read_meta(dir)?;
         let mut ppo = Ppo::new(meta.ppo.clone(), &meta.policy, env.spec(), meta.runner.seed)?;
-        ppo.load_state(&dir.join("checkpoint.safetensors"), &meta.learner)?;
+        ppo.load_state(&dir.join(&meta.tensors), &meta.learner)?;
         env.load_state(&meta.env)?;
         let obs = Observations {
             actor: meta.obs_actor,
@@ -197,6 +223,7 @@ impl<E: VecEnv> Runner<E> {
             iteration: meta.iteration,
             env_steps: meta.env_steps,
             history: meta.history,
+            generation: meta.generation,
         })
     }
 
@@ -429,12 +456,14 @@ impl<E: VecEnv> Runner<E> {
         )
     }
 
-    /// Writes the checkpoint pair atomically into the run folder.
-    pub fn save_checkpoint(&self) -> Result<()> {
-        std::fs::create_dir_all(&self.cfg.dir).map_err(io_err(&self.cfg.dir))?;
-        let learner = self
-            .ppo
-            .save_state(&self.cfg.dir.join("checkpoint.safetensors"))?;
+    /// Writes a checkpoint into the run folder as one unit (see the module docs): the tensors
+    /// under a new name, then the JSON naming them, then the previous tensors are removed.
+    pub fn save_checkpoint(&mut self) -> Result<()> {
+        let dir = self.cfg.dir.clone();
+        std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
+        self.generation += 1;
+        let tensors = format!("checkpoint-{:06}.safetensors", self.generation);
+        let learner = self.ppo.save_state(&dir.join(&tensors))?;
         let meta = CheckpointMeta {
             ppo: self.ppo_cfg.clone(),
             policy: self.policy_cfg.clone(),
@@ -446,14 +475,26 @@ impl<E: VecEnv> Runner<E> {
             learner,
             env: self.env.save_state()?,
             history: self.history.clone(),
+            tensors: tensors.clone(),
+            generation: self.generation,
         };
-        let path = self.cfg.dir.join("checkpoint.json");
-        let tmp = self.cfg.dir.join("checkpoint.json.tmp");
         let text = serde_json::to_string(&meta).map_err(|e| Error::InvalidArgument {
             what: "checkpoint".into(),
             message: e.to_string(),
         })?;
-        std::fs::write(&tmp, text).map_err(io_err(&tmp))?;
-        std::fs::rename(&tmp, &path).map_err(io_err(&path))
+        write_atomically(&dir.join("checkpoint.json"), text.as_bytes())?;
+        // Committed: the older tensors files (and temporaries of interrupted saves) can go.
+        for entry in std::fs::read_dir(&dir).map_err(io_err(&dir))?.flatten() {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let ours = name == "checkpoint.safetensors"
+                || name == "checkpoint.json.tmp"
+                || (name.starts_with("checkpoint-")
+                    && (name.ends_with(".safetensors") || name.ends_with(".safetensors.tmp")));
+            let stale = ours && name != tensors;
+            if stale {
+                let _ = std::fs::remove_file(entry.path());
+            }
+        }
+        Ok(())
     }
 }
