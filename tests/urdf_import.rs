@@ -140,6 +140,24 @@ fn vendor_aliengo_z1_matches_builtin() {
                 .flat_map(|l| &l.collisions)
                 .any(|c| matches!(c.shape, pfg::kinematics::Shape::Mesh { .. }))
         );
+        // The simulator leaves the mesh collisions out and says which (no zero-size stand-ins).
+        let sim = pfg::sim::SimRobot::new(&m, &pfg::sim::RobotOptions::default()).unwrap();
+        assert!(!sim.dropped_mesh_collisions.is_empty());
+        for (link, file) in &sim.dropped_mesh_collisions {
+            assert!(m.link(link).is_ok(), "{link}");
+            assert!(file.contains("."), "{file}");
+        }
+        assert!(
+            pfg::sim::SimRobot::aliengo_z1()
+                .dropped_mesh_collisions
+                .is_empty()
+        );
+        assert!(
+            pfg::sim::SimRobot::new(&vendor, &pfg::sim::RobotOptions::default())
+                .unwrap()
+                .dropped_mesh_collisions
+                .is_empty()
+        );
     }
 }
 

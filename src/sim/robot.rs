@@ -86,7 +86,8 @@ pub struct SimBody {
     pub joint: Option<usize>,
     /// Merged mass properties in the body frame.
     pub inertial: Inertial,
-    /// Collision primitives in the body frame (meshes dropped), with the link each came from.
+    /// Collision primitives in the body frame, with the link each came from (meshes are left
+    /// out and listed in [`SimRobot::dropped_mesh_collisions`]).
     pub collisions: Vec<(String, Collision)>,
     /// Collision class.
     pub class: BodyClass,
@@ -128,6 +129,12 @@ pub struct SimRobot {
     pub ee_chain_joints: Vec<usize>,
     /// Total mass [kg].
     pub total_mass: Real,
+    /// The mesh collision shapes left out of the simulation, as `(link, mesh file)`: the
+    /// simulator collides with the URDF's primitives only (boxes, spheres, cylinders, capsules)
+    /// and does not read mesh files. Empty for the built-in robot. Check it after loading a
+    /// vendor description whose collision geometry is meshes.
+    #[serde(default)]
+    pub dropped_mesh_collisions: Vec<(String, String)>,
 }
 
 impl SimRobot {
@@ -161,6 +168,7 @@ impl SimRobot {
             class: BodyClass::Trunk,
         });
         owner.insert(root.clone(), (0, Pose::identity()));
+        let mut dropped_mesh_collisions = Vec::new();
         while let Some((link_name, in_arm)) = stack.pop() {
             let (body, pose_in_body) = owner[&link_name];
             let link = model.link(&link_name)?;
@@ -169,7 +177,8 @@ impl SimRobot {
                 bodies[body].inertial = bodies[body].inertial.combine(&moved);
             }
             for c in &link.collisions {
-                if matches!(c.shape, Shape::Mesh { .. }) {
+                if let Shape::Mesh { filename } = &c.shape {
+                    dropped_mesh_collisions.push((link_name.clone(), filename.clone()));
                     continue;
                 }
                 bodies[body].collisions.push((
@@ -319,6 +328,7 @@ impl SimRobot {
             ee_chain,
             ee_chain_joints,
             total_mass,
+            dropped_mesh_collisions,
         })
     }
 

@@ -190,7 +190,7 @@ impl World {
                 BodyClass::Leg => (G_LEG, G_GROUND | G_ARM),
                 BodyClass::Arm => (G_ARM, G_GROUND | G_TRUNK | G_LEG),
             };
-            for (ci, (_, c)) in b.collisions.iter().enumerate() {
+            for (ci, (c_link, c)) in b.collisions.iter().enumerate() {
                 let foot = robot
                     .feet
                     .iter()
@@ -199,7 +199,13 @@ impl World {
                     Some(_) => (G_FOOT, G_GROUND, TAG_FOOT | (k as u128 + 1)),
                     None => (member, filter, k as u128 + 1),
                 };
-                let (shape, fix) = collider_for(&c.shape);
+                let (shape, fix) =
+                    collider_for(&c.shape).ok_or_else(|| crate::Error::InvalidArgument {
+                        what: format!("collision shape of link '{}'", c_link),
+                        message: "a mesh reached the simulator; SimRobot::new leaves meshes out \
+                                  (see dropped_mesh_collisions)"
+                            .into(),
+                    })?;
                 let builder = shape
                     .position(to_gpose(&(c.origin * fix)))
                     .density(0.0)
@@ -926,9 +932,10 @@ impl World {
 
 /// A rapier collider for a primitive and the pose correction to compose on the right of the
 /// shape's origin: URDF cylinders and capsules lie along local z, rapier's cylinder along y.
-fn collider_for(shape: &Shape) -> (ColliderBuilder, Pose) {
+/// `None` for a mesh, which the simulator does not load.
+fn collider_for(shape: &Shape) -> Option<(ColliderBuilder, Pose)> {
     let id = Pose::identity();
-    match *shape {
+    Some(match *shape {
         Shape::Box { size } => (
             ColliderBuilder::cuboid(
                 size.x as f32 / 2.0,
@@ -947,9 +954,8 @@ fn collider_for(shape: &Shape) -> (ColliderBuilder, Pose) {
             // Rx(+90°) takes y to z.
             crate::math::pose_from_xyz_rpy([0.0; 3], [std::f64::consts::FRAC_PI_2, 0.0, 0.0]),
         ),
-        // Meshes were dropped when the robot was prepared.
-        Shape::Mesh { .. } => (ColliderBuilder::ball(0.0), id),
-    }
+        Shape::Mesh { .. } => return None,
+    })
 }
 
 /// A rotation taking the x axis to `axis` (the joint frame rapier's revolute DoF uses).
