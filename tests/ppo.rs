@@ -352,6 +352,9 @@ mod resume {
             e.contains("episode_acc") && e.contains("has 4 values where this learner has 6"),
             "{e}"
         );
+        // Evaluation and deployment load the learner for any number of envs.
+        six.load_learner(&tensors, &state).unwrap();
+        assert_eq!(six.normalizers().0, four.normalizers().0);
         // The same size loads.
         let mut again = Ppo::new(cfg, &pol, Pendulum::new(4).spec(), 2).unwrap();
         again.load_state(&tensors, &state).unwrap();

@@ -457,10 +457,33 @@ impl Ppo {
 
     /// Restores what [`Ppo::save_state`] wrote. The learner must have been built with the same
     /// configuration (the tensors are checked by name and shape).
+    ///
+    /// For a resume: the per-env state (running episode returns, ROA histories) must match
+    /// this learner's number of envs, else the error names the field.
     pub fn load_state(
         &mut self,
         tensors: &std::path::Path,
         state: &serde_json::Value,
+    ) -> Result<()> {
+        self.load(tensors, state, true)
+    }
+
+    /// As [`Ppo::load_state`] for a learner built for another number of envs (evaluation,
+    /// deployment): parameters, Adam moments, normalisers, learning rate and RNG are restored;
+    /// the per-env state (running episode returns, ROA histories) starts empty.
+    pub fn load_learner(
+        &mut self,
+        tensors: &std::path::Path,
+        state: &serde_json::Value,
+    ) -> Result<()> {
+        self.load(tensors, state, false)
+    }
+
+    fn load(
+        &mut self,
+        tensors: &std::path::Path,
+        state: &serde_json::Value,
+        per_env: bool,
     ) -> Result<()> {
         if !tensors.is_file() {
             return Err(Error::Io {
@@ -535,12 +558,14 @@ impl Ppo {
                 })
             }
         };
-        size(
-            "episode_acc",
-            episode_acc.len(),
-            self.episode_acc.len(),
-            "num_envs × reward streams",
-        )?;
+        if per_env {
+            size(
+                "episode_acc",
+                episode_acc.len(),
+                self.episode_acc.len(),
+                "num_envs × reward streams",
+            )?;
+        }
         actor_norm.check("checkpoint state field 'actor_normalizer'")?;
         critic_norm.check("checkpoint state field 'critic_normalizer'")?;
         size(
@@ -562,7 +587,7 @@ impl Ppo {
             let history: HistoryBuffer =
                 serde_json::from_value(field("roa_history")?).map_err(|e| bad("roa_history", e))?;
             let (got, want) = (history.shape(), r.history.shape());
-            if got != want {
+            if per_env && got != want {
                 return Err(Error::InvalidArgument {
                     what: "checkpoint state field 'roa_history'".into(),
                     message: format!(
@@ -579,7 +604,9 @@ impl Ppo {
             restore(&r.names, &r.vars, &mut r.opt)?;
             if let Some((step, history)) = roa_state {
                 r.opt.step = step;
-                r.history = history;
+                if per_env {
+                    r.history = history;
+                }
             }
         }
         self.lr = lr;
@@ -587,7 +614,9 @@ impl Ppo {
         self.opt.step = adam_step;
         self.rng = rng;
         self.iterations = iterations;
-        self.episode_acc = episode_acc;
+        if per_env {
+            self.episode_acc = episode_acc;
+        }
         self.actor_norm = actor_norm;
         self.critic_norm = critic_norm;
         Ok(())

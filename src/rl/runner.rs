@@ -147,7 +147,7 @@ pub struct SavedRun {
 pub fn load_run(dir: &Path, spec: &super::EnvSpec) -> Result<SavedRun> {
     let meta = read_meta(dir)?;
     let mut ppo = Ppo::new(meta.ppo.clone(), &meta.policy, spec, meta.runner.seed)?;
-    ppo.load_state(&dir.join(&meta.tensors), &meta.learner)?;
+    ppo.load_learner(&dir.join(&meta.tensors), &meta.learner)?;
     Ok(SavedRun {
         ppo,
         iteration: meta.iteration,
