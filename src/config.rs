@@ -138,7 +138,9 @@ impl TrainConfig {
         let cfg: TrainConfig = toml::Value::Table(table)
             .try_into()
             .map_err(|e| parse_err(origin, e))?;
-        cfg.validate()?;
+        let mut c = crate::ranges::Checker::new();
+        crate::ranges::check_train_config(&cfg, &mut c);
+        c.finish(&format!("config {origin}"))?;
         Ok(cfg)
     }
 

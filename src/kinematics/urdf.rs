@@ -20,7 +20,14 @@ impl RobotModel {
             origin: origin.into(),
             message: e.to_string(),
         })?;
-        from_urdf_robot(&robot)
+        from_urdf_robot(&robot).map_err(|e| match e {
+            // Name the file too, not only the robot.
+            Error::InvalidModel { model, message } => Error::InvalidModel {
+                model: format!("{model}' in '{origin}"),
+                message,
+            },
+            other => other,
+        })
     }
 
     /// Reads and parses a URDF file.
@@ -82,6 +89,25 @@ fn inertial(i: &urdf_rs::Inertial) -> Option<Inertial> {
 }
 
 fn from_urdf_robot(r: &urdf_rs::Robot) -> Result<RobotModel> {
+    for l in &r.links {
+        let i = &l.inertial;
+        let it = &i.inertia;
+        let finite = [it.ixx, it.ixy, it.ixz, it.iyy, it.iyz, it.izz, i.mass.value]
+            .iter()
+            .chain(i.origin.xyz.iter())
+            .chain(i.origin.rpy.iter())
+            .all(|v| v.is_finite());
+        if !finite || i.mass.value < 0.0 || it.ixx < 0.0 || it.iyy < 0.0 || it.izz < 0.0 {
+            return Err(Error::InvalidModel {
+                model: r.name.clone(),
+                message: format!(
+                    "link '{}': the inertial needs a finite mass >= 0 and finite inertia with \
+                     non-negative diagonal, got mass {} and (ixx, iyy, izz) = ({}, {}, {})",
+                    l.name, i.mass.value, it.ixx, it.iyy, it.izz
+                ),
+            });
+        }
+    }
     let links = r
         .links
         .iter()
