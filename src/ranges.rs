@@ -176,7 +176,7 @@ impl Checker {
     /// A list of reals, each in `range`.
     pub fn reals(&mut self, path: &str, v: &[Real], range: Interval) {
         self.record(path, FieldKind::Real, range);
-        if let Some(bad) = v.iter().find(|x| !range.contains(**x as f64)) {
+        if let Some(bad) = v.iter().find(|x| !range.contains(**x)) {
             self.errors.push(format!(
                 "{path} = {v:?}: the element {bad} is outside {range}"
             ));
@@ -372,11 +372,10 @@ fn to_reals(v: &[crate::math::NnReal]) -> Vec<Real> {
 
 fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
     use Interval as I;
-    let r = |v: Real| v as f64;
-    c.real("env.episode_length_s", r(e.episode_length_s), I::POSITIVE);
-    c.real("env.action_scale", r(e.action_scale), I::POSITIVE);
-    c.real("env.arm_action_scale", r(e.arm_action_scale), I::POSITIVE);
-    c.real("env.action_clip", r(e.action_clip), I::POSITIVE);
+    c.real("env.episode_length_s", e.episode_length_s, I::POSITIVE);
+    c.real("env.action_scale", e.action_scale, I::POSITIVE);
+    c.real("env.arm_action_scale", e.arm_action_scale, I::POSITIVE);
+    c.real("env.action_clip", e.action_clip, I::POSITIVE);
     c.ints("env.latency_steps", &e.latency_steps, I::closed(0.0, 100.0));
     c.require(e.latency_steps[0] <= e.latency_steps[1], || {
         format!(
@@ -386,21 +385,21 @@ fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
     });
 
     let s = &e.soft_feasibility;
-    c.real("env.soft_feasibility.weight", r(s.weight), I::FINITE);
+    c.real("env.soft_feasibility.weight", s.weight, I::FINITE);
     c.real(
         "env.soft_feasibility.gamma",
-        r(s.gamma),
+        s.gamma,
         I::open_closed(0.0, 1.0),
     );
     let o = &s.options;
     c.real(
         "env.soft_feasibility.options.sigma",
-        r(o.sigma),
+        o.sigma,
         I::POSITIVE,
     );
     c.real(
         "env.soft_feasibility.options.kappa",
-        r(o.kappa),
+        o.kappa,
         I::POSITIVE,
     );
     c.reals(
@@ -415,7 +414,7 @@ fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
     );
     c.real(
         "env.soft_feasibility.options.delta",
-        r(o.delta),
+        o.delta,
         I::POSITIVE,
     );
 
@@ -423,16 +422,16 @@ fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
     c.real_pair("env.commands.vx", cm.vx, I::FINITE);
     c.real_pair("env.commands.vy", cm.vy, I::FINITE);
     c.real_pair("env.commands.wz", cm.wz, I::FINITE);
-    c.real("env.commands.resample_s", r(cm.resample_s), I::POSITIVE);
+    c.real("env.commands.resample_s", cm.resample_s, I::POSITIVE);
     c.real(
         "env.commands.zero_probability",
-        r(cm.zero_probability),
+        cm.zero_probability,
         I::UNIT,
     );
 
     let pl = &e.planner;
-    c.real("env.planner.radius", r(pl.radius), I::POSITIVE);
-    c.real("env.planner.min_height", r(pl.min_height), I::FINITE);
+    c.real("env.planner.radius", pl.radius, I::POSITIVE);
+    c.real("env.planner.min_height", pl.min_height, I::FINITE);
     c.real_pair("env.planner.duration_s", pl.duration_s, I::POSITIVE);
     c.real_pair("env.planner.hold_s", pl.hold_s, I::NON_NEGATIVE);
     c.int(
@@ -442,7 +441,7 @@ fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
     );
     c.real(
         "env.planner.curriculum_start",
-        r(pl.curriculum_start),
+        pl.curriculum_start,
         I::open_closed(0.0, 1.0),
     );
 
@@ -455,11 +454,11 @@ fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
         ("ang_vel", n.ang_vel),
         ("ee_pose", n.ee_pose),
     ] {
-        c.real(&format!("env.noise.{name}"), r(v), I::NON_NEGATIVE);
+        c.real(&format!("env.noise.{name}"), v, I::NON_NEGATIVE);
     }
 
     for (name, w) in &e.rewards.weights {
-        c.real(&format!("env.rewards.weights.{name}"), r(*w), I::FINITE);
+        c.real(&format!("env.rewards.weights.{name}"), *w, I::FINITE);
     }
     let rp = &e.rewards.params;
     for (name, v) in [
@@ -470,21 +469,21 @@ fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
         ("pose_rotation_sigma", rp.pose_rotation_sigma),
         ("clearance_target", rp.clearance_target),
     ] {
-        c.real(&format!("env.rewards.params.{name}"), r(v), I::POSITIVE);
+        c.real(&format!("env.rewards.params.{name}"), v, I::POSITIVE);
     }
     c.real(
         "env.rewards.params.kinematics_floor",
-        r(rp.kinematics_floor),
+        rp.kinematics_floor,
         I::UNIT,
     );
     c.real(
         "env.rewards.params.air_time_target",
-        r(rp.air_time_target),
+        rp.air_time_target,
         I::NON_NEGATIVE,
     );
     c.real(
         "env.rewards.params.soft_limit",
-        r(rp.soft_limit),
+        rp.soft_limit,
         I::open_closed(0.0, 1.0),
     );
 
@@ -492,20 +491,20 @@ fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
     let pi = std::f64::consts::PI;
     c.real(
         "env.termination.max_roll",
-        r(te.max_roll),
+        te.max_roll,
         I::open_closed(0.0, pi),
     );
     c.real(
         "env.termination.max_pitch",
-        r(te.max_pitch),
+        te.max_pitch,
         I::open_closed(0.0, pi),
     );
-    c.real("env.termination.min_height", r(te.min_height), I::FINITE);
+    c.real("env.termination.min_height", te.min_height, I::FINITE);
 
     let b = &e.sim;
     c.int("env.sim.num_envs", b.num_envs as u64, I::at_least(1.0));
     c.int("env.sim.seed", b.seed, I::NON_NEGATIVE);
-    c.real("env.sim.drop_height", r(b.drop_height), I::NON_NEGATIVE);
+    c.real("env.sim.drop_height", b.drop_height, I::NON_NEGATIVE);
     if let Some(q) = &b.nominal_q {
         c.reals("env.sim.nominal_q", q, I::FINITE);
     }
@@ -539,7 +538,7 @@ fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
     let pe = &b.perturbation;
     c.real(
         "env.sim.perturbation.push_interval_s",
-        r(pe.push_interval_s),
+        pe.push_interval_s,
         I::POSITIVE,
     );
     c.real_pair(
@@ -556,7 +555,7 @@ fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
     ] {
         c.real(
             &format!("env.sim.perturbation.{name}"),
-            r(v),
+            v,
             I::NON_NEGATIVE,
         );
     }
@@ -571,7 +570,7 @@ fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
     ] {
         c.real(
             &format!("env.sim.reset_noise.{name}"),
-            r(v),
+            v,
             I::NON_NEGATIVE,
         );
     }

@@ -114,7 +114,7 @@ fn every_range_refuses_a_value_outside_it() {
             _ => bad,
         };
         let assignment = format!("{}={value}", f.path);
-        let err = TrainConfig::from_toml_str(&text, "test", &[assignment.clone()])
+        let err = TrainConfig::from_toml_str(&text, "test", std::slice::from_ref(&assignment))
             .err()
             .unwrap_or_else(|| panic!("{assignment} was accepted (range {})", f.range));
         let msg = err.to_string();
