@@ -392,16 +392,8 @@ fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
         I::open_closed(0.0, 1.0),
     );
     let o = &s.options;
-    c.real(
-        "env.soft_feasibility.options.sigma",
-        o.sigma,
-        I::POSITIVE,
-    );
-    c.real(
-        "env.soft_feasibility.options.kappa",
-        o.kappa,
-        I::POSITIVE,
-    );
+    c.real("env.soft_feasibility.options.sigma", o.sigma, I::POSITIVE);
+    c.real("env.soft_feasibility.options.kappa", o.kappa, I::POSITIVE);
     c.reals(
         "env.soft_feasibility.options.weights",
         &o.weights,
@@ -412,11 +404,7 @@ fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
         o.max_iterations as u64,
         I::at_least(1.0),
     );
-    c.real(
-        "env.soft_feasibility.options.delta",
-        o.delta,
-        I::POSITIVE,
-    );
+    c.real("env.soft_feasibility.options.delta", o.delta, I::POSITIVE);
 
     let cm = &e.commands;
     c.real_pair("env.commands.vx", cm.vx, I::FINITE);
@@ -553,11 +541,7 @@ fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
         ("trunk_force_max", pe.trunk_force_max),
         ("trunk_torque_max", pe.trunk_torque_max),
     ] {
-        c.real(
-            &format!("env.sim.perturbation.{name}"),
-            v,
-            I::NON_NEGATIVE,
-        );
+        c.real(&format!("env.sim.perturbation.{name}"), v, I::NON_NEGATIVE);
     }
     let rn = &b.reset_noise;
     for (name, v) in [
@@ -568,11 +552,7 @@ fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
         ("lin_vel", rn.lin_vel),
         ("ang_vel", rn.ang_vel),
     ] {
-        c.real(
-            &format!("env.sim.reset_noise.{name}"),
-            v,
-            I::NON_NEGATIVE,
-        );
+        c.real(&format!("env.sim.reset_noise.{name}"), v, I::NON_NEGATIVE);
     }
 }
 
