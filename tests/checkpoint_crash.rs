@@ -64,13 +64,6 @@ fn a_killed_run_always_leaves_a_checkpoint_that_resumes() {
         );
         last = it;
         loaded += 1;
-        // At most the current tensors and one being written remain.
-        let tensors = std::fs::read_dir(&dir)
-            .unwrap()
-            .flatten()
-            .filter(|e| e.file_name().to_string_lossy().ends_with(".safetensors"))
-            .count();
-        assert!(tensors <= 2, "{tensors} tensors files left");
     }
     assert!(kills >= 6 && loaded >= 6, "{kills} kills, {loaded} loads");
     assert!(last > 0);
@@ -78,5 +71,16 @@ fn a_killed_run_always_leaves_a_checkpoint_that_resumes() {
     let mut runner = Runner::resume(&dir, Pendulum::new(2)).unwrap();
     runner.train(1).unwrap();
     assert_eq!(runner.history().len(), last + 1);
+    // Kills between writing tensors and committing the JSON leave orphans; the next committed
+    // save removes them: one tensors file remains, the one the JSON names.
+    let tensors: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".safetensors") || n.ends_with(".tmp"))
+        .collect();
+    let meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("checkpoint.json")).unwrap()).unwrap();
+    assert_eq!(tensors, vec![meta["tensors"].as_str().unwrap().to_string()]);
     let _ = std::fs::remove_dir_all(&dir);
 }
