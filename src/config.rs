@@ -153,36 +153,45 @@ impl TrainConfig {
         c.finish("config")
     }
 
-    /// The fields where `other` differs from `self`, as `(dotted path, self's value, other's
-    /// value)` in TOML notation (a field only one side has shows `-` on the other).
-    pub fn differences(&self, other: &TrainConfig) -> Result<Vec<FieldDifference>> {
-        fn leaves(
+    /// Every field that is not a section, by dotted path (`ppo.learning_rate`), as serialised
+    /// (a list is one leaf; optional sections that are off are absent).
+    pub fn leaves(&self) -> Result<std::collections::BTreeMap<String, toml::Value>> {
+        fn walk(
             prefix: &str,
-            v: &toml::Value,
-            out: &mut std::collections::BTreeMap<String, String>,
+            v: toml::Value,
+            out: &mut std::collections::BTreeMap<String, toml::Value>,
         ) {
             match v {
                 toml::Value::Table(t) => {
                     for (k, x) in t {
                         let p = if prefix.is_empty() {
-                            k.clone()
+                            k
                         } else {
                             format!("{prefix}.{k}")
                         };
-                        leaves(&p, x, out);
+                        walk(&p, x, out);
                     }
                 }
-                other => {
-                    out.insert(prefix.into(), other.to_string());
+                leaf => {
+                    out.insert(prefix.into(), leaf);
                 }
             }
         }
+        let v: toml::Value =
+            toml::from_str(&self.to_toml()?).map_err(|e| parse_err("serialisation", e))?;
+        let mut out = std::collections::BTreeMap::new();
+        walk("", v, &mut out);
+        Ok(out)
+    }
+
+    /// The fields where `other` differs from `self`, as `(dotted path, self's value, other's
+    /// value)` in TOML notation (a field only one side has shows `-` on the other).
+    pub fn differences(&self, other: &TrainConfig) -> Result<Vec<FieldDifference>> {
         let tree = |c: &TrainConfig| -> Result<std::collections::BTreeMap<String, String>> {
-            let v: toml::Value =
-                toml::from_str(&c.to_toml()?).map_err(|e| parse_err("serialisation", e))?;
-            let mut out = std::collections::BTreeMap::new();
-            leaves("", &v, &mut out);
-            Ok(out)
+            Ok(c.leaves()?
+                .into_iter()
+                .map(|(k, v)| (k, v.to_string()))
+                .collect())
         };
         let (a, b) = (tree(self)?, tree(other)?);
         let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();

@@ -22,29 +22,18 @@ fn everything_on() -> TrainConfig {
     cfg
 }
 
-fn numeric_leaves(prefix: &str, v: &toml::Value, out: &mut BTreeSet<String>) {
-    match v {
-        toml::Value::Table(t) => {
-            for (k, x) in t {
-                let p = if prefix.is_empty() {
-                    k.clone()
-                } else {
-                    format!("{prefix}.{k}")
-                };
-                numeric_leaves(&p, x, out);
-            }
-        }
-        toml::Value::Integer(_) | toml::Value::Float(_) => {
-            out.insert(prefix.into());
-        }
-        toml::Value::Array(a)
-            if a.iter()
-                .any(|e| matches!(e, toml::Value::Integer(_) | toml::Value::Float(_))) =>
-        {
-            out.insert(prefix.into());
-        }
-        _ => {}
-    }
+/// The numeric fields (numbers and lists holding numbers) of a configuration.
+fn numeric_leaves(cfg: &TrainConfig) -> BTreeSet<String> {
+    let number = |v: &toml::Value| matches!(v, toml::Value::Integer(_) | toml::Value::Float(_));
+    cfg.leaves()
+        .unwrap()
+        .into_iter()
+        .filter(|(_, v)| match v {
+            toml::Value::Array(a) => a.iter().any(number),
+            v => number(v),
+        })
+        .map(|(k, _)| k)
+        .collect()
 }
 
 fn shipped_configs() -> Vec<(String, TrainConfig)> {
@@ -67,9 +56,7 @@ fn every_numeric_field_has_a_range() {
     let mut configs = vec![TrainConfig::default(), everything_on()];
     configs.extend(shipped_configs().into_iter().map(|(_, c)| c));
     for cfg in &configs {
-        let tree: toml::Value = toml::from_str(&cfg.to_toml().unwrap()).unwrap();
-        let mut leaves = BTreeSet::new();
-        numeric_leaves("", &tree, &mut leaves);
+        let leaves = numeric_leaves(cfg);
         let mut c = Checker::new();
         check_train_config(cfg, &mut c);
         let checked: BTreeSet<String> = c.fields().iter().map(|f| f.path.clone()).collect();
