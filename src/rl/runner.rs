@@ -120,7 +120,7 @@ fn read_meta(dir: &Path) -> Result<CheckpointMeta> {
     })
 }
 
-/// Writes `bytes` to `path` through a synced temporary file and a rename.
+/// Writes `bytes` to the JSON file `path` through a synced `<path>.tmp` and a rename.
 fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     let tmp = path.with_extension("json.tmp");
     let mut f = std::fs::File::create(&tmp).map_err(io_err(&tmp))?;
@@ -202,7 +202,7 @@ impl<E: VecEnv> Runner<E> {
         })
     }
 
-    /// Continues the run saved in `dir` (its `checkpoint.json` and `checkpoint.safetensors`) on
+    /// Continues the run saved in `dir` (its `checkpoint.json` and the tensors file it names) on
     /// `env`, which must be built like the original (same number of envs).
     pub fn resume(dir: &Path, mut env: E) -> Result<Self> {
         let meta = read_meta(dir)?;
