@@ -258,6 +258,7 @@ pub fn check_train_config(cfg: &TrainConfig, c: &mut Checker) {
     );
     c.real("ppo.max_grad_norm", p.max_grad_norm, I::POSITIVE);
     c.real("ppo.weight_decay", p.weight_decay, I::closed(0.0, 1.0));
+    c.real("ppo.observation_limit", p.observation_limit, I::POSITIVE);
     let samples = t.num_envs * p.steps_per_env;
     c.require(p.minibatches <= samples, || {
         format!(

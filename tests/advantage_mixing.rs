@@ -79,6 +79,7 @@ impl VecEnv for TwinPendulum {
             final_critic_obs: finals,
             episode_terms: terms,
             diverged: sa.diverged,
+            invalid_actions: sa.invalid_actions,
         })
     }
 }

@@ -344,12 +344,22 @@ fn env_steps_deterministically_with_named_errors() {
     let a = run(&cfg);
     let b = run(&cfg);
     assert_eq!(a, b, "same seed, same rollout");
+    // A NaN action row is rejected, reported, and that env steps as with action 0 (nominal).
     let mut env = LocoManip::new(cfg.clone(), 3).unwrap();
     env.reset(1).unwrap();
-    let mut bad = vec![0.0f32; 54];
+    let mut bad: Vec<f32> = (0..54).map(|k| 0.1 * ((k % 7) as f32 - 3.0)).collect();
+    let mut held = bad.clone();
+    held[18..36].iter_mut().for_each(|a| *a = 0.0);
     bad[20] = f32::NAN;
-    let e = env.step(&bad).unwrap_err().to_string();
-    assert!(e.contains("action 2 of env 1"), "{e}");
+    let s = env.step(&bad).unwrap();
+    assert_eq!(s.invalid_actions, vec![(1, "action 2 = NaN".to_string())]);
+    assert!(s.diverged.is_empty());
+    let mut reference = LocoManip::new(cfg.clone(), 3).unwrap();
+    reference.reset(1).unwrap();
+    let r = reference.step(&held).unwrap();
+    assert!(r.invalid_actions.is_empty());
+    assert_eq!(s.obs, r.obs, "the rejected row acts as action 0");
+    assert_eq!(s.rewards, r.rewards);
     let e = env.step(&[0.0; 10]).unwrap_err().to_string();
     assert!(e.contains("actions"), "{e}");
     assert_eq!(env.spec().reward_streams, vec!["total".to_string()]);

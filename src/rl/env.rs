@@ -55,6 +55,10 @@ pub struct Step {
     /// with the reason: `(env, reason)`. They are also `terminated`. The runner counts them in
     /// `log.csv` (`diverged`); library code reports them here instead of printing.
     pub diverged: Vec<(usize, String)>,
+    /// Envs whose action row held a NaN or infinite entry and was not applied (the env's
+    /// fallback, e.g. the nominal pose, was), with the entry: `(env, "action k = NaN")`. Not
+    /// terminations; the runner counts them in `log.csv` (`invalid_actions`).
+    pub invalid_actions: Vec<(usize, String)>,
 }
 
 /// A batch of environments stepped together.
@@ -75,6 +79,15 @@ pub trait VecEnv {
     /// Told by the runner before each iteration's rollout how many iterations are done, so an
     /// env can run a curriculum that a resumed run restores exactly. Default: ignored.
     fn set_training_progress(&mut self, _iteration: usize) {}
+    /// Adds `force` \[N, world frame\] on env `env`'s base during its next step (scripted pushes,
+    /// fault injection). Default: unsupported, an error.
+    fn push_trunk(&mut self, env: usize, force: [f64; 3]) -> Result<()> {
+        let _ = (env, force);
+        Err(crate::Error::InvalidArgument {
+            what: "external force".into(),
+            message: "this environment takes no external forces".into(),
+        })
+    }
     /// Restores [`VecEnv::save_state`]'s output.
     fn load_state(&mut self, _state: &serde_json::Value) -> Result<()> {
         Err(crate::Error::InvalidArgument {

@@ -149,3 +149,39 @@ impl RunningNormalizer {
         Ok(())
     }
 }
+
+/// Overwrites every row of `x` (row-major, `replacement.len()` wide) that holds a NaN, an
+/// infinity or an entry beyond `limit` in magnitude with `replacement` (e.g. the normaliser's
+/// mean, which normalises to 0), and returns those rows' indices. Corrupted observations would
+/// otherwise poison the running statistics for the rest of the run.
+pub fn replace_bad_rows(x: &mut [NnReal], limit: f64, replacement: &[f64]) -> Vec<usize> {
+    let d = replacement.len();
+    if d == 0 {
+        return Vec::new();
+    }
+    let mut bad = Vec::new();
+    for (i, row) in x.chunks_mut(d).enumerate() {
+        if row
+            .iter()
+            .any(|v| !v.is_finite() || (*v as f64).abs() > limit)
+        {
+            for (v, r) in row.iter_mut().zip(replacement) {
+                *v = *r as NnReal;
+            }
+            bad.push(i);
+        }
+    }
+    bad
+}
+
+/// The rows of `x` (row-major, `dim` wide) not listed in `skip` (sorted), copied.
+pub fn rows_except(x: &[NnReal], dim: usize, skip: &[usize]) -> Vec<NnReal> {
+    if skip.is_empty() || dim == 0 {
+        return x.to_vec();
+    }
+    x.chunks(dim)
+        .enumerate()
+        .filter(|(i, _)| skip.binary_search(i).is_err())
+        .flat_map(|(_, r)| r.iter().copied())
+        .collect()
+}

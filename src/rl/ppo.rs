@@ -7,7 +7,7 @@ use super::device::ComputeDevice;
 use super::env::{Observations, VecEnv};
 use super::gae::{GaeInputs, gae};
 use super::loss;
-use super::normalizer::RunningNormalizer;
+use super::normalizer::{RunningNormalizer, replace_bad_rows, rows_except};
 use super::optim::Adam;
 use super::policy::{ActorCritic, PolicyConfig};
 use super::roa::{HistoryBuffer, RoaConfig, RoaNets};
@@ -110,6 +110,10 @@ pub struct PpoConfig {
     pub weight_decay: f64,
     /// Normalise observations with running statistics. Default true.
     pub normalize_observations: bool,
+    /// An observation row with a NaN, an infinity or an entry beyond this magnitude is
+    /// replaced by the normaliser's mean before it is used or counted in the statistics, and
+    /// reported (`bad_observations` in `log.csv`). Default 1e6.
+    pub observation_limit: f64,
     /// Advantage mixing between a leg and an arm reward stream. Default off (advantages of all
     /// streams are summed).
     pub advantage_mixing: Option<AdvantageMixing>,
@@ -141,6 +145,7 @@ impl Default for PpoConfig {
             max_grad_norm: 1.0,
             weight_decay: 0.0,
             normalize_observations: true,
+            observation_limit: 1e6,
             advantage_mixing: None,
             roa: None,
             device: ComputeDevice::Cpu,
@@ -180,6 +185,11 @@ pub struct Rollout {
     pub episodes: usize,
     /// Env steps whose simulation diverged (the env was reset; [`crate::rl::Step::diverged`]).
     pub diverged: usize,
+    /// Env steps whose action row the env rejected as non-finite ([`crate::rl::Step::invalid_actions`]).
+    pub invalid_actions: usize,
+    /// Observation rows (actor, critic or pre-reset critic) replaced for holding a non-finite
+    /// or out-of-limit entry ([`PpoConfig::observation_limit`]).
+    pub bad_observations: usize,
     /// Mean per-term reward sums of the finished episodes, as the environment reports them.
     pub episode_terms: Vec<(String, f64)>,
 }
@@ -750,10 +760,19 @@ impl Ppo {
         let mut ep_sum = vec![0.0; k];
         let mut term_sums: std::collections::BTreeMap<String, (f64, usize)> =
             std::collections::BTreeMap::new();
+        // Observation rows with a non-finite or out-of-limit entry are replaced by the
+        // normaliser's mean as they arrive (here for the caller's, after each step for the
+        // env's), counted, and left out of that step's statistics update.
+        let limit = self.cfg.observation_limit;
+        let mut bad_a = replace_bad_rows(&mut obs.actor, limit, self.actor_norm.mean());
+        let mut bad_c = replace_bad_rows(&mut obs.critic, limit, self.critic_norm.mean());
+        r.bad_observations += bad_a.len() + bad_c.len();
         for t in 0..t_len {
             if self.cfg.normalize_observations {
-                self.actor_norm.update(&obs.actor)?;
-                self.critic_norm.update(&obs.critic)?;
+                self.actor_norm
+                    .update(&rows_except(&obs.actor, spec.actor_obs, &bad_a))?;
+                self.critic_norm
+                    .update(&rows_except(&obs.critic, spec.critic_obs, &bad_c))?;
             }
             let a_obs = self.normalized(&self.actor_norm, &obs.actor)?;
             let c_obs = self.normalized(&self.critic_norm, &obs.critic)?;
@@ -786,14 +805,19 @@ impl Ppo {
                 }
             }
             let values = self.values_of(&c_obs)?;
-            let step = env.step(&actions)?;
+            let mut step = env.step(&actions)?;
+            bad_a = replace_bad_rows(&mut step.obs.actor, limit, self.actor_norm.mean());
+            bad_c = replace_bad_rows(&mut step.obs.critic, limit, self.critic_norm.mean());
+            r.bad_observations += bad_a.len() + bad_c.len();
             if step.rewards.iter().any(|x| !x.is_finite()) {
                 return Err(Error::NonFinite {
                     what: format!("reward at rollout step {t}"),
                     value: "NaN/inf".into(),
                 });
             }
-            for (i, v) in step.final_critic_obs {
+            for (i, mut v) in step.final_critic_obs {
+                r.bad_observations +=
+                    replace_bad_rows(&mut v, limit, self.critic_norm.mean()).len();
                 finals.push((t, i, v));
             }
             let ended: Vec<usize> = step
@@ -823,6 +847,7 @@ impl Ppo {
             }
             r.episodes += ended.len();
             r.diverged += step.diverged.len();
+            r.invalid_actions += step.invalid_actions.len();
             if let Some(roa) = self.roa.as_mut() {
                 for (i, (te, tr)) in step.terminated.iter().zip(&step.truncated).enumerate() {
                     if *te || *tr {

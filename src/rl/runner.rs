@@ -77,6 +77,12 @@ pub struct IterationRecord {
     /// before the field existed).
     #[serde(default)]
     pub diverged: usize,
+    /// Env steps whose action row was rejected as non-finite (0 in older logs).
+    #[serde(default)]
+    pub invalid_actions: usize,
+    /// Observation rows replaced for a non-finite or out-of-limit entry (0 in older logs).
+    #[serde(default)]
+    pub bad_observations: usize,
     /// ROA regularisation term (0 without ROA).
     pub roa_regularization: f64,
     /// ROA history-encoder loss of the adaptation pass (0 when none ran).
@@ -270,7 +276,7 @@ impl<E: VecEnv> Runner<E> {
                 .map(|s| format!("return_{s}"))
                 .collect::<Vec<_>>()
                 .join(",");
-            writeln!(csv, "iteration,env_steps,{streams},episodes,surrogate,value_loss,entropy,kl,learning_rate,std,skipped_non_finite,roa_regularization,adaptation_loss,sim_seconds,update_seconds,diverged").map_err(io_err(&csv_path))?;
+            writeln!(csv, "iteration,env_steps,{streams},episodes,surrogate,value_loss,entropy,kl,learning_rate,std,skipped_non_finite,roa_regularization,adaptation_loss,sim_seconds,update_seconds,diverged,invalid_actions,bad_observations").map_err(io_err(&csv_path))?;
         }
         // Per-term episode sums (and the env's diagnostics) in their own CSV: the names are
         // known only once episodes end, and a resumed run keeps the header it started with.
@@ -325,6 +331,8 @@ impl<E: VecEnv> Runner<E> {
                 std: stats.std,
                 skipped_non_finite: stats.skipped_non_finite,
                 diverged: rollout.diverged,
+                invalid_actions: rollout.invalid_actions,
+                bad_observations: rollout.bad_observations,
                 roa_regularization: stats.roa_regularization,
                 adaptation_loss: stats.adaptation_loss,
                 episode_terms: rollout.episode_terms.clone(),
@@ -337,7 +345,7 @@ impl<E: VecEnv> Runner<E> {
                 .join(",");
             writeln!(
                 csv,
-                "{},{},{rets},{},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{}",
+                "{},{},{rets},{},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{},{},{}",
                 rec.iteration,
                 rec.env_steps,
                 rec.episodes,
@@ -352,7 +360,9 @@ impl<E: VecEnv> Runner<E> {
                 rec.adaptation_loss,
                 (t1 - t0).as_secs_f64(),
                 (t2 - t1).as_secs_f64(),
-                rec.diverged
+                rec.diverged,
+                rec.invalid_actions,
+                rec.bad_observations
             )
             .map_err(io_err(&csv_path))?;
             if !rec.episode_terms.is_empty() {
@@ -381,11 +391,16 @@ impl<E: VecEnv> Runner<E> {
             }
             let sps = (spec.num_envs * self.ppo_cfg.steps_per_env) as f64
                 / (t1 - t0).as_secs_f64().max(1e-9);
-            let diverged = if rec.diverged > 0 {
-                format!("  diverged {}", rec.diverged)
-            } else {
-                String::new()
-            };
+            let mut diverged = String::new();
+            for (name, count) in [
+                ("diverged", rec.diverged),
+                ("invalid actions", rec.invalid_actions),
+                ("bad observations", rec.bad_observations),
+            ] {
+                if count > 0 {
+                    diverged.push_str(&format!("  {name} {count}"));
+                }
+            }
             bar.set_message(format!("return {rets}  lr {:.1e}  kl {:.4}  std {:.3}  value {:.3}  sim {sps:.0} steps/s, update {:.2} s{diverged}", rec.learning_rate, rec.kl, rec.std, rec.value_loss, (t2 - t1).as_secs_f64()));
             bar.inc(1);
             let mut scalars: Vec<(String, f64)> = spec
@@ -403,6 +418,15 @@ impl<E: VecEnv> Runner<E> {
                 ("policy/std".to_string(), rec.std),
                 ("time/sim_seconds".to_string(), (t1 - t0).as_secs_f64()),
                 ("time/update_seconds".to_string(), (t2 - t1).as_secs_f64()),
+                ("faults/diverged".to_string(), rec.diverged as f64),
+                (
+                    "faults/invalid_actions".to_string(),
+                    rec.invalid_actions as f64,
+                ),
+                (
+                    "faults/bad_observations".to_string(),
+                    rec.bad_observations as f64,
+                ),
             ]);
             scalars.extend(
                 rec.episode_terms

@@ -128,6 +128,8 @@ struct Slot {
     rng: ChaCha8Rng,
     perturbation: PerturbationState,
     disturbance: Disturbance,
+    /// Extra trunk force for the next control step only ([`BatchSim::add_trunk_force`]).
+    scripted_force: Vec3,
 }
 
 /// N worlds of one robot.
@@ -252,6 +254,7 @@ impl BatchSim {
                     rng: w.rng.clone(),
                     perturbation: w.perturbation.clone(),
                     disturbance: Disturbance::default(),
+                    scripted_force: Vec3::zeros(),
                 })
             })
             .collect::<Result<Vec<_>>>()?;
@@ -345,6 +348,7 @@ impl BatchSim {
                     robot.total_mass,
                     &mut slot.rng,
                 );
+                slot.disturbance.trunk_force += std::mem::take(&mut slot.scripted_force);
                 match slot.world.step(t, &slot.disturbance) {
                     Ok(_) => None,
                     Err(d) => {
@@ -366,6 +370,21 @@ impl BatchSim {
                 .filter_map(|(i, d)| d.map(|d| (i, d)))
                 .collect(),
         })
+    }
+
+    /// Adds `force` \[N, world frame\] on world `i`'s trunk during the next [`BatchSim::step`]
+    /// only, on top of the perturbation process (scripted pushes, fault injection). Forces
+    /// added twice before a step add up; the pending force is not part of a snapshot.
+    pub fn add_trunk_force(&mut self, i: usize, force: Vec3) -> Result<()> {
+        self.check_ids(&[i])?;
+        if !force.iter().all(|f| f.is_finite()) {
+            return Err(Error::NonFinite {
+                what: format!("trunk force on env {i}"),
+                value: format!("{force:?}"),
+            });
+        }
+        self.slots[i].scripted_force += force;
+        Ok(())
     }
 
     /// Steps world `i` alone with an explicit disturbance (tests, scripted perturbations).
@@ -412,6 +431,7 @@ fn build_slot(
         rng,
         perturbation,
         disturbance: Disturbance::default(),
+        scripted_force: Vec3::zeros(),
     })
 }
 

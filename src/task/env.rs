@@ -420,6 +420,20 @@ impl LocoManip {
     }
 }
 
+/// The env rows of `actions` (row-major `N × na`) holding a NaN or infinite entry, each with
+/// the first such entry named: `(env, "action k = NaN")`.
+pub fn invalid_action_rows(actions: &[NnReal], na: usize) -> Vec<(usize, String)> {
+    actions
+        .chunks(na.max(1))
+        .enumerate()
+        .filter_map(|(e, row)| {
+            row.iter()
+                .position(|a| !a.is_finite())
+                .map(|k| (e, format!("action {k} = {}", row[k])))
+        })
+        .collect()
+}
+
 fn sample_command<R: Rng + ?Sized>(cfg: &LocoManipConfig, rng: &mut R) -> VelocityCommand {
     let c = &cfg.commands;
     if rng.random::<Real>() < c.zero_probability {
@@ -647,6 +661,12 @@ impl VecEnv for LocoManip {
         self.target_level = curriculum_level(&self.cfg.planner, iteration);
     }
 
+    /// Adds the force to env `env`'s trunk during the next control step (world frame, on top
+    /// of the randomized perturbations); see [`BatchSim::add_trunk_force`].
+    fn push_trunk(&mut self, env: usize, force: [Real; 3]) -> Result<()> {
+        self.sim.add_trunk_force(env, Vec3::from(force))
+    }
+
     fn reset(&mut self, seed: u64) -> Result<Observations> {
         self.init_tasks(seed)?;
         self.update_targets_and_ik()?;
@@ -663,20 +683,24 @@ impl VecEnv for LocoManip {
                 actions.len(),
             ));
         }
-        if let Some(k) = actions.iter().position(|a| !a.is_finite()) {
-            return Err(Error::NonFinite {
-                what: format!("action {} of env {}", k % na, k / na),
-                value: actions[k].to_string(),
-            });
-        }
+        // A non-finite action row is not applied: that env holds its nominal pose (action 0)
+        // for the step and the rejection is reported in `Step::invalid_actions`.
+        let invalid_actions = invalid_action_rows(actions, na);
         let clip = self.cfg.action_clip;
         let scale = &self.action_scales;
         let ik_prior = self.cfg.arm_action == ArmAction::IkResidual;
         let mut targets = Vec::with_capacity(n * na);
         for (e, t) in self.tasks.iter_mut().enumerate() {
+            let rejected = invalid_actions.iter().any(|(i, _)| *i == e);
             let a: Vec<Real> = actions[e * na..(e + 1) * na]
                 .iter()
-                .map(|&x| (x as Real).clamp(-clip, clip))
+                .map(|&x| {
+                    if rejected {
+                        0.0
+                    } else {
+                        (x as Real).clamp(-clip, clip)
+                    }
+                })
                 .collect();
             let start = targets.len();
             targets.extend(
@@ -782,6 +806,7 @@ impl VecEnv for LocoManip {
                 .iter()
                 .map(|(i, d)| (*i, d.to_string()))
                 .collect(),
+            invalid_actions,
             ..Default::default()
         };
         let mut done = Vec::new();
