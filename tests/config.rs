@@ -51,9 +51,36 @@ fn overrides_apply_and_are_validated() {
     assert!(TrainConfig::from_toml_str("", "<none>", &["policy.min_std=0".into()]).is_err());
 }
 
+/// Every file in configs/ (read from the directory) parses, round-trips through TOML, and
+/// builds its environment and learner (so e.g. advantage mixing names streams the env has).
 #[test]
 fn shipped_configs_parse() {
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/pendulum.toml");
+    use pfg::config::TaskName;
+    use pfg::rl::{Ppo, VecEnv};
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+    let mut parsed = Vec::new();
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if !path.is_file() {
+            continue;
+        }
+        let c = TrainConfig::load(&path, &[]).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let back = TrainConfig::from_toml_str(&c.to_toml().unwrap(), "<round trip>", &[]).unwrap();
+        assert_eq!(back, c, "{}", path.display());
+        let built = match c.task.name {
+            TaskName::Pendulum => {
+                let env = pfg::rl::envs::Pendulum::new(1);
+                Ppo::new(c.ppo.clone(), &c.policy, env.spec(), 0).map(|_| ())
+            }
+            TaskName::LocoManip => pfg::task::LocoManip::new(c.env.clone(), 1)
+                .and_then(|env| Ppo::new(c.ppo.clone(), &c.policy, env.spec(), 0).map(|_| ())),
+        };
+        built.unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        parsed.push(path);
+    }
+    assert!(!parsed.is_empty(), "no files in {}", dir.display());
+    let p = dir.join("pendulum.toml");
+    assert!(parsed.contains(&p));
     let c = TrainConfig::load(&p, &[]).unwrap();
     assert_eq!(c.ppo.gamma, 0.9);
     assert!(

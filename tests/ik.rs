@@ -89,9 +89,35 @@ fn cold_ik_from_home_is_reported() {
     ] {
         let reports = ik::solve_batch(&arm, &targets, &home, &home, &opts, &mut out).unwrap();
         let rate = summary(name, &reports);
-        // Cold solves from one pose cannot reach the whole workspace in 10 steps; the figure is
-        // reported, and only sanity is asserted: a real fraction succeeds.
-        assert!(rate > 0.05 && rate <= 1.0, "{name}: {rate}");
+        // The reported rate is the fraction of solves whose returned q, checked here by FK,
+        // meets the tolerance: a success returns a q within the limits reaching the target
+        // (cost recomputed), a failure returns q_real (Z1_HOME, Algorithm 1 line 16) after all
+        // iterations, and home itself is off the tolerance there (else 0 steps would succeed).
+        let mut verified = 0usize;
+        for (k, r) in reports.iter().enumerate() {
+            let q = &out[k * 6..(k + 1) * 6];
+            let cost = 0.5 * se3::ominus(&targets[k], &arm.forward(q).unwrap()).norm_squared();
+            if r.success {
+                assert!(arm.within_limits(q), "{name}: solve {k} left the limits");
+                assert!(
+                    (cost - r.cost).abs() < 1e-12,
+                    "{name}: solve {k}: {cost} vs {r:?}"
+                );
+                assert!(cost <= opts.tolerance, "{name}: solve {k}: {r:?}");
+                verified += 1;
+            } else {
+                assert_eq!(q, robots::Z1_HOME.as_slice(), "{name}: failed solve {k}");
+                assert_eq!(r.iterations, opts.max_iterations, "{name}: {r:?}");
+                assert!(
+                    r.cost > opts.tolerance && cost > opts.tolerance,
+                    "{name}: {r:?}"
+                );
+            }
+        }
+        assert_eq!(verified as f64 / reports.len() as f64, rate);
+        // Cold solves from one pose cannot reach the whole workspace in the iteration budget:
+        // clearly below the warm-start figure (>= 0.99 above), and a real fraction succeeds.
+        assert!(rate > 0.05 && rate < 0.9, "{name}: {rate}");
     }
 }
 

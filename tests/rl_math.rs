@@ -36,7 +36,33 @@ fn gae_matches_hand_computed_values_with_termination_and_timeout() {
         assert!((r[i] - (a[i] + values[i])).abs() < 1e-6);
     }
     // The rsl_rl-style bootstrap from V(s_t) would give δ1 = 1 + 0.9·2 − 2 = 0.8 for env 1.
-    assert!((a[3] - 0.8).abs() > 1.0);
+    // What the next values feed: the time-out's (index 3) is bootstrapped, ∂A₃/∂V' = γ = 0.9;
+    // the termination's (index 2, the 9) is ignored.
+    let with_next = |k: usize, v: f32| {
+        let mut nv = next_values;
+        nv[k] = v;
+        gae(
+            GaeInputs {
+                rewards: &rewards,
+                values: &values,
+                next_values: &nv,
+                terminated: &terminated,
+                truncated: &truncated,
+            },
+            2,
+            0.9,
+            0.5,
+        )
+        .unwrap()
+        .0
+    };
+    let a_timeout = with_next(3, 5.0); // V(s_2) of env 1: 4 → 5
+    assert!((a_timeout[3] - (2.6 + 0.9)).abs() < 1e-6, "{a_timeout:?}");
+    assert!(
+        (a_timeout[1] - (1.97 + 0.45 * 0.9)).abs() < 1e-6,
+        "{a_timeout:?}"
+    );
+    assert_eq!(with_next(2, -100.0), a, "the terminal next value was used");
 }
 
 #[test]
@@ -307,4 +333,61 @@ mod fused {
             }
         }
     }
+}
+
+#[test]
+fn lr_schedule_rule_on_hand_computed_cases() {
+    use pfg::rl::LrSchedule;
+    let s = LrSchedule::Adaptive {
+        kl_target: 0.01,
+        factor: 1.5,
+        min: 1e-5,
+        max: 1e-2,
+    };
+    // Above 2·target: divided; below target/2 (and > 0): multiplied; in between: kept.
+    assert_eq!(s.next(1e-3, 0.021), 1e-3 / 1.5);
+    assert_eq!(s.next(1e-3, 0.004), 1e-3 * 1.5);
+    assert_eq!(s.next(1e-3, 0.01), 1e-3);
+    assert_eq!(s.next(1e-3, 0.02), 1e-3, "2·target exactly is not above it");
+    assert_eq!(
+        s.next(1e-3, 0.005),
+        1e-3,
+        "target/2 exactly is not below it"
+    );
+    assert_eq!(s.next(1e-3, 0.0), 1e-3, "a zero KL does not raise the rate");
+    // Clamped to [min, max].
+    assert_eq!(s.next(1.2e-5, 1.0), 1e-5);
+    assert_eq!(s.next(8e-3, 1e-4), 1e-2);
+    assert_eq!(LrSchedule::Fixed.next(3e-4, 10.0), 3e-4);
+}
+
+#[test]
+fn bad_observation_rows_are_replaced_and_listed() {
+    let mean = [0.5, -1.0, 2.0];
+    let mut x = vec![
+        1.0,
+        2.0,
+        3.0, // fine
+        f32::NAN,
+        0.0,
+        0.0, // NaN
+        0.0,
+        f32::INFINITY,
+        0.0, // inf
+        0.0,
+        0.0,
+        2e6, // beyond the limit
+        -1e6,
+        1e6,
+        0.0, // at the limit: fine
+    ];
+    let bad = pfg::rl::replace_bad_rows(&mut x, 1e6, &mean);
+    assert_eq!(bad, vec![1, 2, 3]);
+    assert_eq!(&x[0..3], &[1.0, 2.0, 3.0]);
+    for r in 1..4 {
+        assert_eq!(&x[3 * r..3 * r + 3], &[0.5, -1.0, 2.0]);
+    }
+    assert_eq!(&x[12..15], &[-1e6, 1e6, 0.0]);
+    let kept = pfg::rl::rows_except(&x, 3, &bad);
+    assert_eq!(kept, vec![1.0, 2.0, 3.0, -1e6, 1e6, 0.0]);
 }

@@ -7,7 +7,8 @@
 //! - [`AdvantageMixing`] and [`RoaConfig`]: the DWBC baselines (advantage mixing, regularized
 //!   online adaptation);
 //! - [`Runner`]: the training loop with logs, checkpoints and exact resume;
-//! - [`RunningNormalizer`]: the observation normaliser that travels with the policy.
+//! - [`RunningNormalizer`]: the observation normaliser that travels with the policy;
+//! - [`onnx`]: ONNX export of the deployed policy (normaliser and ROA history encoder folded in).
 
 mod deploy;
 mod device;
@@ -17,6 +18,7 @@ pub mod fused;
 mod gae;
 pub mod loss;
 mod normalizer;
+pub mod onnx;
 pub mod optim;
 mod policy;
 mod ppo;
@@ -28,7 +30,8 @@ pub use self::deploy::DeployedPolicy;
 pub use self::device::ComputeDevice;
 pub use self::env::{EnvSpec, Observations, Step, VecEnv};
 pub use self::gae::{GaeInputs, gae};
-pub use self::normalizer::RunningNormalizer;
+pub use self::normalizer::{RunningNormalizer, replace_bad_rows, rows_except};
+pub use self::onnx::{OnnxOptions, OnnxSummary, export_onnx, onnx_bytes};
 pub use self::policy::{ActorCritic, Mlp, MlpKernels, PolicyConfig};
 pub use self::ppo::{
     AdvantageMixing, LrSchedule, Ppo, PpoConfig, Rollout, UpdateStats, deterministic_init,

@@ -39,6 +39,32 @@ pub enum LrSchedule {
     },
 }
 
+impl LrSchedule {
+    /// The learning rate after a minibatch step that measured `kl` = KL(old ‖ new):
+    /// `Fixed` keeps `lr`; `Adaptive` gives `max(lr / factor, min)` if `kl > 2·target`,
+    /// `min(lr · factor, max)` if `0 < kl < target / 2`, else `lr` (rsl_rl's rule; a KL of
+    /// exactly 0, e.g. a step that changed nothing, does not raise the rate).
+    pub fn next(&self, lr: f64, kl: f64) -> f64 {
+        match *self {
+            LrSchedule::Fixed => lr,
+            LrSchedule::Adaptive {
+                kl_target,
+                factor,
+                min,
+                max,
+            } => {
+                if kl > 2.0 * kl_target {
+                    (lr / factor).max(min)
+                } else if kl < 0.5 * kl_target && kl > 0.0 {
+                    (lr * factor).min(max)
+                } else {
+                    lr
+                }
+            }
+        }
+    }
+}
+
 /// Advantage mixing across two reward streams (Fu et al., *Deep Whole-Body Control*, CoRL 2022):
 /// the actions split into a leg group (the first `leg_actions` dims) and an arm group, each with
 /// its own log-probability, and `A_leg' = A_leg + β A_arm`, `A_arm' = A_arm + β A_leg` with
@@ -218,6 +244,8 @@ pub struct UpdateStats {
     pub roa_regularization: f64,
     /// Mean history-encoder loss `‖sg(z) - ẑ‖²` of this iteration's adaptation pass (0 when none ran).
     pub adaptation_loss: f64,
+    /// Mean global gradient norm before clipping, over the steps taken.
+    pub grad_norm: f64,
 }
 
 /// The PPO learner: policy, optimiser, normalisers and the sampling RNG.
@@ -1020,6 +1048,7 @@ impl Ppo {
                 let ent = loss::gaussian_entropy(&std)?;
                 let mut total_loss =
                     ((&surr + (&vloss * self.cfg.value_coef)?)? - (&ent * self.cfg.entropy_coef)?)?;
+                let mut roa_reg = 0.0;
                 if let Some(roa) = &self.roa {
                     let coef = roa.cfg.reg_coef(self.iterations);
                     if coef > 0.0 {
@@ -1031,7 +1060,7 @@ impl Ppo {
                             .forward(&tensor2(&gather(&r.history, h), h, &self.dev)?)?
                             .detach();
                         let reg = ((z - z_hat)?.sqr()?.sum(1)?.mean_all()? * coef)?;
-                        stats.roa_regularization += reg.to_scalar::<NnReal>()? as f64;
+                        roa_reg = reg.to_scalar::<NnReal>()? as f64;
                         total_loss = (total_loss + reg)?;
                     }
                 }
@@ -1052,6 +1081,9 @@ impl Ppo {
                     stats.skipped_non_finite += 1;
                     continue;
                 }
+                // Counted only for the minibatch steps taken (the averages divide by those).
+                stats.roa_regularization += roa_reg;
+                stats.grad_norm += norm;
                 let scale = (self.cfg.max_grad_norm / (norm + 1e-6)).min(1.0);
                 if scale < 1.0 {
                     for var in &vars {
@@ -1062,18 +1094,8 @@ impl Ppo {
                 }
                 stats.learning_rate += self.opt.lr;
                 self.opt.step(&grads)?;
-                if let LrSchedule::Adaptive {
-                    kl_target,
-                    factor,
-                    min,
-                    max,
-                } = self.cfg.schedule
-                {
-                    if kl > 2.0 * kl_target {
-                        self.lr = (self.lr / factor).max(min);
-                    } else if kl < 0.5 * kl_target && kl > 0.0 {
-                        self.lr = (self.lr * factor).min(max);
-                    }
+                if matches!(self.cfg.schedule, LrSchedule::Adaptive { .. }) {
+                    self.lr = self.cfg.schedule.next(self.lr, kl);
                     self.opt.lr = self.lr;
                 }
                 stats.surrogate += surr.to_scalar::<NnReal>()? as f64;
@@ -1097,6 +1119,8 @@ impl Ppo {
         stats.kl /= c;
         stats.clip_fraction /= c;
         stats.learning_rate /= c;
+        stats.grad_norm /= c;
+        stats.roa_regularization /= c;
         let std: Vec<NnReal> = self.policy.std()?.to_vec1()?;
         stats.std = std.iter().map(|s| *s as f64).sum::<f64>() / std.len().max(1) as f64;
         if std.iter().any(|s| !s.is_finite()) {

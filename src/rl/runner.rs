@@ -418,6 +418,7 @@ impl<E: VecEnv> Runner<E> {
                 ("policy/std".to_string(), rec.std),
                 ("time/sim_seconds".to_string(), (t1 - t0).as_secs_f64()),
                 ("time/update_seconds".to_string(), (t2 - t1).as_secs_f64()),
+                ("policy/grad_norm".to_string(), stats.grad_norm),
                 ("faults/diverged".to_string(), rec.diverged as f64),
                 (
                     "faults/invalid_actions".to_string(),
