@@ -1,18 +1,17 @@
-//! The paper's Fig. 3 scene: a target near the ground in front of the Aliengo + Z1. Gradient
-//! ascent on `log F_soft` over trunk height and pitch moves the trunk to a pose where the binary
-//! `FS` becomes 1.
+//! The paper's Fig. 3 scene: a target near the ground in front of the Aliengo + Z1. argmin's
+//! L-BFGS on `−log F_soft` over trunk height, roll and pitch ([`feasible_trunk_pose`]) moves the
+//! trunk to a pose where the binary `FS` becomes 1.
 //!
 //! ```text
 //! cargo run --release --example soft_feasibility [-- --out soft_feasibility.png]
 //! ```
 //!
-//! Prints the path (height, pitch, F_soft, FS) and writes a PNG of F_soft over (height, pitch)
-//! with the FS = 1 region outlined and the path drawn on it.
+//! Prints the solver's path (recorded by an argmin observer: height, pitch, F_soft, FS) and
+//! writes a PNG of F_soft over (height, pitch) with the FS = 1 region outlined and the path on it.
 
 mod common;
 
-use candle_core::{DType, Device, Tensor, Var};
-use pfg::diffsim::{SoftFeasibility, lie, poses_to_tensor};
+use pfg::diffsim::{SoftFeasibility, TrunkSearchOptions, feasible_trunk_pose};
 use pfg::kinematics::ArmFeasibility;
 use pfg::math::{Pose, Real, Rot3};
 use plotters::prelude::*;
@@ -28,50 +27,12 @@ fn target() -> Pose {
     )
 }
 
-/// F_soft values and their gradients w.r.t. (height, pitch).
-type ValuesAndGradients = (Vec<Real>, Vec<(Real, Real)>);
-
-/// F_soft and its gradient w.r.t. (height, pitch) for a batch of trunk states.
-fn evaluate(
-    sf: &SoftFeasibility,
-    hp: &[(Real, Real)],
-    warm: &mut [Real],
-) -> pfg::Result<ValuesAndGradients> {
-    let dev = Device::Cpu;
-    let b = hp.len();
-    let hv = Var::from_tensor(&Tensor::from_vec(
-        hp.iter().map(|x| x.0).collect::<Vec<_>>(),
-        (b, 1),
-        &dev,
-    )?)?;
-    let pv = Var::from_tensor(&Tensor::from_vec(
-        hp.iter().map(|x| x.1).collect::<Vec<_>>(),
-        (b, 1),
-        &dev,
-    )?)?;
-    let zeros = Tensor::zeros((b, 1), DType::F64, &dev)?;
-    let xyz = Tensor::cat(&[&zeros, &zeros, hv.as_tensor()], 1)?;
-    let rpy = Tensor::cat(&[&zeros, pv.as_tensor(), &zeros], 1)?;
-    let trunk = lie::pose_from_xyz_rpy(&xyz, &rpy)?;
-    let tgt = poses_to_tensor(&vec![target(); b], &dev, DType::F64)?;
-    let f = sf.evaluate(&trunk, &tgt, warm)?;
-    let grads = f.log()?.sum_all()?.backward()?;
-    let gh: Vec<Real> = grads
-        .get(hv.as_tensor())
-        .map(|g| g.flatten_all()?.to_vec1())
-        .transpose()?
-        .unwrap_or(vec![0.0; b]);
-    let gp: Vec<Real> = grads
-        .get(pv.as_tensor())
-        .map(|g| g.flatten_all()?.to_vec1())
-        .transpose()?
-        .unwrap_or(vec![0.0; b]);
-    Ok((f.to_vec1()?, gh.into_iter().zip(gp).collect()))
+fn trunk(h: Real, p: Real) -> Pose {
+    pfg::math::pose_from_xyz_rpy([0.0, 0.0, h], [0.0, p, 0.0])
 }
 
 fn fs_of(fs: &ArmFeasibility, h: Real, p: Real, warm: &[Real]) -> pfg::Result<bool> {
-    let trunk = pfg::math::pose_from_xyz_rpy([0.0, 0.0, h], [0.0, p, 0.0]);
-    Ok(fs.check(&trunk, &target(), warm, warm)?.feasible)
+    Ok(fs.check(&trunk(h, p), &target(), warm, warm)?.feasible)
 }
 
 fn run() -> pfg::Result<()> {
@@ -84,43 +45,47 @@ fn run() -> pfg::Result<()> {
     // A reaching-forward-and-down arm configuration as the common warm start.
     let seed = [0.0, 1.6, -1.0, -0.6, 0.0, 0.0];
 
-    // Gradient ascent on log F_soft from the nominal stance.
-    let (mut h, mut p) = (0.42, 0.0);
-    let mut warm = seed.to_vec();
-    let mut path = vec![(h, p)];
+    // L-BFGS on −log F_soft from the nominal stance, within the plotted box.
+    let options = TrunkSearchOptions {
+        height: [H_RANGE.0, H_RANGE.1],
+        pitch: [P_RANGE.0, P_RANGE.1],
+        ..Default::default()
+    };
+    let search = feasible_trunk_pose(&sf, &trunk(0.42, 0.0), &target(), &seed, &options)?;
     println!(
-        "{:>4} {:>8} {:>8} {:>10} {:>3}",
-        "step", "h [m]", "pitch", "F_soft", "FS"
+        "{:>4} {:>8} {:>8} {:>8} {:>10} {:>3}",
+        "iter", "h [m]", "roll", "pitch", "F_soft", "FS"
     );
-    let mut reached_at = None;
-    for step in 0..200 {
-        let (f, g) = evaluate(&sf, &[(h, p)], &mut warm)?;
-        let feasible = fs_of(&fs, h, p, &warm)?;
-        if step % 5 == 0 || feasible {
-            println!(
-                "{step:>4} {h:>8.4} {p:>8.4} {:>10.4e} {:>3}",
-                f[0], feasible as u8
-            );
+    let mut first_feasible = None;
+    for (k, pt) in search.path.iter().enumerate() {
+        let feasible = fs_of(&fs, pt.height, pt.pitch, &search.q_arm)?;
+        if feasible && first_feasible.is_none() {
+            first_feasible = Some(k);
         }
-        if feasible {
-            reached_at = Some(step);
-            break;
-        }
-        // Normalised step of 1 cm / 0.02 rad along the gradient of log F_soft.
-        let (gh, gp) = g[0];
-        let norm = (gh * gh / 1e-4 + gp * gp / 4e-4).sqrt().max(1e-12);
-        h = (h + 0.01 * (gh / 1e-2) / norm).clamp(H_RANGE.0, H_RANGE.1);
-        p = (p + 0.02 * (gp / 2e-2) / norm).clamp(P_RANGE.0, P_RANGE.1);
-        path.push((h, p));
+        println!(
+            "{k:>4} {:>8.4} {:>8.4} {:>8.4} {:>10.4e} {:>3}",
+            pt.height,
+            pt.roll,
+            pt.pitch,
+            pt.f_soft(),
+            feasible as u8
+        );
     }
-    match reached_at {
-        Some(s) => {
-            println!("FS became 1 after {s} gradient steps at height {h:.3} m, pitch {p:.3} rad")
-        }
-        None => println!(
-            "FS did not become 1 within 200 steps (final height {h:.3} m, pitch {p:.3} rad)"
-        ),
-    }
+    let b = search.best;
+    let feasible = fs_of(&fs, b.height, b.pitch, &search.q_arm)?;
+    println!(
+        "L-BFGS stopped after {} iterations ({}): height {:.3} m, pitch {:.3} rad, F_soft {:.3}, FS = {}{}",
+        search.iterations,
+        search.termination,
+        b.height,
+        b.pitch,
+        b.f_soft(),
+        feasible as u8,
+        first_feasible
+            .map(|k| format!(" (FS = 1 from iterate {k})"))
+            .unwrap_or_default()
+    );
+    let path: Vec<(Real, Real)> = search.path.iter().map(|p| (p.height, p.pitch)).collect();
 
     // The F_soft map over the grid, batched.
     let (nh, np) = (48, 48);
@@ -135,7 +100,12 @@ fn run() -> pfg::Result<()> {
         })
         .collect();
     let mut gwarm: Vec<Real> = grid.iter().flat_map(|_| seed).collect();
-    let (fmap, _) = evaluate(&sf, &grid, &mut gwarm)?;
+    let trunks: Vec<Pose> = grid.iter().map(|(h, p)| trunk(*h, *p)).collect();
+    let fmap: Vec<Real> = sf
+        .evaluate_with_lean(&trunks, &vec![target(); grid.len()], &mut gwarm)?
+        .iter()
+        .map(|s| s.value)
+        .collect();
     let fsmap: Vec<bool> = grid
         .iter()
         .enumerate()
@@ -163,7 +133,7 @@ fn run() -> pfg::Result<()> {
         .y_label_area_size(if text { 60 } else { 10 });
     if text {
         builder.caption(
-            "F_soft over trunk pose; FS = 1 outlined; gradient path",
+            "F_soft over trunk pose; FS = 1 outlined; L-BFGS path",
             ("sans-serif", 20),
         );
     }

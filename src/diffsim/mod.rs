@@ -8,18 +8,25 @@
 //! - [`JointLimitHead`], [`IkLayer`]: output layers whose results respect the joint limits and the
 //!   arm's kinematics (the paper's future work on physics-obeying network outputs);
 //! - [`SoftFeasibility`]: `F_soft(trunk, target) ∈ (0, 1]`, a gradient-providing companion of `FS`;
+//! - [`feasible_trunk_pose`]: the trunk height, roll and pitch that make a target reachable
+//!   (argmin's L-BFGS on `−log F_soft`);
 
 mod chain;
 mod fk_op;
 mod layers;
 pub mod lie;
 mod soft_feasibility;
+mod trunk_search;
 
 pub use self::chain::{TensorChain, poses_from_tensor, poses_to_tensor};
 pub use self::fk_op::FkOp;
 pub use self::layers::{IkLayer, JointLimitHead};
 pub use self::soft_feasibility::{
     RhoSquaredOp, SoftFeasibility, SoftFeasibilityOptions, SoftPoint,
+};
+pub use self::trunk_search::{
+    PathRecorder, TrunkSearch, TrunkSearchOptions, TrunkSearchPoint, feasible_trunk_pose,
+    trunk_cost,
 };
 
 /// The matrix gradient `G = P⁻ᵀ [[½[g_ω], g_v], [0, 0]]` of a scalar whose derivative along the

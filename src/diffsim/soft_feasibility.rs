@@ -143,6 +143,11 @@ impl SoftFeasibility {
         &self.mount
     }
 
+    /// The parameters `σ`, `κ`, `W` and the inner minimiser's.
+    pub fn options(&self) -> &SoftFeasibilityOptions {
+        &self.options
+    }
+
     /// `x = (ᵂT_trunk · mount)⁻¹ · ᵂT` on tensors: trunk poses and targets `(B, 4, 4)`.
     pub fn target_in_arm_base(
         &self,
