@@ -8,6 +8,7 @@ pub mod kinematics;
 pub mod math;
 pub mod plot;
 pub mod ranges;
+pub mod render;
 pub mod rl;
 pub mod sim;
 pub mod task;

@@ -93,6 +93,33 @@ enum Command {
         /// Fixed velocity command `vx,vy,wz` for every env (default: the task's random ones).
         #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
         command: Option<Vec<f64>>,
+        /// Write an animated GIF of env 0 (follow camera, EE target frame, planned EE path,
+        /// command arrow) to this file.
+        #[arg(long)]
+        gif: Option<PathBuf>,
+        /// Also write every GIF frame as a PNG into this folder (frame_0000.png, …).
+        #[arg(long)]
+        frames: Option<PathBuf>,
+        /// GIF frames per second of simulated time (played back in real time).
+        #[arg(long, default_value_t = 12.5)]
+        fps: f64,
+        /// Seed of the env's commands, targets and resets (default: the run's seed + 99).
+        #[arg(long)]
+        seed: Option<u64>,
+    },
+    /// Export a trained policy: `--onnx FILE` writes the deterministic actor with the
+    /// observation normaliser (and the ROA history encoder) folded in (see `pfg::rl::onnx`).
+    Export {
+        /// The run folder (its config.toml and checkpoint).
+        #[arg(long)]
+        run: PathBuf,
+        /// The ONNX file to write.
+        #[arg(long)]
+        onnx: PathBuf,
+        /// Fold the normaliser in single precision (for runtimes without double support);
+        /// default double, which reproduces the trained normaliser bit for bit.
+        #[arg(long)]
+        f32_normalizer: bool,
     },
     /// Train and evaluate several configurations with the same budget and seed (the paper's
     /// ablation: AAC, AAC+PFG, ROA, ROA+AM); writes the Fig. 5 curves and the Table III table.
@@ -200,7 +227,18 @@ fn run(cli: Cli) -> pfg::Result<()> {
             seconds,
             num_envs,
             command,
-        } => play(&run, seconds, num_envs, command),
+            gif,
+            frames,
+            fps,
+            seed,
+        } => play(
+            &run,
+            seconds,
+            num_envs,
+            command,
+            &Recording { gif, frames, fps },
+            seed,
+        ),
         Command::Ablate {
             configs,
             iterations,
@@ -216,6 +254,32 @@ fn run(cli: Cli) -> pfg::Result<()> {
                 ..Default::default()
             };
             ablate(&configs, iterations, num_envs, &out, &options, &overrides)
+        }
+        Command::Export {
+            run,
+            onnx,
+            f32_normalizer,
+        } => {
+            let cfg = TrainConfig::load(&run.join("config.toml"), &[])?;
+            let spec = match cfg.task.name {
+                TaskName::Pendulum => Pendulum::new(1).spec().clone(),
+                TaskName::LocoManip => {
+                    pfg::task::LocoManip::new(pfg::task::eval::eval_env_config(&cfg.env), 1)?
+                        .spec()
+                        .clone()
+                }
+            };
+            let saved = pfg::rl::load_run(&run, &spec)?;
+            let options = pfg::rl::onnx::OnnxOptions {
+                normalizer: if f32_normalizer {
+                    pfg::rl::onnx::NormalizerPrecision::F32
+                } else {
+                    pfg::rl::onnx::NormalizerPrecision::F64
+                },
+            };
+            let s = pfg::rl::onnx::export_onnx_with(&saved.ppo, spec.actor_obs, &onnx, &options)?;
+            println!("wrote {}: {s}", onnx.display());
+            Ok(())
         }
         Command::Train {
             config,
@@ -362,17 +426,38 @@ fn write_report(out: &std::path::Path, reports: &[pfg::task::EvalReport]) -> pfg
     Ok(())
 }
 
+/// What `play` records besides its printed table.
+struct Recording {
+    gif: Option<PathBuf>,
+    frames: Option<PathBuf>,
+    fps: f64,
+}
+
 fn play(
     run: &std::path::Path,
     seconds: f64,
     num_envs: usize,
     command: Option<Vec<f64>>,
+    recording: &Recording,
+    seed: Option<u64>,
 ) -> pfg::Result<()> {
     let cfg = run_config(run)?;
     if let Some(c) = &command {
         if c.len() != 3 {
             return Err(pfg::Error::len_mismatch("--command vx,vy,wz", 3, c.len()));
         }
+    }
+    if !(recording.fps > 0.0 && recording.fps <= 100.0) {
+        return Err(pfg::Error::InvalidArgument {
+            what: "--fps".into(),
+            message: format!("{}: outside (0, 100]", recording.fps),
+        });
+    }
+    if !(seconds > 0.0 && seconds.is_finite()) || num_envs == 0 {
+        return Err(pfg::Error::InvalidArgument {
+            what: "play".into(),
+            message: format!("--seconds {seconds} and --num-envs {num_envs} must be > 0"),
+        });
     }
     let mut env_cfg = cfg.env.clone();
     if command.is_some() {
@@ -381,7 +466,7 @@ fn play(
     let mut env = pfg::task::LocoManip::new(env_cfg, num_envs)?;
     let saved = pfg::rl::load_run(run, env.spec())?;
     let mut policy = pfg::rl::DeployedPolicy::new(&saved.ppo, num_envs, env.spec().actor_obs);
-    let mut obs = env.reset(cfg.runner.seed.wrapping_add(99))?;
+    let mut obs = env.reset(seed.unwrap_or(cfg.runner.seed.wrapping_add(99)))?;
     let fixed = command.as_ref().map(|c| pfg::task::VelocityCommand {
         vx: c[0],
         vy: c[1],
@@ -405,6 +490,43 @@ fn play(
     let cdt = env.sim().options().sim.control_dt();
     let steps = (seconds / cdt).round() as usize;
     let mut falls = 0;
+    let every = ((1.0 / (recording.fps * cdt)).round() as usize).max(1);
+    let view = pfg::render::View::default();
+    let mut gif = match &recording.gif {
+        Some(path) => Some(pfg::render::GifWriter::create(
+            path,
+            view.size,
+            (1000.0 * every as f64 * cdt).round() as u32,
+        )?),
+        None => None,
+    };
+    if let Some(dir) = &recording.frames {
+        io(dir, std::fs::create_dir_all(dir))?;
+    }
+    let mut frame_index = 0usize;
+    let mut record = |env: &pfg::task::LocoManip, t: f64, falls: usize| -> pfg::Result<()> {
+        if gif.is_none() && recording.frames.is_none() {
+            return Ok(());
+        }
+        let mut scene = pfg::render::env_scene(env, 0);
+        scene
+            .hud
+            .insert(0, format!("t = {t:5.2} s   falls {falls}"));
+        let cam = pfg::render::follow_camera(env, 0, &view);
+        if let Some(g) = gif.as_mut() {
+            g.frame(&cam, &scene)?;
+        }
+        if let Some(dir) = &recording.frames {
+            pfg::render::write_png(
+                &dir.join(format!("frame_{frame_index:04}.png")),
+                &cam,
+                &scene,
+            )?;
+        }
+        frame_index += 1;
+        Ok(())
+    };
+    record(&env, 0.0, 0)?;
     for k in 0..steps {
         let a = policy.act(&obs.actor)?;
         let step = env.step(&a)?;
@@ -420,6 +542,9 @@ fn play(
                 env.set_command(i, cmd, 1e9);
             }
             obs = env.observations()?;
+        }
+        if (k + 1) % every == 0 {
+            record(&env, (k + 1) as f64 * cdt, falls)?;
         }
         if (k + 1) % 25 == 0 {
             let (mut lv, mut av, mut ee, mut fs) = (0.0, 0.0, 0.0, 0);
@@ -452,6 +577,20 @@ fn play(
                 falls
             );
         }
+    }
+    drop(record);
+    if let (Some(g), Some(path)) = (gif, &recording.gif) {
+        let n = g.finish()?;
+        println!(
+            "wrote {} ({n} frames, {:.1} s of env 0 at {} × {})",
+            path.display(),
+            steps as f64 * cdt,
+            view.size.0,
+            view.size.1
+        );
+    }
+    if let Some(dir) = &recording.frames {
+        println!("wrote {frame_index} PNG frames to {}", dir.display());
     }
     Ok(())
 }

@@ -994,6 +994,44 @@ fn cli_train_then_eval_and_play() {
         .collect();
     assert_eq!(head, ["0.50", "0.50", "0.00", "-0.25"], "{out}");
     pfg_ok(&play(&[]));
+    // The animation: 0.5 s at 12.5 fps = the first frame + 6 (one every 4 control steps).
+    let gif = dir.join("play.gif");
+    let frames = dir.join("frames");
+    let out = pfg_ok(&play(&[
+        "--gif",
+        &gif.display().to_string(),
+        "--frames",
+        &frames.display().to_string(),
+    ]));
+    assert!(out.contains("7 frames"), "{out}");
+    assert!(std::fs::metadata(&gif).unwrap().len() > 1000);
+    assert!(frames.join("frame_0006.png").exists() && !frames.join("frame_0007.png").exists());
+    let bad_fps = pfg_cli(&play(&["--gif", &gif.display().to_string(), "--fps", "0"]));
+    assert!(!bad_fps.status.success());
+    assert!(String::from_utf8_lossy(&bad_fps.stderr).contains("--fps"));
+    // The ONNX export of the same run.
+    let onnx = dir.join("policy.onnx");
+    let out = pfg_ok(&strings(&[
+        "export",
+        "--run",
+        &run,
+        "--onnx",
+        &onnx.display().to_string(),
+    ]));
+    assert!(
+        out.contains("obs (batch, 77) -> actions (batch, 18)"),
+        "{out}"
+    );
+    assert!(std::fs::metadata(&onnx).unwrap().len() > 1000);
+    let missing = pfg_cli(&strings(&[
+        "export",
+        "--run",
+        "/nonexistent/run",
+        "--onnx",
+        "x.onnx",
+    ]));
+    assert!(!missing.status.success());
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("/nonexistent/run"));
     let bad = pfg_cli(&play(&["--command", "1,2"]));
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--command"));

@@ -277,6 +277,22 @@ impl LocoManip {
         (self.tasks[i].ee_target, self.tasks[i].feasible)
     }
 
+    /// Env `i`'s planned EE positions (world frame) from now to the end of its current cubic
+    /// trajectory, `samples` of them evenly in time (the first is the current reference), each
+    /// mapped through the current body-projected frame {Proj} as the planner does.
+    pub fn ee_plan(&self, i: usize, samples: usize) -> Vec<Vec3> {
+        let t = &self.tasks[i];
+        let proj = proj_frame(&self.sim.readout(i).trunk_pose);
+        let (t0, t1) = (t.trajectory_t, t.trajectory.duration.max(t.trajectory_t));
+        let n = samples.max(2);
+        (0..n)
+            .map(|k| {
+                let s = t0 + (t1 - t0) * k as Real / (n - 1) as Real;
+                (proj * t.trajectory.pose(s)).translation.vector
+            })
+            .collect()
+    }
+
     /// Env `i`'s Algorithm 1 solution `^{ideal}q` for its current target (arm joints, chain
     /// order) \[rad\]; meaningful where [`Self::ee_target`] says feasible.
     pub fn q_ideal(&self, i: usize) -> &[Real] {
