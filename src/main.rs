@@ -56,6 +56,15 @@ enum Command {
         /// Output folder.
         #[arg(long, default_value = "runs/quickstart")]
         dir: PathBuf,
+        /// Target poses of the evaluation (the same set for the committed policy).
+        #[arg(long, default_value_t = 256)]
+        targets: usize,
+        /// Velocity commands of the evaluation.
+        #[arg(long, default_value_t = 64)]
+        commands: usize,
+        /// The committed documented run to compare with (skipped if the folder is missing).
+        #[arg(long, default_value = "results/aac_pfg")]
+        documented: PathBuf,
     },
     /// Evaluate a trained loco-manipulation run (the paper's metrics): writes eval.json,
     /// eval.md and workspace_map.png into the run folder (or --out) and prints the table.
@@ -170,36 +179,10 @@ fn run(cli: Cli) -> pfg::Result<()> {
             iterations,
             num_envs,
             dir,
-        } => {
-            let sets = vec![
-                format!("task.iterations={iterations}"),
-                format!("task.num_envs={num_envs}"),
-                format!("runner.dir=\"{}\"", dir.display()),
-                "runner.checkpoint_every=20".to_string(),
-            ];
-            let cfg = TrainConfig::from_toml_str(AAC_PFG, "configs/aac_pfg.toml", &sets)?;
-            save_config(&cfg)?;
-            println!(
-                "training AAC+PFG on the built-in Aliengo + Z1: {iterations} iterations × {num_envs} envs × {} steps (a short budget; see configs/aac_pfg.toml for the documented run)",
-                cfg.ppo.steps_per_env
-            );
-            train(
-                pfg::task::LocoManip::new(cfg.env.clone(), num_envs)?,
-                &cfg,
-                false,
-            )?;
-            let options = pfg::task::EvalOptions {
-                targets: 256,
-                commands: 64,
-                ..Default::default()
-            };
-            println!(
-                "evaluating ({} targets, {} commands; `pfg eval` runs the paper's 5000/1000)",
-                options.targets, options.commands
-            );
-            let report = evaluate(&dir, "AAC+PFG (quickstart)", &options, num_envs)?;
-            write_single_report(&dir, report)
-        }
+            targets,
+            commands,
+            documented,
+        } => quickstart(iterations, num_envs, &dir, targets, commands, &documented),
         Command::Eval {
             run,
             targets,
@@ -219,7 +202,7 @@ fn run(cli: Cli) -> pfg::Result<()> {
                     .unwrap_or("run")
                     .to_string()
             });
-            let report = evaluate(&run, &name, &options, num_envs)?;
+            let report = evaluate(&run, &name, &options, num_envs, true)?;
             write_single_report(&out.unwrap_or_else(|| run.clone()), report)
         }
         Command::Play {
@@ -312,6 +295,99 @@ fn run(cli: Cli) -> pfg::Result<()> {
     }
 }
 
+/// `pfg quickstart`: a short AAC+PFG run, its evaluation next to the committed documented
+/// policy's on the same targets and commands, a GIF of each, and the next command to run.
+fn quickstart(
+    iterations: usize,
+    num_envs: usize,
+    dir: &std::path::Path,
+    targets: usize,
+    commands: usize,
+    documented: &std::path::Path,
+) -> pfg::Result<()> {
+    let sets = vec![
+        format!("task.iterations={iterations}"),
+        format!("task.num_envs={num_envs}"),
+        format!("runner.dir=\"{}\"", dir.display()),
+        "runner.checkpoint_every=20".to_string(),
+    ];
+    let cfg = TrainConfig::from_toml_str(AAC_PFG, "configs/aac_pfg.toml", &sets)?;
+    save_config(&cfg)?;
+    println!(
+        "training AAC+PFG on the built-in Aliengo + Z1: {iterations} iterations × {num_envs} envs × {} steps \
+         ({:.1} % of the documented run's samples; it learns to stand and step, not yet to reach)",
+        cfg.ppo.steps_per_env,
+        100.0 * (iterations * num_envs) as f64 / (2000.0 * 128.0)
+    );
+    train(
+        pfg::task::LocoManip::new(cfg.env.clone(), num_envs)?,
+        &cfg,
+        false,
+    )?;
+    let options = pfg::task::EvalOptions {
+        targets,
+        commands,
+        ..Default::default()
+    };
+    println!(
+        "evaluating on {targets} targets and {commands} commands (`pfg eval` runs the paper's 5000/1000)"
+    );
+    let mine = evaluate(
+        dir,
+        &format!("AAC+PFG quickstart ({iterations} it)"),
+        &options,
+        num_envs,
+        true,
+    )?;
+    mine.workspace_map(&dir.join("workspace_map.png"), 0.3)?;
+    let mut reports = vec![mine];
+    let committed = documented.join("checkpoint.json").exists();
+    if committed {
+        reports.push(evaluate(
+            documented,
+            &format!("AAC+PFG documented ({})", documented.display()),
+            &options,
+            num_envs,
+            false,
+        )?);
+    } else {
+        println!(
+            "(no committed run at {}: run from the repository root to compare with it)",
+            documented.display()
+        );
+    }
+    write_report(dir, &reports)?;
+    let gif = dir.join("policy.gif");
+    play(
+        dir,
+        4.0,
+        1,
+        Some(vec![0.5, 0.0, 0.0]),
+        &Recording {
+            gif: Some(gif.clone()),
+            frames: None,
+            fps: 12.5,
+        },
+        None,
+    )?;
+    println!();
+    println!("watch:   {}  (this run)", gif.display());
+    if committed {
+        println!(
+            "         {}  (the documented policy)",
+            documented.join("policy.gif").display()
+        );
+    }
+    println!(
+        "next:    cargo run --release -- train --config configs/aac_pfg.toml --set task.iterations=2000 --set runner.dir=runs/final"
+    );
+    println!(
+        "         (the documented run: 2000 iterations × 128 envs, 48 min here), then \
+         `cargo run --release -- eval --run runs/final`"
+    );
+    Ok(())
+}
+
 /// The shipped AAC+PFG configuration (the quickstart's base).
 const AAC_PFG: &str = include_str!("../configs/aac_pfg.toml");
 
@@ -333,16 +409,20 @@ fn run_config(run: &std::path::Path) -> pfg::Result<TrainConfig> {
     Ok(cfg)
 }
 
+/// Evaluates the run's policy; with `curves`, also writes `<run>/training_curves.png`.
 fn evaluate(
     run: &std::path::Path,
     name: &str,
     options: &pfg::task::EvalOptions,
     num_envs: usize,
+    curves: bool,
 ) -> pfg::Result<pfg::task::EvalReport> {
     let cfg = run_config(run)?;
     let mut env = pfg::task::LocoManip::new(pfg::task::eval::eval_env_config(&cfg.env), num_envs)?;
     let saved = pfg::rl::load_run(run, env.spec())?;
-    write_task_curves(run, &saved.history)?;
+    if curves {
+        write_task_curves(run, &saved.history)?;
+    }
     let mut policy = pfg::rl::DeployedPolicy::new(&saved.ppo, num_envs, env.spec().actor_obs);
     let started = std::time::Instant::now();
     let pose = pfg::task::evaluate_pose_tracking(&mut env, &mut policy, options)?;
@@ -644,7 +724,7 @@ fn ablate(
             name.clone(),
             term_curve(runner.history(), "velocity_tracking_reward"),
         ));
-        reports.push(evaluate(&dir, &name, options, cfg.task.num_envs)?);
+        reports.push(evaluate(&dir, &name, options, cfg.task.num_envs, true)?);
     }
     fn series(c: &[(String, Vec<(f64, f64)>)]) -> Vec<(&str, Vec<(f64, f64)>)> {
         c.iter().map(|(n, v)| (n.as_str(), v.clone())).collect()

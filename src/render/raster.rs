@@ -144,8 +144,8 @@ pub fn draw_scene<DB: DrawingBackend>(
         for (k, line) in scene.hud.iter().enumerate() {
             area.draw(&Text::new(
                 line.clone(),
-                (10, 10 + 18 * k as i32),
-                ("sans-serif", 15).into_font().color(&BLACK),
+                (8, 6 + 16 * k as i32),
+                ("sans-serif", 13).into_font().color(&BLACK),
             ))
             .map_err(err)?;
         }

@@ -197,10 +197,23 @@ pub fn shape_primitives(pose: &Pose, shape: &Shape, color: Rgb) -> Vec<Primitive
 }
 
 /// The robot's collision shapes for the trunk pose `trunk` (world) and joints `q`, coloured by
-/// part (trunk, legs, arm).
+/// part (trunk, legs, arm), and its skeleton: a dark segment from each body's origin to each
+/// child joint (outside the trunk), so links whose collision shapes leave gaps (the vendor Z1 forearm) read as
+/// connected.
 pub fn robot_primitives(robot: &SimRobot, trunk: &Pose, q: &[Real]) -> Vec<Primitive> {
     let poses = robot.body_poses(q);
     let mut out = Vec::new();
+    for j in &robot.joints {
+        if robot.bodies[j.parent].class == BodyClass::Trunk {
+            continue; // inside the trunk box
+        }
+        out.push(Primitive::Segment {
+            a: (trunk * poses[j.parent]).translation.vector,
+            b: (trunk * poses[j.child]).translation.vector,
+            color: Rgb(60, 60, 60),
+            width: 3,
+        });
+    }
     for (body, local) in robot.bodies.iter().zip(&poses) {
         let color = match body.class {
             BodyClass::Trunk => TRUNK,

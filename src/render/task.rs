@@ -91,15 +91,21 @@ pub fn env_scene(env: &LocoManip, i: usize) -> Scene {
     let err = (target.translation.vector - r.ee_pose.translation.vector).norm();
     let vb = r.trunk_lin_vel_body;
     scene.hud.push(format!(
-        "command vx {:+.2} vy {:+.2} m/s wz {:+.2} rad/s   measured {:+.2} {:+.2} {:+.2}",
-        c.vx, c.vy, c.wz, vb.x, vb.y, r.trunk_ang_vel_body.z
+        "command   vx {:+.2}  vy {:+.2} m/s  wz {:+.2} rad/s",
+        c.vx, c.vy, c.wz
     ));
     scene.hud.push(format!(
-        "EE position error {err:.3} m   target {}",
+        "measured  vx {:+.2}  vy {:+.2} m/s  wz {:+.2} rad/s",
+        vb.x,
+        vb.y,
+        r.trunk_ang_vel_body.z
+    ));
+    scene.hud.push(format!(
+        "EE position error {err:.3} m   {}",
         if feasible {
-            "feasible (FS = 1)"
+            "target feasible (FS = 1)"
         } else {
-            "infeasible (FS = 0)"
+            "target infeasible (FS = 0)"
         }
     ));
     scene
