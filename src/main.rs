@@ -219,7 +219,12 @@ fn run(cli: Cli) -> pfg::Result<()> {
             seconds,
             num_envs,
             command,
-            &Recording { gif, frames, fps },
+            &Recording {
+                gif,
+                frames,
+                fps,
+                table: true,
+            },
             seed,
         ),
         Command::Ablate {
@@ -367,6 +372,7 @@ fn quickstart(
             gif: Some(gif.clone()),
             frames: None,
             fps: 12.5,
+            table: false,
         },
         None,
     )?;
@@ -511,6 +517,8 @@ struct Recording {
     gif: Option<PathBuf>,
     frames: Option<PathBuf>,
     fps: f64,
+    /// Print the tracking table while playing.
+    table: bool,
 }
 
 fn play(
@@ -558,15 +566,17 @@ fn play(
         }
         obs = env.observations()?;
     }
-    println!(
-        "policy of {} ({} iterations, {} env steps); env 0 every 0.5 s, errors averaged over all envs",
-        run.display(),
-        saved.iteration,
-        saved.env_steps
-    );
-    println!(
-        "   t [s]   cmd vx   vy    wz  |  v_x   v_y   w_z  |  mean LVTE  AVTE  EE pos err  FS  falls"
-    );
+    if recording.table {
+        println!(
+            "policy of {} ({} iterations, {} env steps); env 0 every 0.5 s, errors averaged over all envs",
+            run.display(),
+            saved.iteration,
+            saved.env_steps
+        );
+        println!(
+            "   t [s]   cmd vx   vy    wz  |  v_x   v_y   w_z  |  mean LVTE  AVTE  EE pos err  FS  falls"
+        );
+    }
     let cdt = env.sim().options().sim.control_dt();
     let steps = (seconds / cdt).round() as usize;
     let mut falls = 0;
@@ -626,7 +636,7 @@ fn play(
         if (k + 1) % every == 0 {
             record(&env, (k + 1) as f64 * cdt, falls)?;
         }
-        if (k + 1) % 25 == 0 {
+        if recording.table && (k + 1) % 25 == 0 {
             let (mut lv, mut av, mut ee, mut fs) = (0.0, 0.0, 0.0, 0);
             for i in 0..num_envs {
                 let r = env.sim().readout(i);

@@ -1096,9 +1096,9 @@ fn cli_ablate_two_tiny_configs() {
     let _ = std::fs::remove_dir_all(&root);
 }
 
-/// `pfg quickstart` on a tiny budget trains AAC+PFG and writes the run and its evaluation.
+/// `pfg quickstart` on a tiny budget trains AAC+PFG and writes the run, its evaluation next to
+/// the committed documented policy's on the same targets, a GIF, and says what to run next.
 #[test]
-#[ignore = "needs quickstart --targets"]
 fn cli_quickstart_tiny() {
     let dir = temp_dir("cli-quickstart").join("qs");
     let mut args = strings(&[
@@ -1114,7 +1114,7 @@ fn cli_quickstart_tiny() {
         "--dir",
     ]);
     args.push(dir.display().to_string());
-    pfg_ok(&args);
+    let out = pfg_ok(&args);
     assert_files(
         &dir,
         &[
@@ -1124,8 +1124,10 @@ fn cli_quickstart_tiny() {
             "eval.json",
             "eval.md",
             "workspace_map.png",
+            "policy.gif",
         ],
     );
+    assert!(out.contains("next:") && out.contains("policy.gif"), "{out}");
     assert_eq!(
         std::fs::read_to_string(dir.join("log.csv"))
             .unwrap()
@@ -1137,5 +1139,13 @@ fn cli_quickstart_tiny() {
     assert_eq!(report[0]["iterations"], 2);
     assert_eq!(report[0]["pose"]["targets"], 8);
     assert_eq!(report[0]["velocity"]["commands"], 4);
+    // The committed documented policy (results/aac_pfg, read from the crate root) on the same set.
+    let documented = Path::new(env!("CARGO_MANIFEST_DIR")).join("results/aac_pfg/checkpoint.json");
+    if documented.exists() {
+        assert_eq!(report.as_array().unwrap().len(), 2);
+        assert_eq!(report[1]["iterations"], 2000);
+        assert_eq!(report[1]["pose"]["targets"], 8);
+        assert!(out.contains("AAC+PFG documented"), "{out}");
+    }
     let _ = std::fs::remove_dir_all(dir.parent().unwrap());
 }
