@@ -11,7 +11,11 @@
 
 mod common;
 
-use pfg::diffsim::{SoftFeasibility, TrunkSearchOptions, feasible_trunk_pose};
+use argmin::core::observers::Observe;
+use argmin::core::{KV, State};
+use pfg::diffsim::{
+    SoftFeasibility, TrunkSearchOptions, TrunkSearchState, feasible_trunk_pose_observed,
+};
 use pfg::kinematics::ArmFeasibility;
 use pfg::math::{Pose, Real, Rot3};
 use plotters::prelude::*;
@@ -35,6 +39,56 @@ fn fs_of(fs: &ArmFeasibility, h: Real, p: Real, warm: &[Real]) -> pfg::Result<bo
     Ok(fs.check(&trunk(h, p), &target(), warm, warm)?.feasible)
 }
 
+/// An argmin observer that prints every iterate of the search as it happens.
+struct PathPrinter {
+    options: TrunkSearchOptions,
+    fs: ArmFeasibility,
+    warm: Vec<Real>,
+    /// Iterates printed so far.
+    count: usize,
+}
+
+impl PathPrinter {
+    fn print(&mut self, state: &TrunkSearchState) -> Result<(), argmin::core::Error> {
+        if let Some(u) = state.get_param() {
+            let [h, roll, p] = self.options.decode(u);
+            let t = pfg::math::pose_from_xyz_rpy([0.0, 0.0, h], [roll, p, 0.0]);
+            let feasible = self
+                .fs
+                .check(&t, &target(), &self.warm, &self.warm)
+                .map(|f| f.feasible)
+                .unwrap_or(false);
+            println!(
+                "{:>4} {h:>8.4} {roll:>8.4} {p:>8.4} {:>10.4e} {:>3}",
+                self.count,
+                (-state.get_cost()).exp(),
+                feasible as u8
+            );
+            self.count += 1;
+        }
+        Ok(())
+    }
+}
+
+impl Observe<TrunkSearchState> for PathPrinter {
+    fn observe_init(
+        &mut self,
+        _name: &str,
+        state: &TrunkSearchState,
+        _kv: &KV,
+    ) -> Result<(), argmin::core::Error> {
+        self.print(state)
+    }
+
+    fn observe_iter(
+        &mut self,
+        state: &TrunkSearchState,
+        _kv: &KV,
+    ) -> Result<(), argmin::core::Error> {
+        self.print(state)
+    }
+}
+
 fn run() -> pfg::Result<()> {
     let out = std::env::args()
         .skip_while(|a| a != "--out")
@@ -51,26 +105,18 @@ fn run() -> pfg::Result<()> {
         pitch: [P_RANGE.0, P_RANGE.1],
         ..Default::default()
     };
-    let search = feasible_trunk_pose(&sf, &trunk(0.42, 0.0), &target(), &seed, &options)?;
     println!(
         "{:>4} {:>8} {:>8} {:>8} {:>10} {:>3}",
         "iter", "h [m]", "roll", "pitch", "F_soft", "FS"
     );
-    let mut first_feasible = None;
-    for (k, pt) in search.path.iter().enumerate() {
-        let feasible = fs_of(&fs, pt.height, pt.pitch, &search.q_arm)?;
-        if feasible && first_feasible.is_none() {
-            first_feasible = Some(k);
-        }
-        println!(
-            "{k:>4} {:>8.4} {:>8.4} {:>8.4} {:>10.4e} {:>3}",
-            pt.height,
-            pt.roll,
-            pt.pitch,
-            pt.f_soft(),
-            feasible as u8
-        );
-    }
+    let printer = PathPrinter {
+        options: options.clone(),
+        fs: ArmFeasibility::aliengo_z1(),
+        warm: seed.to_vec(),
+        count: 0,
+    };
+    let search =
+        feasible_trunk_pose_observed(&sf, &trunk(0.42, 0.0), &target(), &seed, &options, printer)?;
     let b = search.best;
     let feasible = fs_of(&fs, b.height, b.pitch, &search.q_arm)?;
     println!(
@@ -81,9 +127,7 @@ fn run() -> pfg::Result<()> {
         b.pitch,
         b.f_soft(),
         feasible as u8,
-        first_feasible
-            .map(|k| format!(" (FS = 1 from iterate {k})"))
-            .unwrap_or_default()
+        ""
     );
     let path: Vec<(Real, Real)> = search.path.iter().map(|p| (p.height, p.pitch)).collect();
 

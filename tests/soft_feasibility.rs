@@ -509,3 +509,64 @@ fn lbfgs_trunk_search_makes_the_fig3_target_feasible() {
         .to_string();
     assert!(e.contains("q_warm"), "{e}");
 }
+
+/// An argmin observer that keeps the decoded iterates.
+struct Collect {
+    options: pfg::diffsim::TrunkSearchOptions,
+    seen: std::sync::Arc<std::sync::Mutex<Vec<[Real; 3]>>>,
+}
+
+impl argmin::core::observers::Observe<pfg::diffsim::TrunkSearchState> for Collect {
+    fn observe_init(
+        &mut self,
+        _: &str,
+        s: &pfg::diffsim::TrunkSearchState,
+        _: &argmin::core::KV,
+    ) -> Result<(), argmin::core::Error> {
+        self.observe_iter(s, &argmin::core::KV::new())
+    }
+    fn observe_iter(
+        &mut self,
+        s: &pfg::diffsim::TrunkSearchState,
+        _: &argmin::core::KV,
+    ) -> Result<(), argmin::core::Error> {
+        use argmin::core::State;
+        if let Some(u) = s.get_param() {
+            self.seen.lock().unwrap().push(self.options.decode(u));
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn a_user_observer_sees_every_iterate_of_the_path() {
+    let sf = SoftFeasibility::aliengo_z1();
+    let seed = [0.0, 1.6, -1.0, -0.6, 0.0, 0.0];
+    let start = pfg::math::pose_from_xyz_rpy([0.1, -0.2, 0.40], [0.0, 0.05, 0.3]);
+    let options = pfg::diffsim::TrunkSearchOptions::default();
+    let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let obs = Collect {
+        options: options.clone(),
+        seen: seen.clone(),
+    };
+    let s = pfg::diffsim::feasible_trunk_pose_observed(
+        &sf,
+        &start,
+        &fig3_target(),
+        &seed,
+        &options,
+        obs,
+    )
+    .unwrap();
+    let seen = seen.lock().unwrap().clone();
+    assert_eq!(seen.len(), s.path.len());
+    for (v, p) in seen.iter().zip(&s.path) {
+        assert!((v[0] - p.height).abs() < 1e-12 && (v[2] - p.pitch).abs() < 1e-12);
+    }
+    // The start decodes to the start pose (pulled 0.1 % inside the bounds at most).
+    assert!((seen[0][0] - 0.40).abs() < 1e-3 && (seen[0][2] - 0.05).abs() < 2e-3);
+    // x, y and yaw are held.
+    let t = s.trunk.translation.vector;
+    assert!((t.x - 0.1).abs() < 1e-12 && (t.y + 0.2).abs() < 1e-12);
+    assert!((s.trunk.rotation.euler_angles().2 - 0.3).abs() < 1e-9);
+}

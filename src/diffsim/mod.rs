@@ -25,8 +25,8 @@ pub use self::soft_feasibility::{
     RhoSquaredOp, SoftFeasibility, SoftFeasibilityOptions, SoftPoint,
 };
 pub use self::trunk_search::{
-    PathRecorder, TrunkSearch, TrunkSearchOptions, TrunkSearchPoint, feasible_trunk_pose,
-    trunk_cost,
+    PathRecorder, TrunkSearch, TrunkSearchOptions, TrunkSearchPoint, TrunkSearchState,
+    feasible_trunk_pose, feasible_trunk_pose_observed, trunk_cost,
 };
 
 /// The matrix gradient `G = P⁻ᵀ [[½[g_ω], g_v], [0, 0]]` of a scalar whose derivative along the

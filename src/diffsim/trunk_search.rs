@@ -68,6 +68,18 @@ impl Default for TrunkSearchOptions {
     }
 }
 
+impl TrunkSearchOptions {
+    /// `(height, roll, pitch)` of the solver's unconstrained parameters `u`:
+    /// `lo + (hi − lo) / (1 + e^{−u})` per bound (for observers of [`TrunkSearchState`]).
+    pub fn decode(&self, u: &[Real]) -> [Real; 3] {
+        let mut v = [0.0; 3];
+        for (k, [lo, hi]) in [self.height, self.roll, self.pitch].into_iter().enumerate() {
+            v[k] = lo + (hi - lo) * sigmoid(u.get(k).copied().unwrap_or(0.0));
+        }
+        v
+    }
+}
+
 /// One iterate of the search.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrunkSearchPoint {
@@ -215,7 +227,10 @@ impl Gradient for Problem<'_> {
     }
 }
 
-type SearchState = IterState<Vec<Real>, Vec<Real>, (), (), (), Real>;
+/// argmin's state of the search: the parameters are the unconstrained `u` (see
+/// [`TrunkSearchOptions::decode`]), the cost `−log F_soft`.
+pub type TrunkSearchState = IterState<Vec<Real>, Vec<Real>, (), (), (), Real>;
+type SearchState = TrunkSearchState;
 
 /// An argmin observer that records every iterate's parameters and cost.
 #[derive(Clone, Default)]
@@ -267,6 +282,20 @@ pub fn feasible_trunk_pose(
     q_warm: &[Real],
     options: &TrunkSearchOptions,
 ) -> Result<TrunkSearch> {
+    feasible_trunk_pose_observed(sf, start, target, q_warm, options, PathRecorder::default())
+}
+
+/// [`feasible_trunk_pose`] with an extra argmin observer called at the start and after every
+/// iteration (e.g. one that prints the path as it goes; decode its parameters with
+/// [`TrunkSearchOptions::decode`]).
+pub fn feasible_trunk_pose_observed<O: Observe<TrunkSearchState> + 'static>(
+    sf: &SoftFeasibility,
+    start: &Pose,
+    target: &Pose,
+    q_warm: &[Real],
+    options: &TrunkSearchOptions,
+    observer: O,
+) -> Result<TrunkSearch> {
     let n = sf.chain().dof();
     if q_warm.len() != n {
         return Err(Error::len_mismatch("trunk search q_warm", n, q_warm.len()));
@@ -315,6 +344,7 @@ pub fn feasible_trunk_pose(
                 .target_cost(target_cost)
         })
         .add_observer(recorder.clone(), ObserverMode::Always)
+        .add_observer(observer, ObserverMode::Always)
         .run()
         .map_err(solver_err)?;
     let state = result.state();
