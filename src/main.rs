@@ -466,19 +466,14 @@ fn write_task_curves(
     run: &std::path::Path,
     history: &[pfg::rl::IterationRecord],
 ) -> pfg::Result<()> {
-    pfg::plot::line_plot(
+    pfg::plot::task_curves(
         &run.join("training_curves.png"),
-        "per-episode IK solution rate and velocity-tracking reward",
-        "iteration",
-        "value",
-        &[
-            ("IK solution rate", term_curve(history, "ik_solution_rate")),
-            (
-                "velocity-tracking reward",
-                term_curve(history, "velocity_tracking_reward"),
-            ),
-        ],
-        None,
+        &format!(
+            "{}: per-episode diagnostics, mean over each iteration's episodes",
+            run.display()
+        ),
+        &term_curve(history, "ik_solution_rate"),
+        &term_curve(history, "velocity_tracking_reward"),
     )
 }
 
@@ -739,21 +734,14 @@ fn ablate(
     fn series(c: &[(String, Vec<(f64, f64)>)]) -> Vec<(&str, Vec<(f64, f64)>)> {
         c.iter().map(|(n, v)| (n.as_str(), v.clone())).collect()
     }
-    pfg::plot::line_plot(
-        &out.join("fig5_ik_solution_rate.png"),
-        "IK solution rate (fraction of steps with FS = 1, per episode)",
-        "iteration",
-        "IK solution rate",
-        &series(&ik_curves),
-        None,
-    )?;
-    pfg::plot::line_plot(
+    pfg::plot::LinePlot {
+        y_range: Some((0.0, 1.0)),
+        ..pfg::plot::LinePlot::new(pfg::plot::IK_TITLE, "iteration", pfg::plot::IK_LABEL)
+    }
+    .write(&out.join("fig5_ik_solution_rate.png"), &series(&ik_curves))?;
+    pfg::plot::LinePlot::new(pfg::plot::VEL_TITLE, "iteration", pfg::plot::VEL_LABEL).write(
         &out.join("fig5_velocity_tracking_reward.png"),
-        "velocity-tracking reward exp(-|v_cmd - v|/sigma), per-episode mean",
-        "iteration",
-        "reward",
         &series(&vel_curves),
-        None,
     )?;
     write_report(out, &reports)
 }

@@ -96,9 +96,7 @@ pub fn env_scene(env: &LocoManip, i: usize) -> Scene {
     ));
     scene.hud.push(format!(
         "measured  vx {:+.2}  vy {:+.2} m/s  wz {:+.2} rad/s",
-        vb.x,
-        vb.y,
-        r.trunk_ang_vel_body.z
+        vb.x, vb.y, r.trunk_ang_vel_body.z
     ));
     scene.hud.push(format!(
         "EE position error {err:.3} m   {}",

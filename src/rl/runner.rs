@@ -473,9 +473,9 @@ impl<E: VecEnv> Runner<E> {
             .collect();
         crate::plot::line_plot(
             &self.cfg.dir.join("learning_curve.png"),
-            "mean episode return",
+            "mean episode return over training",
             "environment steps",
-            "return",
+            "mean episode return (Σ weighted reward terms)",
             &series,
             None,
         )
