@@ -41,9 +41,8 @@ fn step(c: &mut Criterion) {
         group_log_probs: vec![],
         history: vec![],
         episode_returns: vec![0.0],
-        episodes: 0,
-        diverged: 0,
         episode_terms: vec![],
+        ..Default::default()
     };
     // The default faer kernels and candle's own ops (the reference), in one run.
     for (name, kernels) in [

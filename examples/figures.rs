@@ -27,7 +27,10 @@ mod common;
 use std::path::{Path, PathBuf};
 
 use clap::Parser;
-use pfg::plot::{LinePlot, Panel};
+use pfg::plot::{LinePlot, MethodSeeds, Panel, SeedCurves};
+
+/// Per method, per panel (IK rate, velocity reward), the seeds' curves.
+type PanelSeeds = (&'static str, Vec<SeedCurves>);
 
 #[derive(Parser)]
 #[command(about = "Regenerate the figures of the committed results from their logs")]
@@ -270,7 +273,7 @@ fn banded(
     file: &str,
     iterations: i64,
     columns: &[(&str, &str)],
-) -> pfg::Result<Vec<(&'static str, Vec<Vec<Vec<(f64, f64)>>>)>> {
+) -> pfg::Result<Vec<PanelSeeds>> {
     let mut out = Vec::new();
     for (name, group, prefix) in methods {
         let runs: Vec<PathBuf> = seeds(args, group, prefix, file)
@@ -302,7 +305,7 @@ fn banded(
     Ok(out)
 }
 
-fn seed_counts(methods: &[(&str, Vec<Vec<Vec<(f64, f64)>>>)]) -> String {
+fn seed_counts(methods: &[PanelSeeds]) -> String {
     let n: Vec<String> = methods
         .iter()
         .map(|m| m.1.first().map(|s| s.len()).unwrap_or(0).to_string())
@@ -332,7 +335,7 @@ fn fig5_bands(args: &Args) -> pfg::Result<()> {
         println!("skipped Fig. 5 seed bands: no method with 2 seeds");
         return Ok(());
     }
-    let column = |k: usize| -> Vec<(&str, Vec<Vec<(f64, f64)>>)> {
+    let column = |k: usize| -> Vec<MethodSeeds<'_>> {
         found
             .iter()
             .map(|(n, c)| (*n, c.get(k).cloned().unwrap_or_default()))
@@ -394,7 +397,7 @@ fn return_bands(args: &Args) -> pfg::Result<()> {
         println!("skipped return seed bands: no setting with 2 seeds");
         return Ok(());
     }
-    let curves: Vec<(&str, Vec<Vec<(f64, f64)>>)> = found
+    let curves: Vec<MethodSeeds<'_>> = found
         .iter()
         .map(|(n, c)| (*n, c.first().cloned().unwrap_or_default()))
         .collect();

@@ -120,14 +120,13 @@ fn run() -> pfg::Result<()> {
     let b = search.best;
     let feasible = fs_of(&fs, b.height, b.pitch, &search.q_arm)?;
     println!(
-        "L-BFGS stopped after {} iterations ({}): height {:.3} m, pitch {:.3} rad, F_soft {:.3}, FS = {}{}",
+        "L-BFGS stopped after {} iterations ({}): height {:.3} m, pitch {:.3} rad, F_soft {:.3}, FS = {}",
         search.iterations,
         search.termination,
         b.height,
         b.pitch,
         b.f_soft(),
         feasible as u8,
-        ""
     );
     let path: Vec<(Real, Real)> = search.path.iter().map(|p| (p.height, p.pitch)).collect();
 

@@ -663,7 +663,6 @@ fn play(
             );
         }
     }
-    drop(record);
     if let (Some(g), Some(path)) = (gif, &recording.gif) {
         let n = g.finish()?;
         println!(

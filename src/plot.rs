@@ -360,7 +360,7 @@ pub fn line_plot(
 pub fn band_plot(
     path: &std::path::Path,
     plot: &LinePlot,
-    methods: &[(&str, Vec<Vec<(f64, f64)>>)],
+    methods: &[MethodSeeds<'_>],
 ) -> crate::Result<()> {
     render(
         path,
@@ -371,6 +371,12 @@ pub fn band_plot(
     )
 }
 
+/// One method's curves, one `(x, y)` series per seed.
+pub type SeedCurves = Vec<Vec<(f64, f64)>>;
+
+/// A named method with its seeds' curves (for [`band_plot`] and [`Panel::Bands`]).
+pub type MethodSeeds<'a> = (&'a str, SeedCurves);
+
 /// One panel of [`panels`]: a plot's options with its series (as [`LinePlot::write`]) or its
 /// methods' seed curves (as [`band_plot`]).
 #[derive(Clone, Copy, Debug)]
@@ -378,7 +384,7 @@ pub enum Panel<'a> {
     /// Named `(x, y)` series.
     Lines(&'a LinePlot, &'a [(&'a str, Vec<(f64, f64)>)]),
     /// Named methods, each with its seeds' `(x, y)` curves.
-    Bands(&'a LinePlot, &'a [(&'a str, Vec<Vec<(f64, f64)>>)]),
+    Bands(&'a LinePlot, &'a [MethodSeeds<'a>]),
 }
 
 /// Writes a PNG of several panels on a grid of `columns` columns (filled row by row) under one
@@ -1142,6 +1148,39 @@ pub fn show_png(path: &std::path::Path) -> crate::Result<()> {
     Ok(())
 }
 
+/// Axis label of the per-episode IK solution rate.
+pub const IK_LABEL: &str = "IK solution rate (fraction of steps)";
+/// Axis label of the per-episode velocity-tracking reward.
+pub const VEL_LABEL: &str = "velocity-tracking reward (per-step mean, 0–1)";
+/// Panel title of the IK solution rate.
+pub const IK_TITLE: &str = "IK solution rate: steps with FS = 1 / episode steps";
+/// Panel title of the velocity-tracking reward.
+pub const VEL_TITLE: &str = "velocity-tracking reward exp(−|v_cmd − v| / σ)";
+
+/// The paper's Fig. 5 quantities of one run, two panels against iteration: the per-episode IK
+/// solution rate (y in [0, 1]) and velocity-tracking reward, each raw under its smoothed line.
+pub fn task_curves(
+    path: &std::path::Path,
+    title: &str,
+    ik: &[(f64, f64)],
+    velocity: &[(f64, f64)],
+) -> crate::Result<()> {
+    let ik = [("IK solution rate", ik.to_vec())];
+    let vel = [("velocity-tracking reward", velocity.to_vec())];
+    let ik_plot = LinePlot {
+        y_range: Some((0.0, 1.0)),
+        ..LinePlot::new(IK_TITLE, "iteration", IK_LABEL)
+    };
+    let vel_plot = LinePlot::new(VEL_TITLE, "iteration", VEL_LABEL);
+    panels(
+        path,
+        title,
+        &[Panel::Lines(&ik_plot, &ik), Panel::Lines(&vel_plot, &vel)],
+        1,
+        (900, 760),
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1260,37 +1299,4 @@ mod tests {
             assert_eq!(super::base64(i.as_bytes()), o);
         }
     }
-}
-
-/// Axis label of the per-episode IK solution rate.
-pub const IK_LABEL: &str = "IK solution rate (fraction of steps)";
-/// Axis label of the per-episode velocity-tracking reward.
-pub const VEL_LABEL: &str = "velocity-tracking reward (per-step mean, 0–1)";
-/// Panel title of the IK solution rate.
-pub const IK_TITLE: &str = "IK solution rate: steps with FS = 1 / episode steps";
-/// Panel title of the velocity-tracking reward.
-pub const VEL_TITLE: &str = "velocity-tracking reward exp(−|v_cmd − v| / σ)";
-
-/// The paper's Fig. 5 quantities of one run, two panels against iteration: the per-episode IK
-/// solution rate (y in [0, 1]) and velocity-tracking reward, each raw under its smoothed line.
-pub fn task_curves(
-    path: &std::path::Path,
-    title: &str,
-    ik: &[(f64, f64)],
-    velocity: &[(f64, f64)],
-) -> crate::Result<()> {
-    let ik = [("IK solution rate", ik.to_vec())];
-    let vel = [("velocity-tracking reward", velocity.to_vec())];
-    let ik_plot = LinePlot {
-        y_range: Some((0.0, 1.0)),
-        ..LinePlot::new(IK_TITLE, "iteration", IK_LABEL)
-    };
-    let vel_plot = LinePlot::new(VEL_TITLE, "iteration", VEL_LABEL);
-    panels(
-        path,
-        title,
-        &[Panel::Lines(&ik_plot, &ik), Panel::Lines(&vel_plot, &vel)],
-        1,
-        (900, 760),
-    )
 }

@@ -165,8 +165,11 @@ fn termination_wins_over_a_simultaneous_time_out() {
 #[test]
 fn final_critic_obs_is_the_pre_reset_observation() {
     let n = 3;
-    let mut long = pfg::task::LocoManipConfig::default(); // noise, randomization, pushes on
-    long.episode_length_s = 20.0;
+    // Noise, randomization, pushes on.
+    let long = pfg::task::LocoManipConfig {
+        episode_length_s: 20.0,
+        ..Default::default()
+    };
     let mut short = long.clone();
     short.episode_length_s = 4.0 * short.sim.sim.control_dt();
     let mut a = LocoManip::new(short, n).unwrap();

@@ -232,15 +232,18 @@ impl Gradient for Problem<'_> {
 pub type TrunkSearchState = IterState<Vec<Real>, Vec<Real>, (), (), (), Real>;
 type SearchState = TrunkSearchState;
 
+/// An iterate as argmin sees it: the unconstrained parameters `u` and the cost.
+pub type RecordedPoint = (Vec<Real>, Real);
+
 /// An argmin observer that records every iterate's parameters and cost.
 #[derive(Clone, Default)]
 pub struct PathRecorder {
-    points: Arc<Mutex<Vec<(Vec<Real>, Real)>>>,
+    points: Arc<Mutex<Vec<RecordedPoint>>>,
 }
 
 impl PathRecorder {
     /// The recorded `(parameters, cost)` pairs.
-    pub fn points(&self) -> Vec<(Vec<Real>, Real)> {
+    pub fn points(&self) -> Vec<RecordedPoint> {
         self.points.lock().map(|p| p.clone()).unwrap_or_default()
     }
 

@@ -476,7 +476,7 @@ impl Graph {
     ) -> Result<String> {
         let d = norm.dim();
         let clip = norm.clip;
-        if !(clip >= 0.0) {
+        if clip.is_nan() || clip < 0.0 {
             return Err(Error::InvalidArgument {
                 what: "actor normaliser clip".into(),
                 message: format!("must be >= 0 (or infinite), got {clip}"),
