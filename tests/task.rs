@@ -652,3 +652,36 @@ fn pose_eval_start_errors_are_measured_like_the_final_ones() {
         "{table}"
     );
 }
+
+#[test]
+fn stage_times_cover_the_steps_and_restart_when_taken() {
+    let mut env = LocoManip::new(quiet_cfg(), 2).unwrap();
+    env.reset(0).unwrap();
+    env.take_stage_times();
+    let t0 = std::time::Instant::now();
+    for _ in 0..5 {
+        env.step(&[0.0; 36]).unwrap();
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    let s = env.take_stage_times();
+    assert_eq!(s.steps, 5);
+    for v in [
+        s.actuation,
+        s.simulation,
+        s.planner_fs,
+        s.soft,
+        s.rewards,
+        s.resets,
+        s.observations,
+    ] {
+        assert!(v >= 0.0);
+    }
+    // The stages partition each step: their sum is the steps' wall time less the loop.
+    assert!(
+        s.total() <= wall && s.total() > 0.5 * wall,
+        "{} of {wall}",
+        s.total()
+    );
+    assert!(s.simulation > 0.0);
+    assert_eq!(env.take_stage_times().steps, 0);
+}

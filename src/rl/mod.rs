@@ -34,7 +34,8 @@ pub use self::normalizer::{RunningNormalizer, replace_bad_rows, rows_except};
 pub use self::onnx::{OnnxOptions, OnnxSummary, export_onnx, onnx_bytes};
 pub use self::policy::{ActorCritic, Mlp, MlpKernels, PolicyConfig};
 pub use self::ppo::{
-    AdvantageMixing, LrSchedule, Ppo, PpoConfig, Rollout, UpdateStats, deterministic_init,
+    AdvantageMixing, CollectTimes, LrSchedule, Ppo, PpoConfig, Rollout, UpdateStats,
+    deterministic_init,
 };
 pub use self::roa::{HistoryBuffer, RoaConfig, RoaNets};
 pub use self::runner::{IterationRecord, Runner, RunnerConfig, SavedRun, load_run};

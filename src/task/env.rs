@@ -89,6 +89,43 @@ pub struct LocoManip {
     /// Observation layouts: Table I plus the optional items.
     actor_layout: Vec<ObsItem>,
     critic_layout: Vec<ObsItem>,
+    /// Wall time per stage of `step`, summed since the last [`LocoManip::take_stage_times`].
+    times: StageTimes,
+}
+
+/// Wall-clock seconds spent in each stage of [`LocoManip::step`] (all envs together), summed
+/// over `steps` control steps: where a control step's time goes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct StageTimes {
+    /// Control steps summed.
+    pub steps: usize,
+    /// Actions → PD targets (clip, scale, IK prior).
+    pub actuation: f64,
+    /// [`BatchSim::step`]: the rapier substeps, PD, readouts, divergence checks.
+    pub simulation: f64,
+    /// Commands, planner references and `FS` by Algorithm 1 for every env.
+    pub planner_fs: f64,
+    /// The soft feasibility minimiser (`F_soft`, lean, `q*`; 0 when no soft option is on).
+    pub soft: f64,
+    /// Reward terms, terminations and time-outs.
+    pub rewards: f64,
+    /// Final critic observations, episode statistics and resets of the envs that ended.
+    pub resets: f64,
+    /// Actor and critic observations (noise, latency).
+    pub observations: f64,
+}
+
+impl StageTimes {
+    /// The sum of the stages \[s\].
+    pub fn total(&self) -> f64 {
+        self.actuation
+            + self.simulation
+            + self.planner_fs
+            + self.soft
+            + self.rewards
+            + self.resets
+            + self.observations
+    }
 }
 
 impl LocoManip {
@@ -218,9 +255,15 @@ impl LocoManip {
             soft,
             actor_layout,
             critic_layout,
+            times: StageTimes::default(),
         };
         env.init_tasks(0)?;
         Ok(env)
+    }
+
+    /// The stage times summed since the last call (or construction), and restarts the sums.
+    pub fn take_stage_times(&mut self) -> StageTimes {
+        std::mem::take(&mut self.times)
     }
 
     /// Adds a reward term (prototype new shaping): logged under `name`, weighted by `weight`,
@@ -699,6 +742,12 @@ impl VecEnv for LocoManip {
                 actions.len(),
             ));
         }
+        let mut lap = std::time::Instant::now();
+        let mut lap_into = |acc: &mut f64| {
+            let now = std::time::Instant::now();
+            *acc += (now - lap).as_secs_f64();
+            lap = now;
+        };
         // A non-finite action row is not applied: that env holds its nominal pose (action 0)
         // for the step and the rejection is reported in `Step::invalid_actions`.
         let invalid_actions = invalid_action_rows(actions, na);
@@ -736,7 +785,10 @@ impl VecEnv for LocoManip {
             t.last_actions.swap(0, 1);
             t.last_actions[0] = a;
         }
+        let mut times = self.times;
+        lap_into(&mut times.actuation);
         let report = self.sim.step(&targets)?;
+        lap_into(&mut times.simulation);
         let diverged: Vec<usize> = report.diverged.iter().map(|(i, _)| *i).collect();
         self.advance_commands_and_planner();
         // Φ(s) of the potential form, before the update below overwrites it.
@@ -745,7 +797,12 @@ impl VecEnv for LocoManip {
         } else {
             Vec::new()
         };
+        let soft_before = self.times.soft;
         self.update_targets_and_ik()?;
+        lap_into(&mut times.planner_fs);
+        let soft = self.times.soft - soft_before;
+        times.planner_fs -= soft;
+        times.soft += soft;
 
         // Rewards and terminations.
         let split = self.cfg.rewards.split_streams;
@@ -837,6 +894,7 @@ impl VecEnv for LocoManip {
                 done.push(i);
             }
         }
+        lap_into(&mut times.rewards);
         if !done.is_empty() {
             // Final critic observations before the reset (for time-out bootstrapping).
             for &i in &done {
@@ -884,9 +942,17 @@ impl VecEnv for LocoManip {
                 let rng = self.tasks[i].rng.clone();
                 self.tasks[i] = self.fresh_task(i, rng);
             }
+            let soft_before = self.times.soft;
             self.update_targets_and_ik_of(&done)?;
+            let soft = self.times.soft - soft_before;
+            times.soft += soft;
+            times.resets -= soft;
         }
+        lap_into(&mut times.resets);
         step.obs = self.observe()?;
+        lap_into(&mut times.observations);
+        times.steps += 1;
+        self.times = times;
         Ok(step)
     }
 }
@@ -997,6 +1063,13 @@ impl LocoManip {
     /// minimiser, or from the measured arm where it has none (a fresh env, or a checkpoint
     /// written without the soft options).
     fn update_soft_of(&mut self, ids: &[usize]) -> Result<()> {
+        let started = std::time::Instant::now();
+        let r = self.update_soft_of_untimed(ids);
+        self.times.soft += started.elapsed().as_secs_f64();
+        r
+    }
+
+    fn update_soft_of_untimed(&mut self, ids: &[usize]) -> Result<()> {
         let Some(sf) = &self.soft else {
             return Ok(());
         };

@@ -18,7 +18,7 @@ pub use config::{
     ArmAction, CommandOptions, LocoManipConfig, NoiseOptions, RewardOptions, SoftFeasibilityTerm,
     SoftReward, TerminationOptions,
 };
-pub use env::LocoManip;
+pub use env::{LocoManip, StageTimes};
 pub use eval::{EvalOptions, EvalReport, evaluate_pose_tracking, evaluate_velocity_tracking};
 pub use observations::{ACTOR_ITEMS, CRITIC_ITEMS, ObsItem};
 pub use rewards::{PoseError, RewardContext, RewardParams, Stream, VelocityCommand};
