@@ -666,11 +666,12 @@ fn play(
     if let (Some(g), Some(path)) = (gif, &recording.gif) {
         let n = g.finish()?;
         println!(
-            "wrote {} ({n} frames, {:.1} s of env 0 at {} × {})",
+            "wrote {} ({n} frames, {:.1} s of env 0 at {} × {}, {:.1} fps: a frame every {every} control steps)",
             path.display(),
             steps as f64 * cdt,
             view.size.0,
-            view.size.1
+            view.size.1,
+            1.0 / (every as f64 * cdt)
         );
     }
     if let Some(dir) = &recording.frames {

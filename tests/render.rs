@@ -164,3 +164,26 @@ fn bad_gif_sizes_are_errors() {
         .to_string();
     assert!(e.contains("size"), "{e}");
 }
+
+#[test]
+fn an_unfinished_gif_leaves_no_file_and_degenerate_faces_draw_nothing() {
+    let dir = std::env::temp_dir().join(format!("pfg_render_tmp_{}", std::process::id()));
+    let path = dir.join("half.gif");
+    {
+        let mut g = GifWriter::create(&path, (32, 24), 50).unwrap();
+        let scene = pfg::render::Scene {
+            solids: vec![Primitive::Face {
+                points: vec![],
+                normal: Some(Vec3::z()),
+                color: Rgb(1, 2, 3),
+            }],
+            ..Default::default()
+        };
+        g.frame(&cam(), &scene).unwrap();
+        // Dropped without finish (as after an error part-way).
+    }
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    assert!(!path.exists() && !std::path::Path::new(&tmp).exists());
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -685,3 +685,27 @@ fn stage_times_cover_the_steps_and_restart_when_taken() {
     assert!(s.simulation > 0.0);
     assert_eq!(env.take_stage_times().steps, 0);
 }
+
+#[test]
+fn stage_times_count_the_soft_term_and_resets_of_steps_only() {
+    let mut cfg = quiet_cfg();
+    cfg.soft_feasibility.reward = pfg::task::SoftReward::Plain;
+    cfg.episode_length_s = 2.0 * cfg.sim.sim.control_dt(); // every env ends every 2 steps
+    let mut env = LocoManip::new(cfg, 2).unwrap();
+    env.reset(0).unwrap();
+    assert_eq!(
+        env.take_stage_times(),
+        Default::default(),
+        "reset() is not a step"
+    );
+    for _ in 0..6 {
+        env.step(&[0.0; 36]).unwrap();
+    }
+    let s = env.take_stage_times();
+    assert_eq!(s.steps, 6);
+    assert!(s.soft > 0.0, "the soft minimiser ran every step");
+    assert!(s.resets > 0.0 && s.planner_fs > 0.0);
+    for v in [s.planner_fs, s.soft, s.resets, s.rewards, s.observations] {
+        assert!(v >= 0.0, "{s:?}");
+    }
+}

@@ -133,9 +133,14 @@ struct Problem<'a> {
     xy: [Real; 2],
     yaw: Real,
     bounds: [[Real; 2]; 3],
-    /// The warm start of the inner minimiser, carried across evaluations.
-    warm: RefCell<Vec<Real>>,
+    /// The warm start of the inner minimiser, the same for every evaluation.
+    warm: Vec<Real>,
+    /// The last evaluation: `(v, cost, gradient, q*)`.
+    cache: RefCell<Option<CachedEvaluation>>,
 }
+
+/// `(height, roll, pitch)`, the cost, its gradient and the minimiser `q*` there.
+type CachedEvaluation = ([Real; 3], Real, [Real; 3], Vec<Real>);
 
 impl Problem<'_> {
     /// `(height, roll, pitch)` of the unconstrained `u`, and `∂(height, roll, pitch)/∂u`.
@@ -155,15 +160,30 @@ impl Problem<'_> {
         crate::math::pose_from_xyz_rpy([self.xy[0], self.xy[1], h], [roll, pitch, self.yaw])
     }
 
+    /// Cost and gradient at `v`, the inner minimiser started from the same warm start every
+    /// time (so the cost is a function of `v` alone, as the line search assumes); the last
+    /// evaluation is cached, since argmin asks for the cost and the gradient of a point apart.
     fn cost_and_gradient(&self, v: [Real; 3]) -> Result<(Real, [Real; 3])> {
-        trunk_cost(
-            self.sf,
-            self.xy,
-            self.yaw,
-            v,
-            &self.target,
-            &mut self.warm.borrow_mut(),
-        )
+        if let Some((cv, c, g, _)) = self.cache.borrow().as_ref() {
+            if *cv == v {
+                return Ok((*c, *g));
+            }
+        }
+        let mut q = self.warm.clone();
+        let (c, g) = trunk_cost(self.sf, self.xy, self.yaw, v, &self.target, &mut q)?;
+        *self.cache.borrow_mut() = Some((v, c, g, q));
+        Ok((c, g))
+    }
+
+    /// The minimiser `q*` at `v` (evaluating there if needed).
+    fn q_star(&self, v: [Real; 3]) -> Result<Vec<Real>> {
+        self.cost_and_gradient(v)?;
+        Ok(self
+            .cache
+            .borrow()
+            .as_ref()
+            .map(|(_, _, _, q)| q.clone())
+            .unwrap_or_else(|| self.warm.clone()))
     }
 }
 
@@ -317,14 +337,16 @@ pub fn feasible_trunk_pose_observed<O: Observe<TrunkSearchState> + 'static>(
     c.finish("trunk search options")?;
     let (roll0, pitch0, yaw) = start.rotation.euler_angles();
     let t = start.translation.vector;
-    let problem = Problem {
+    let make = || Problem {
         sf,
         target: *target,
         xy: [t.x, t.y],
         yaw,
         bounds: [options.height, options.roll, options.pitch],
-        warm: RefCell::new(q_warm.to_vec()),
+        warm: q_warm.to_vec(),
+        cache: RefCell::new(None),
     };
+    let problem = make();
     let u0 = vec![
         logit(t.z, options.height),
         logit(roll0, options.roll),
@@ -351,14 +373,9 @@ pub fn feasible_trunk_pose_observed<O: Observe<TrunkSearchState> + 'static>(
         .run()
         .map_err(solver_err)?;
     let state = result.state();
-    let problem = result
-        .problem
-        .problem
-        .as_ref()
-        .ok_or_else(|| Error::InvalidArgument {
-            what: "trunk search".into(),
-            message: "argmin returned no problem".into(),
-        })?;
+    // A fresh problem for the final evaluation: argmin does not hand the problem back when
+    // its line search gives up (it ends the run with the best point so far).
+    let problem = make();
     let u_best = state
         .get_best_param()
         .cloned()
@@ -380,7 +397,6 @@ pub fn feasible_trunk_pose_observed<O: Observe<TrunkSearchState> + 'static>(
         .iter()
         .map(|(u, c)| point(u, *c))
         .collect();
-    // q* at the best pose (the warm start the last evaluation left may belong to another).
     let best_v = problem.map(&u_best).0;
     let (best_cost, _) = problem.cost_and_gradient(best_v)?;
     let best = point(&u_best, best_cost);
@@ -388,7 +404,7 @@ pub fn feasible_trunk_pose_observed<O: Observe<TrunkSearchState> + 'static>(
         trunk: problem.pose(best_v),
         best,
         path,
-        q_arm: problem.warm.borrow().clone(),
+        q_arm: problem.q_star(best_v)?,
         iterations: state.get_iter(),
         termination: state
             .get_termination_reason()

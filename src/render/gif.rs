@@ -72,12 +72,23 @@ impl GifWriter {
 
     /// Closes the file and moves it to its path; returns the number of frames.
     pub fn finish(mut self) -> Result<usize> {
+        // Dropping the drawing area flushes and closes the encoder.
         drop(self.area.take());
         std::fs::rename(&self.tmp, &self.path).map_err(|source| Error::Io {
             path: self.path.clone(),
             source,
         })?;
         Ok(self.frames)
+    }
+}
+
+impl Drop for GifWriter {
+    /// An unfinished GIF (an error part-way, or no [`GifWriter::finish`]) leaves no file:
+    /// its `<path>.tmp` is removed.
+    fn drop(&mut self) {
+        if self.area.take().is_some() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
     }
 }
 

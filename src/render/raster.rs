@@ -54,6 +54,9 @@ fn draw_primitive<DB: DrawingBackend>(
             normal,
             color: c,
         } => {
+            if points.len() < 3 {
+                return Ok(()); // nothing to fill
+            }
             let centroid =
                 points.iter().fold(Vec3::zeros(), |a, b| a + b) / points.len().max(1) as Real;
             let shade = match normal {

@@ -816,7 +816,8 @@ impl Ppo {
             std::collections::BTreeMap::new();
         // Observation rows with a non-finite or out-of-limit entry are replaced by the
         // normaliser's mean as they arrive (here for the caller's, after each step for the
-        // env's), counted, and left out of that step's statistics update.
+        // env's), counted, and left out of that step's statistics update (a row replaced on a
+        // rollout's last step reaches the next rollout's first update as the mean it became).
         let limit = self.cfg.observation_limit;
         let mut bad_a = replace_bad_rows(&mut obs.actor, limit, self.actor_norm.mean());
         let mut bad_c = replace_bad_rows(&mut obs.critic, limit, self.critic_norm.mean());

@@ -712,7 +712,10 @@ impl VecEnv for LocoManip {
     }
 
     fn load_state(&mut self, state: &serde_json::Value) -> Result<()> {
-        self.restore_json(state)
+        let times = self.times;
+        let r = self.restore_json(state);
+        self.times = times;
+        r
     }
 
     /// Sets the target-distance curriculum level from the iterations done.
@@ -727,8 +730,11 @@ impl VecEnv for LocoManip {
     }
 
     fn reset(&mut self, seed: u64) -> Result<Observations> {
+        // Stage times count control steps only.
+        let times = self.times;
         self.init_tasks(seed)?;
         self.update_targets_and_ik()?;
+        self.times = times;
         self.observe()
     }
 
@@ -748,8 +754,10 @@ impl VecEnv for LocoManip {
             *acc += (now - lap).as_secs_f64();
             lap = now;
         };
-        // A non-finite action row is not applied: that env holds its nominal pose (action 0)
-        // for the step and the rejection is reported in `Step::invalid_actions`.
+        // A non-finite action row is not applied: that env acts as with action 0 for the step
+        // (the nominal pose; under `ik_residual` the arm follows its IK prior), and the
+        // rejection is reported in `Step::invalid_actions`. The learner stores the sampled
+        // action, so such a step trains on an action that was not applied (rare by design).
         let invalid_actions = invalid_action_rows(actions, na);
         let clip = self.cfg.action_clip;
         let scale = &self.action_scales;

@@ -11,7 +11,15 @@
 //!   learner must replace the row and report it ([`crate::rl::Rollout::bad_observations`]).
 //!
 //! What was injected is tallied in [`FaultCounts`], so a run's reported counts can be checked
-//! against it. Draws come from one seeded stream, in env order, so a run is reproducible.
+//! against it. Draws come from one seeded stream, in env order, so a run is reproducible (the
+//! stream and the counts are not part of [`VecEnv::save_state`]: a resumed run draws anew).
+//!
+//! The inner env must take the faults it is given: pushes need [`VecEnv::push_trunk`] (set
+//! `push = 0` otherwise; `Pendulum` has none), NaN actions an env that rejects rows rather than
+//! erroring (`LocoManip` does; `Pendulum` errors), and a finite corruption counts as a fault only
+//! when `corrupt_magnitude` exceeds the learner's `ppo.observation_limit`. A push strong enough
+//! to show in the critic's disturbance item without diverging (over the limit, under the
+//! explosion bounds) is reported as a bad observation.
 
 use crate::error::Result;
 use crate::math::NnReal;
@@ -131,8 +139,10 @@ impl<E: VecEnv> FaultInjector<E> {
                 continue;
             }
             let k = self.rng.random_range(0..d);
-            row[e * d + k] = value;
-            self.counts.corrupted_observations += 1;
+            if let Some(x) = row.get_mut(e * d + k) {
+                *x = value;
+                self.counts.corrupted_observations += 1;
+            }
         }
     }
 }
