@@ -113,6 +113,24 @@ fn draw_primitive<DB: DrawingBackend>(
     Ok(())
 }
 
+/// Draws `items` far to near (painter's algorithm), skipping what is behind the eye.
+fn draw_sorted<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    cam: &Camera,
+    light: &Vec3,
+    items: &[Primitive],
+) -> Result<()> {
+    let mut sorted: Vec<(Real, &Primitive)> = items
+        .iter()
+        .filter_map(|p| depth(p, cam).map(|d| (d, p)))
+        .collect();
+    sorted.sort_by(|a, b| b.0.total_cmp(&a.0));
+    for (_, p) in sorted {
+        draw_primitive(area, cam, light, p)?;
+    }
+    Ok(())
+}
+
 /// Fills `area` with a sky colour and draws `scene` seen by `cam`.
 pub fn draw_scene<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
@@ -122,24 +140,8 @@ pub fn draw_scene<DB: DrawingBackend>(
     area.fill(&RGBColor(245, 247, 250)).map_err(err)?;
     let (f, r, u) = cam.axes();
     let light = (-f * 0.4 + r * 0.3 + u * 0.5 + Vec3::z()).normalize();
-    let mut ground: Vec<(Real, &Primitive)> = scene
-        .ground
-        .iter()
-        .filter_map(|p| depth(p, cam).map(|d| (d, p)))
-        .collect();
-    ground.sort_by(|a, b| b.0.total_cmp(&a.0));
-    for (_, p) in ground {
-        draw_primitive(area, cam, &light, p)?;
-    }
-    let mut solids: Vec<(Real, &Primitive)> = scene
-        .solids
-        .iter()
-        .filter_map(|p| depth(p, cam).map(|d| (d, p)))
-        .collect();
-    solids.sort_by(|a, b| b.0.total_cmp(&a.0));
-    for (_, p) in solids {
-        draw_primitive(area, cam, &light, p)?;
-    }
+    draw_sorted(area, cam, &light, &scene.ground)?;
+    draw_sorted(area, cam, &light, &scene.solids)?;
     for p in &scene.overlay {
         draw_primitive(area, cam, &light, p)?;
     }
