@@ -46,8 +46,8 @@ fn step(c: &mut Criterion) {
     };
     // The default faer kernels and candle's own ops (the reference), in one run.
     for (name, kernels) in [
-        ("ppo_train_step_4096", MlpKernels::Faer),
-        ("ppo_train_step_4096_candle_kernels", MlpKernels::Candle),
+        ("ppo_train_step_4096", MlpKernels::Candle),
+        ("ppo_train_step_4096_faer_kernels", MlpKernels::Faer),
     ] {
         let policy = PolicyConfig {
             kernels,

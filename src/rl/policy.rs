@@ -28,10 +28,12 @@ pub struct PolicyConfig {
     pub min_std: NnReal,
     /// Upper bound of the standard deviation. Default 5.0.
     pub max_std: NnReal,
-    /// The CPU kernels of the dense layers: `"faer"` (default; one fused op per layer, faer's
-    /// matmul) or `"candle"` (candle's matmul with the bias and ELU fused: the kernels before
-    /// 0.1's faer path, which reproduce those runs bit for bit). The two differ by float rounding
-    /// only. GPU tensors always use candle's ops.
+    /// The CPU kernels of the dense layers: `"candle"` (default: candle's matmul with the bias
+    /// and ELU fused) or `"faer"` (one fused op per layer on faer's matmul). The two differ by
+    /// float rounding only; which is faster depends on the CPU (train step at the reference
+    /// size: faer 265 ms vs candle 302 ms on an AMD EPYC with AVX2, faer 511 ms vs candle
+    /// 302 ms on an Intel Xeon with AVX-512; README, Performance). GPU tensors always use
+    /// candle's ops.
     pub kernels: MlpKernels,
 }
 
@@ -40,9 +42,9 @@ pub struct PolicyConfig {
 #[serde(rename_all = "snake_case")]
 pub enum MlpKernels {
     /// One fused dense op per layer: faer matmul, bias and ELU in one pass (forward and backward).
-    #[default]
     Faer,
-    /// candle's matmul, then the fused bias + ELU pass.
+    /// candle's matmul, then the fused bias + ELU pass (the default).
+    #[default]
     Candle,
 }
 
