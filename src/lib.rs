@@ -5,6 +5,7 @@ pub mod config;
 pub mod diffsim;
 pub mod error;
 pub mod kinematics;
+pub mod laps;
 pub mod math;
 pub mod plot;
 pub mod ranges;

@@ -822,12 +822,7 @@ impl Ppo {
         let mut bad_a = replace_bad_rows(&mut obs.actor, limit, self.actor_norm.mean());
         let mut bad_c = replace_bad_rows(&mut obs.critic, limit, self.critic_norm.mean());
         r.bad_observations += bad_a.len() + bad_c.len();
-        let mut lap = std::time::Instant::now();
-        let mut lap_into = |acc: &mut f64| {
-            let now = std::time::Instant::now();
-            *acc += (now - lap).as_secs_f64();
-            lap = now;
-        };
+        let mut laps = crate::laps::Laps::start();
         let mut times = CollectTimes::default();
         for t in 0..t_len {
             if self.cfg.normalize_observations {
@@ -842,14 +837,14 @@ impl Ppo {
                 roa.history.push(&a_obs)?;
                 r.history.extend_from_slice(roa.history.flat());
             }
-            lap_into(&mut times.normalization);
+            laps.add_to(&mut times.normalization);
             let a_in = self.actor_input(
                 &tensor2(&a_obs, spec.actor_obs, &self.dev)?,
                 &tensor2(&c_obs, spec.critic_obs, &self.dev)?,
             )?;
             let mean: Vec<NnReal> = self.policy.action_mean(&a_in)?.flatten_all()?.to_vec1()?;
             let std: Vec<NnReal> = self.policy.std()?.to_vec1()?;
-            lap_into(&mut times.policy);
+            laps.add_to(&mut times.policy);
             let mut actions = Vec::with_capacity(n * self.actions);
             for i in 0..n {
                 let legs = self.cfg.advantage_mixing.as_ref().map(|m| m.leg_actions);
@@ -868,11 +863,11 @@ impl Ppo {
                     r.group_log_probs.extend([lp[0] as NnReal, lp[1] as NnReal]);
                 }
             }
-            lap_into(&mut times.sampling);
+            laps.add_to(&mut times.sampling);
             let values = self.values_of(&c_obs)?;
-            lap_into(&mut times.policy);
+            laps.add_to(&mut times.policy);
             let mut step = env.step(&actions)?;
-            lap_into(&mut times.env);
+            laps.add_to(&mut times.env);
             bad_a = replace_bad_rows(&mut step.obs.actor, limit, self.actor_norm.mean());
             bad_c = replace_bad_rows(&mut step.obs.critic, limit, self.critic_norm.mean());
             r.bad_observations += bad_a.len() + bad_c.len();
@@ -934,7 +929,7 @@ impl Ppo {
             terminated.extend(step.terminated);
             truncated.extend(step.truncated);
             *obs = step.obs;
-            lap_into(&mut times.bookkeeping);
+            laps.add_to(&mut times.bookkeeping);
         }
         // V(s_{t+1}): the next step's value, the last observation's value at the end, and the
         // pre-reset observation's value wherever an episode ended.
@@ -977,7 +972,7 @@ impl Ppo {
                 r.returns[i * k + s] = *rt;
             }
         }
-        lap_into(&mut times.gae);
+        laps.add_to(&mut times.gae);
         r.times = times;
         r.episode_terms = term_sums
             .into_iter()

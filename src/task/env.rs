@@ -748,12 +748,7 @@ impl VecEnv for LocoManip {
                 actions.len(),
             ));
         }
-        let mut lap = std::time::Instant::now();
-        let mut lap_into = |acc: &mut f64| {
-            let now = std::time::Instant::now();
-            *acc += (now - lap).as_secs_f64();
-            lap = now;
-        };
+        let mut laps = crate::laps::Laps::start();
         // A non-finite action row is not applied: that env acts as with action 0 for the step
         // (the nominal pose; under `ik_residual` the arm follows its IK prior), and the
         // rejection is reported in `Step::invalid_actions`. The learner stores the sampled
@@ -794,9 +789,9 @@ impl VecEnv for LocoManip {
             t.last_actions[0] = a;
         }
         let mut times = self.times;
-        lap_into(&mut times.actuation);
+        laps.add_to(&mut times.actuation);
         let report = self.sim.step(&targets)?;
-        lap_into(&mut times.simulation);
+        laps.add_to(&mut times.simulation);
         let diverged: Vec<usize> = report.diverged.iter().map(|(i, _)| *i).collect();
         self.advance_commands_and_planner();
         // Φ(s) of the potential form, before the update below overwrites it.
@@ -807,7 +802,7 @@ impl VecEnv for LocoManip {
         };
         let soft_before = self.times.soft;
         self.update_targets_and_ik()?;
-        lap_into(&mut times.planner_fs);
+        laps.add_to(&mut times.planner_fs);
         let soft = self.times.soft - soft_before;
         times.planner_fs -= soft;
         times.soft += soft;
@@ -902,7 +897,7 @@ impl VecEnv for LocoManip {
                 done.push(i);
             }
         }
-        lap_into(&mut times.rewards);
+        laps.add_to(&mut times.rewards);
         if !done.is_empty() {
             // Final critic observations before the reset (for time-out bootstrapping).
             for &i in &done {
@@ -956,9 +951,9 @@ impl VecEnv for LocoManip {
             times.soft += soft;
             times.resets -= soft;
         }
-        lap_into(&mut times.resets);
+        laps.add_to(&mut times.resets);
         step.obs = self.observe()?;
-        lap_into(&mut times.observations);
+        laps.add_to(&mut times.observations);
         times.steps += 1;
         self.times = times;
         Ok(step)
