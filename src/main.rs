@@ -169,6 +169,7 @@ fn run(cli: Cli) -> pfg::Result<()> {
             all.ppo.advantage_mixing = Some(Default::default());
             all.ppo.roa = Some(Default::default());
             all.policy.init_std_per_action = vec![all.policy.init_std; 1];
+            all.ppo.entropy_coef_per_action = vec![all.ppo.entropy_coef; 1];
             print!(
                 "{}",
                 pfg::ranges::range_table(&[TrainConfig::default(), all])

@@ -244,6 +244,13 @@ pub fn check_train_config(cfg: &TrainConfig, c: &mut Checker) {
     c.real("ppo.value_clip", p.value_clip, I::POSITIVE);
     c.real("ppo.value_coef", p.value_coef, I::NON_NEGATIVE);
     c.real("ppo.entropy_coef", p.entropy_coef, I::NON_NEGATIVE);
+    if !p.entropy_coef_per_action.is_empty() {
+        c.reals(
+            "ppo.entropy_coef_per_action",
+            &p.entropy_coef_per_action,
+            I::NON_NEGATIVE,
+        );
+    }
     c.real(
         "ppo.learning_rate",
         p.learning_rate,

@@ -176,3 +176,52 @@ fn mixed_learner_improves_both_streams() {
         );
     }
 }
+
+/// `ppo.entropy_coef_per_action`: a bonus on one dim only raises that dim's std and leaves the
+/// other's to the returns; a length other than the action count is an error naming the field.
+#[test]
+fn per_action_entropy_bonus_acts_on_its_own_dim() {
+    let pol = PolicyConfig {
+        actor_hidden: vec![16],
+        critic_hidden: vec![16],
+        ..PolicyConfig::default()
+    };
+    let env = TwinPendulum::new(8);
+    let bad = PpoConfig {
+        entropy_coef_per_action: vec![0.01],
+        ..PpoConfig::default()
+    };
+    let e = Ppo::new(bad, &pol, env.spec(), 0)
+        .err()
+        .expect("length")
+        .to_string();
+    assert!(
+        e.contains("entropy_coef_per_action") && e.contains("2 actions"),
+        "{e}"
+    );
+
+    let stds = |coefs: Vec<f64>| -> Vec<f32> {
+        let mut env = TwinPendulum::new(8);
+        let cfg = PpoConfig {
+            entropy_coef_per_action: coefs,
+            steps_per_env: 32,
+            ..PpoConfig::default()
+        };
+        let mut ppo = Ppo::new(cfg, &pol, env.spec(), 5).unwrap();
+        let mut obs = env.reset(5).unwrap();
+        for _ in 0..6 {
+            let r = ppo.collect(&mut env, &mut obs).unwrap();
+            ppo.update(&r).unwrap();
+        }
+        ppo.policy().std().unwrap().to_vec1().unwrap()
+    };
+    let none = stds(vec![0.0, 0.0]);
+    let second = stds(vec![0.0, 1.0]);
+    // The same seed: dim 0's std moves only through the (slightly different) trajectories,
+    // dim 1's is pushed up by the bonus.
+    assert!(second[1] > none[1] + 0.05, "{none:?} vs {second:?}");
+    assert!(
+        (second[0] - none[0]).abs() < second[1] - none[1],
+        "{none:?} vs {second:?}"
+    );
+}

@@ -176,6 +176,43 @@ mod losses {
     }
 
     #[test]
+    fn weighted_entropy_is_the_sum_of_per_dim_bonuses() {
+        // Uniform coefficients: c · H. Per dim: ∂/∂ log σ_j = c_j exactly.
+        let std = t(&[1.0, 2.0, 0.5]);
+        let h = loss::gaussian_entropy(&std)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        let w = loss::weighted_gaussian_entropy(&std, &[0.3; 3])
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!((w - 0.3 * h).abs() < 1e-6, "{w} vs {}", 0.3 * h);
+        let log_std = candle_core::Var::new(&[0.1f32, -0.4, 0.7], &Device::Cpu).unwrap();
+        let bonus =
+            loss::weighted_gaussian_entropy(&log_std.as_tensor().exp().unwrap(), &[0.0, 0.01, 2.0])
+                .unwrap();
+        let g: Vec<f32> = bonus
+            .backward()
+            .unwrap()
+            .get(log_std.as_tensor())
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        for (got, want) in g.iter().zip([0.0f32, 0.01, 2.0]) {
+            assert!((got - want).abs() < 1e-6, "{g:?}");
+        }
+        // The constant: c_j (½ + ½ log 2π) per dim.
+        let one = loss::weighted_gaussian_entropy(&t(&[1.0, 1.0]), &[0.0, 2.0])
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        let want = 2.0 * (0.5 + 0.5 * (2.0 * std::f32::consts::PI).ln());
+        assert!((one - want).abs() < 1e-5, "{one} vs {want}");
+        assert!(loss::weighted_gaussian_entropy(&std, &[0.1; 2]).is_err());
+    }
+
+    #[test]
     fn clipped_value_loss_matches_a_hand_case() {
         // V = [2, 0], V_old = [1, 1], R = [3, 0], ε = 0.5: clipped V = [1.5, 0.5];
         // max((V-R)², (Vc-R)²) = [max(1, 2.25), max(0, 0.25)] → mean 1.25.

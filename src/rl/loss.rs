@@ -26,6 +26,24 @@ pub fn gaussian_entropy(std: &Tensor) -> Result<Tensor> {
         .affine(1.0, d * (0.5 + HALF_LOG_TWO_PI))
 }
 
+/// The entropy bonus with a coefficient per action dim, `Σ_j c_j (½ + ½ log 2π + log σ_j)` for
+/// a state-independent `std (d,)` and `coefs (d,)`; a scalar. With every `c_j = c` it is
+/// `c ·` [`gaussian_entropy`].
+pub fn weighted_gaussian_entropy(std: &Tensor, coefs: &[f64]) -> Result<Tensor> {
+    let d = std.dim(0)?;
+    if coefs.len() != d || std.rank() != 1 {
+        candle_core::bail!(
+            "weighted entropy: std must be (d,) with d = {} coefficients, has shape {:?}",
+            coefs.len(),
+            std.dims()
+        );
+    }
+    let c: Vec<f32> = coefs.iter().map(|c| *c as f32).collect();
+    let c = Tensor::new(c.as_slice(), std.device())?.to_dtype(std.dtype())?;
+    let constant = coefs.iter().sum::<f64>() * (0.5 + HALF_LOG_TWO_PI);
+    (std.log()? * c)?.sum_all()?.affine(1.0, constant)
+}
+
 /// `KL(N(μ₀, σ₀²) ‖ N(μ₁, σ₁²)) = Σ_j log(σ₁/σ₀) + (σ₀² + (μ₀ - μ₁)²)/(2σ₁²) - ½`, shape `(B,)`:
 /// the statistic rsl_rl's adaptive learning rate follows.
 pub fn gaussian_kl(

@@ -120,6 +120,13 @@ pub struct PpoConfig {
     pub value_coef: f64,
     /// Entropy coefficient. Default 0.01.
     pub entropy_coef: f64,
+    /// Entropy coefficient of each action dim, overriding `entropy_coef` when not empty (its
+    /// length must be the action count): the bonus is `Σ_j c_j (½ + ½ log 2π + log σ_j)`, so
+    /// one group of actions can keep exploring while another's noise is left to fall (on the
+    /// loco-manipulation task the last six dims are the arm's; the reaching experiments give
+    /// the legs 0.01 and the arm 0). `log.csv`'s `entropy` stays the plain entropy. Default
+    /// empty.
+    pub entropy_coef_per_action: Vec<f64>,
     /// Initial learning rate. Default 1e-3.
     pub learning_rate: f64,
     /// Learning-rate schedule. Default adaptive (0.01, ×/÷1.5, [1e-5, 1e-2]).
@@ -158,6 +165,7 @@ impl Default for PpoConfig {
             value_clip: 0.2,
             value_coef: 1.0,
             entropy_coef: 0.01,
+            entropy_coef_per_action: Vec::new(),
             learning_rate: 1e-3,
             schedule: LrSchedule::Adaptive {
                 kl_target: 0.01,
@@ -392,6 +400,17 @@ impl Ppo {
                     ),
                 });
             }
+        }
+        let per_action = &cfg.entropy_coef_per_action;
+        if !per_action.is_empty() && per_action.len() != spec.actions {
+            return Err(Error::InvalidArgument {
+                what: "ppo.entropy_coef_per_action".into(),
+                message: format!(
+                    "has {} entries, the env has {} actions",
+                    per_action.len(),
+                    spec.actions
+                ),
+            });
         }
         let dev = cfg.device.device()?;
         let varmap = VarMap::new();
@@ -1083,8 +1102,12 @@ impl Ppo {
                 let v = self.policy.values(&c_obs)?;
                 let vloss = loss::clipped_value_loss(&v, &old_v, &ret, self.cfg.value_clip)?;
                 let ent = loss::gaussian_entropy(&std)?;
-                let mut total_loss =
-                    ((&surr + (&vloss * self.cfg.value_coef)?)? - (&ent * self.cfg.entropy_coef)?)?;
+                let bonus = if self.cfg.entropy_coef_per_action.is_empty() {
+                    (&ent * self.cfg.entropy_coef)?
+                } else {
+                    loss::weighted_gaussian_entropy(&std, &self.cfg.entropy_coef_per_action)?
+                };
+                let mut total_loss = ((&surr + (&vloss * self.cfg.value_coef)?)? - bonus)?;
                 let mut roa_reg = 0.0;
                 if let Some(roa) = &self.roa {
                     let coef = roa.cfg.reg_coef(self.iterations);
