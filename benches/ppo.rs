@@ -1,36 +1,29 @@
-//! One PPO train step at the issue's reference size: minibatch 4096, actor 77→[512,256,128]→18,
-//! critic 256→[512,256,128]→1, forward + backward of the PPO loss, global-norm clipping and an
-//! AdamW step (`cargo bench --bench ppo`).
+//! The PPO learner (`cargo bench --bench ppo`):
+//! - `ppo_train_step_4096*`: one train step at the PPO issue's reference size: minibatch 4096,
+//!   actor 77→[512,256,128]→18, critic 256→[512,256,128]→1, forward + backward of the PPO loss,
+//!   global-norm clipping and an AdamW step;
+//! - `ppo_update_aac_pfg*`: one whole update of `configs/aac_pfg.toml`'s learner: 128 envs × 24
+//!   steps = 3072 samples, 5 epochs × 4 minibatches of 768, actor 77→[256,128,64]→18, critic
+//!   230→[256,128,64]→1.
+//!
+//! Each for faer's kernels (the default) and candle's (the reference), in one run.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use pfg::rl::{EnvSpec, MlpKernels, PolicyConfig, Ppo, PpoConfig, Rollout};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-fn step(c: &mut Criterion) {
-    let spec = EnvSpec {
-        num_envs: 4096,
-        actor_obs: 77,
-        critic_obs: 256,
-        actions: 18,
-        reward_streams: vec!["r".into()],
-        max_episode_steps: 0,
-    };
-    let cfg = PpoConfig {
-        epochs: 1,
-        minibatches: 1,
-        ..PpoConfig::default()
-    };
+/// A rollout of `b` random samples for the given observation sizes.
+fn rollout(b: usize, actor_obs: usize, critic_obs: usize) -> Rollout {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut v = |n: usize| {
         (0..n)
             .map(|_| rng.random_range(-1.0f32..1.0))
             .collect::<Vec<f32>>()
     };
-    let b = 4096;
-    let r = Rollout {
-        actor_obs: v(b * 77),
-        critic_obs: v(b * 256),
+    Rollout {
+        actor_obs: v(b * actor_obs),
+        critic_obs: v(b * critic_obs),
         actions: v(b * 18),
         log_probs: v(b).iter().map(|x| x - 20.0).collect(),
         means: v(b * 18),
@@ -43,17 +36,54 @@ fn step(c: &mut Criterion) {
         episode_returns: vec![0.0],
         episode_terms: vec![],
         ..Default::default()
+    }
+}
+
+fn spec(num_envs: usize, actor_obs: usize, critic_obs: usize) -> EnvSpec {
+    EnvSpec {
+        num_envs,
+        actor_obs,
+        critic_obs,
+        actions: 18,
+        reward_streams: vec!["r".into()],
+        max_episode_steps: 0,
+    }
+}
+
+fn step(c: &mut Criterion) {
+    let cfg = PpoConfig {
+        epochs: 1,
+        minibatches: 1,
+        ..PpoConfig::default()
     };
-    // The default faer kernels and candle's own ops (the reference), in one run.
+    let r = rollout(4096, 77, 256);
     for (name, kernels) in [
-        ("ppo_train_step_4096", MlpKernels::Candle),
-        ("ppo_train_step_4096_faer_kernels", MlpKernels::Faer),
+        ("ppo_train_step_4096", MlpKernels::Faer),
+        ("ppo_train_step_4096_candle_kernels", MlpKernels::Candle),
     ] {
         let policy = PolicyConfig {
             kernels,
             ..PolicyConfig::default()
         };
-        let mut ppo = Ppo::new(cfg.clone(), &policy, &spec, 0).unwrap();
+        let mut ppo = Ppo::new(cfg.clone(), &policy, &spec(4096, 77, 256), 0).unwrap();
+        c.bench_function(name, |bch| bch.iter(|| ppo.update(&r).unwrap()));
+    }
+}
+
+fn update(c: &mut Criterion) {
+    // configs/aac_pfg.toml: the default PPO options, networks [256, 128, 64].
+    let r = rollout(128 * 24, 77, 230);
+    for (name, kernels) in [
+        ("ppo_update_aac_pfg", MlpKernels::Faer),
+        ("ppo_update_aac_pfg_candle_kernels", MlpKernels::Candle),
+    ] {
+        let policy = PolicyConfig {
+            actor_hidden: vec![256, 128, 64],
+            critic_hidden: vec![256, 128, 64],
+            kernels,
+            ..PolicyConfig::default()
+        };
+        let mut ppo = Ppo::new(PpoConfig::default(), &policy, &spec(128, 77, 230), 0).unwrap();
         c.bench_function(name, |bch| bch.iter(|| ppo.update(&r).unwrap()));
     }
 }
@@ -61,6 +91,6 @@ fn step(c: &mut Criterion) {
 criterion_group! {
     name = benches;
     config = Criterion::default().without_plots().sample_size(10);
-    targets = step
+    targets = step, update
 }
 criterion_main!(benches);

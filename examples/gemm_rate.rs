@@ -18,6 +18,13 @@ fn main() -> candle_core::Result<()> {
         (4096, 128, 256),
         (512, 256, 4096),
         (4096, 512, 256),
+        // configs/aac_pfg.toml's update: minibatches of 768, layers [256, 128, 64], critic 230
+        // inputs (forward x·Wᵀ, and the weight gradient dᵀ·x, which sums over the 768 rows).
+        (768, 256, 230),
+        (768, 128, 256),
+        (768, 64, 128),
+        (256, 230, 768),
+        (128, 256, 768),
     ];
     println!("threads {}", rayon::current_num_threads());
     println!(

@@ -600,6 +600,62 @@ fn adamw_matches_hand_computed_steps() {
     }
 }
 
+/// The plain-`f32` AdamW pass (contiguous `F32` CPU variables) gives the same bits as the
+/// tensor ops it replaces, over 20 steps of random gradients with weight decay, moments
+/// included; a variable in another layout (a transposed view) takes the tensor path.
+#[test]
+fn adam_fast_path_is_bit_identical_to_the_tensor_ops() {
+    let dev = Device::Cpu;
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let init: Vec<f32> = (0..600).map(|_| rng.random_range(-2.0f32..2.0)).collect();
+    let make = || {
+        let a = Var::from_slice(&init[..500], (20, 25), &dev).unwrap();
+        let b = Var::from_slice(&init[500..], 100, &dev).unwrap();
+        (a, b)
+    };
+    let (a1, b1) = make();
+    let (a2, b2) = make();
+    let mut fast = pfg::rl::optim::Adam::new(vec![a1.clone(), b1.clone()], 3e-3, 0.05).unwrap();
+    let mut reference =
+        pfg::rl::optim::Adam::new(vec![a2.clone(), b2.clone()], 3e-3, 0.05).unwrap();
+    for step in 0..20 {
+        let ga: Vec<f32> = (0..500).map(|_| rng.random_range(-1e-2f32..1e-2)).collect();
+        let gb: Vec<f32> = (0..100).map(|_| rng.random_range(-5.0f32..5.0)).collect();
+        let (ga, gb) = (
+            Tensor::from_vec(ga, (20, 25), &dev).unwrap(),
+            Tensor::from_vec(gb, 100, &dev).unwrap(),
+        );
+        let loss = |a: &Var, b: &Var| {
+            ((a.as_tensor() * &ga).unwrap().sum_all().unwrap()
+                + (b.as_tensor() * &gb).unwrap().sum_all().unwrap())
+            .unwrap()
+        };
+        fast.step(&loss(&a1, &b1).backward().unwrap()).unwrap();
+        reference
+            .step_reference(&loss(&a2, &b2).backward().unwrap())
+            .unwrap();
+        let bits = |t: &Tensor| -> Vec<u32> {
+            t.flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
+                .iter()
+                .map(|x| x.to_bits())
+                .collect()
+        };
+        assert_eq!(bits(a1.as_tensor()), bits(a2.as_tensor()), "step {step}");
+        assert_eq!(bits(b1.as_tensor()), bits(b2.as_tensor()), "step {step}");
+        let ((m1, v1), (m2, v2)) = (fast.moments(), reference.moments());
+        for i in 0..2 {
+            assert_eq!(bits(&m1[i]), bits(&m2[i]), "m, step {step}");
+            assert_eq!(bits(&v1[i]), bits(&v2[i]), "v, step {step}");
+        }
+    }
+    // The parameters moved (the test is not vacuous).
+    let moved: Vec<f32> = a1.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
+    assert!(moved.iter().zip(&init).any(|(a, b)| (a - b).abs() > 1e-3));
+}
+
 // ---------------------------------------------------------------------------------------------
 // 7. Velocity-tracking evaluation.
 // ---------------------------------------------------------------------------------------------

@@ -312,6 +312,45 @@ mod fused {
     use candle_nn::{VarBuilder, VarMap};
     use pfg::rl::Mlp;
 
+    /// The ELU's polynomial `eˣ` against `f64` `exp` on `[−87, 0]`, and the vectorised,
+    /// CPU-dispatched `elu_in_place` bit for bit against the scalar formula on that `eˣ` (every
+    /// dispatch path does the same operations), positives passed through.
+    #[test]
+    fn elu_exp_is_accurate_and_the_same_on_every_path() {
+        use pfg::rl::fused::{elu_in_place, exp_nonpositive};
+        let mut worst = 0f64;
+        for i in 0..=870_000 {
+            let x = -(i as f32) * 1e-4;
+            let got = exp_nonpositive(x) as f64;
+            let want = (x as f64).exp();
+            worst = worst.max(((got - want) / want).abs());
+        }
+        assert!(worst < 3e-7, "worst relative error {worst:e}");
+        assert_eq!(exp_nonpositive(0.0), 1.0);
+        assert_eq!(exp_nonpositive(-200.0), exp_nonpositive(-87.0));
+        let xs: Vec<f32> = (0..1003).map(|i| (i as f32 - 700.0) * 0.031).collect();
+        let mut ys = xs.clone();
+        elu_in_place(&mut ys);
+        for (x, y) in xs.iter().zip(&ys) {
+            let want = if *x > 0.0 {
+                *x
+            } else {
+                exp_nonpositive(*x) - 1.0
+            };
+            assert_eq!(y.to_bits(), want.to_bits(), "x = {x}");
+            assert!(
+                (*y as f64
+                    - if *x > 0.0 {
+                        *x as f64
+                    } else {
+                        (*x as f64).exp_m1()
+                    })
+                .abs()
+                    < 1e-6
+            );
+        }
+    }
+
     /// The MLP (one fused faer dense op per layer on CPU f32) against the same layers written
     /// with candle's ops: values, parameter gradients and the input gradient, at a size that
     /// runs single-threaded and one above the parallel threshold.

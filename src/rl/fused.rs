@@ -2,7 +2,8 @@
 //!
 //! - [`linear`]: one dense layer `y = act(x Wᵀ + b)` as a single candle op, forward and backward,
 //!   whose matrix products run on faer's matmul and whose bias and ELU are one parallel pass;
-//!   the backward skips the input gradient of untracked inputs (the observations). The default
+//!   the backward skips the input gradient of untracked inputs (the observations) and runs the
+//!   input and weight gradients side by side, one thread each. The default
 //!   ([`crate::rl::MlpKernels::Faer`]).
 //! - [`bias_elu`]: only the bias and ELU fused, after candle's matmul
 //!   ([`crate::rl::MlpKernels::Candle`], the kernels of earlier releases, kept so their seeded
@@ -17,10 +18,12 @@
 //! `∂L/∂W = dᵀ x (n, k)`, `∂L/∂b = Σ_rows d (n,)`. Inputs that candle does not track (the
 //! observations of the first layer) get no gradient, which saves that layer's `d W` product.
 //!
-//! Numerics: faer sums the products in its own order, so values differ from candle's matmul by
-//! float rounding (≤ 1e-5 relative in `tests/rl_math.rs`); for one thread count a run is
-//! reproducible (faer splits the output, not the sum, across threads; the bias gradient is
-//! reduced in a fixed chunk order).
+//! Numerics: faer sums the products in its own order, and [`linear`]'s ELU takes `eᵛ` from a
+//! polynomial ([`exp_nonpositive`], ≤ 3e-7 relative) rather than libm (the scalar `expf` was
+//! a fifth of the update's time), so values differ from candle's ops by float rounding (≤ 1e-5
+//! relative in `tests/rl_math.rs`). For one thread count a run is reproducible (faer splits
+//! the output, not the sum, across threads; the bias gradient is reduced in a fixed chunk
+//! order; the vectorised passes do the same IEEE operations on every CPU).
 
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Storage, Tensor};
@@ -94,8 +97,73 @@ fn dims2(l: &Layout, what: &str) -> candle_core::Result<(usize, usize)> {
     }
 }
 
-fn elu(v: f32) -> f32 {
-    if v > 0.0 { v } else { v.exp() - 1.0 }
+/// `elu(v) = v` for `v > 0`, `eᵛ − 1` otherwise, in place, with a branch-free polynomial `eᵛ`
+/// that the compiler vectorises ([`exp_nonpositive`]); dispatched at run time to AVX-512 or
+/// AVX2 code where the CPU has it. Every path does the same IEEE operations in the same order
+/// (no fused multiply-adds), so the result does not depend on the CPU.
+pub fn elu_in_place(v: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has the features the function is compiled for.
+            unsafe { elu_avx512(v) };
+            return;
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: as above.
+            unsafe { elu_avx2(v) };
+            return;
+        }
+    }
+    elu_portable(v);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn elu_avx512(v: &mut [f32]) {
+    elu_portable(v)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn elu_avx2(v: &mut [f32]) {
+    elu_portable(v)
+}
+
+#[inline(always)]
+fn elu_portable(v: &mut [f32]) {
+    for x in v.iter_mut() {
+        let e = exp_nonpositive(x.min(0.0)) - 1.0;
+        *x = if *x > 0.0 { *x } else { e };
+    }
+}
+
+/// `eˣ` for `x ≤ 0` (Cephes' `expf` scheme): `x = n ln 2 + r` with `n = ⌊x log₂e + ½⌋` and `ln 2`
+/// split in two constants, a degree-5 polynomial for `(eʳ − 1 − r)/r²` on `|r| ≤ ½ ln 2`, and
+/// `2ⁿ` built in the exponent bits. Relative error ≤ 2e-7 against `f32::exp` down to
+/// `x = −87` (`tests/rl_math.rs`); below that (`eˣ < 1.6e-38`) it returns 0 where `f32::exp`
+/// gives a subnormal, which `elu` then rounds to `−1` either way.
+#[inline(always)]
+pub fn exp_nonpositive(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const C1: f32 = 0.693_359_4;
+    const C2: f32 = -2.121_944_4e-4;
+    let x = x.max(-87.0);
+    let n = (x * LOG2E + 0.5).floor();
+    let r = (x - n * C1) - n * C2;
+    let mut p = 1.987_569_1e-4_f32;
+    p = p * r + 1.398_199_9e-3;
+    p = p * r + 8.333_452e-3;
+    p = p * r + 4.166_579_6e-2;
+    p = p * r + 1.666_666_5e-1;
+    p = p * r + 0.5; // Cephes: 5.0000001e-1, which rounds to 0.5 in f32
+    let er = p * (r * r) + r + 1.0;
+    // 2ⁿ for n in [-126, 0]: the biased exponent n + 127 in bits 23..31. Adding 2²³ puts the
+    // integer n + 127 in the low mantissa bits (exact, as 2²³ ≤ n + 127 + 2²³ < 2²⁴), which
+    // keeps the loop free of the scalar saturating float → int cast.
+    let biased = (n + (127.0 + 8_388_608.0)).to_bits() & 0x007f_ffff;
+    let two_n = f32::from_bits(biased << 23);
+    er * two_n
 }
 
 impl CustomOp3 for Dense {
@@ -142,8 +210,7 @@ impl CustomOp3 for Dense {
             );
         }
         if self.act == Activation::Elu && n > 0 {
-            out.par_chunks_mut(n * ROWS_PER_TASK)
-                .for_each(|c| c.iter_mut().for_each(|v| *v = elu(*v)));
+            out.par_chunks_mut(n * ROWS_PER_TASK).for_each(elu_in_place);
         }
         Ok((CpuStorage::F32(out), Shape::from((rows, n))))
     }
@@ -159,27 +226,38 @@ impl CustomOp3 for Dense {
         let (rows, n) = res.dims2()?;
         let k = x.dim(1)?;
         let grad = grad.contiguous()?;
-        // d = g ⊙ act'(v)
-        let d: Vec<f32> = match self.act {
-            Activation::Identity => with_data(&grad, "gradient", |g| Ok(g.to_vec()))?,
-            Activation::Elu => with_data(&grad, "gradient", |g| {
-                with_data(res, "output", |y| {
-                    let mut d = vec![0f32; g.len()];
-                    d.par_chunks_mut(n.max(1) * ROWS_PER_TASK)
-                        .zip(g.par_chunks(n.max(1) * ROWS_PER_TASK))
-                        .zip(y.par_chunks(n.max(1) * ROWS_PER_TASK))
-                        .for_each(|((dc, gc), yc)| {
+        // d = g ⊙ act'(v), and per task of ROWS_PER_TASK rows the partial bias gradient Σ d.
+        let chunk = n.max(1) * ROWS_PER_TASK;
+        let (d, partial): (Vec<f32>, Vec<Vec<f32>>) = with_data(&grad, "gradient", |g| {
+            let mut d = vec![0f32; g.len()];
+            let partial = match self.act {
+                Activation::Identity => {
+                    d.copy_from_slice(g);
+                    d.par_chunks(chunk).map(|dc| column_sums(dc, n)).collect()
+                }
+                Activation::Elu => with_data(res, "output", |y| {
+                    Ok(d.par_chunks_mut(chunk)
+                        .zip(g.par_chunks(chunk))
+                        .zip(y.par_chunks(chunk))
+                        .map(|((dc, gc), yc)| {
                             for ((dv, &gv), &yv) in dc.iter_mut().zip(gc).zip(yc) {
                                 *dv = if yv > 0.0 { gv } else { gv * (yv + 1.0) };
                             }
-                        });
-                    Ok(d)
-                })
-            })?,
-        };
+                            column_sums(dc, n)
+                        })
+                        .collect())
+                })?,
+            };
+            Ok((d, partial))
+        })?;
         let d_ref = MatRef::from_row_major_slice(&d, rows, n);
 
-        let gx = if x.track_op() {
+        // ∂L/∂x = d W and ∂L/∂W = dᵀ x have the same multiply-add count: when both are wanted
+        // they run side by side, one thread each, rather than one after the other on a split
+        // pool (one fork-join instead of two parallel products).
+        let want_x = x.track_op();
+        let want_w = w.track_op();
+        let dx = |par: Par| -> candle_core::Result<Vec<f32>> {
             let mut gx = vec![0f32; rows * k];
             with_data(w, "weight", |wv| {
                 matmul(
@@ -188,16 +266,13 @@ impl CustomOp3 for Dense {
                     d_ref,
                     MatRef::from_row_major_slice(wv, n, k),
                     1.0f32,
-                    par_for(rows, k, n),
+                    par,
                 );
                 Ok(())
             })?;
-            Some(Tensor::from_vec(gx, (rows, k), x.device())?)
-        } else {
-            None
+            Ok(gx)
         };
-
-        let gw = if w.track_op() {
+        let dw = |par: Par| -> candle_core::Result<Vec<f32>> {
             let mut gw = vec![0f32; n * k];
             with_data(x, "x", |xv| {
                 matmul(
@@ -206,26 +281,38 @@ impl CustomOp3 for Dense {
                     d_ref.transpose(),
                     MatRef::from_row_major_slice(xv, rows, k),
                     1.0f32,
-                    par_for(n, k, rows),
+                    par,
                 );
                 Ok(())
             })?;
-            Some(Tensor::from_vec(gw, w.shape(), w.device())?)
-        } else {
-            None
+            Ok(gw)
         };
+        let (gx, gw) = match (want_x, want_w) {
+            (true, true) if rayon::current_num_threads() > 1 => {
+                let (a, b) = rayon::join(|| dx(Par::Seq), || dw(Par::Seq));
+                (Some(a?), Some(b?))
+            }
+            (wx, ww) => (
+                if wx {
+                    Some(dx(par_for(rows, k, n))?)
+                } else {
+                    None
+                },
+                if ww {
+                    Some(dw(par_for(n, k, rows))?)
+                } else {
+                    None
+                },
+            ),
+        };
+        let gx = gx
+            .map(|v| Tensor::from_vec(v, (rows, k), x.device()))
+            .transpose()?;
+        let gw = gw
+            .map(|v| Tensor::from_vec(v, w.shape(), w.device()))
+            .transpose()?;
 
         let gb = if b.track_op() && n > 0 {
-            let partial: Vec<Vec<f32>> = d
-                .par_chunks(n * ROWS_PER_TASK)
-                .map(|c| {
-                    let mut s = vec![0f32; n];
-                    for row in c.chunks(n) {
-                        s.iter_mut().zip(row).for_each(|(a, v)| *a += v);
-                    }
-                    s
-                })
-                .collect();
             // Fixed-order reduction of the per-task partial sums.
             let mut gb = vec![0f32; n];
             for p in &partial {
@@ -237,6 +324,17 @@ impl CustomOp3 for Dense {
         };
         Ok((gx, gw, gb))
     }
+}
+
+/// `Σ_rows` of a row-major block with `n` columns (in row order).
+fn column_sums(block: &[f32], n: usize) -> Vec<f32> {
+    let mut s = vec![0f32; n];
+    if n > 0 {
+        for row in block.chunks(n) {
+            s.iter_mut().zip(row).for_each(|(a, v)| *a += v);
+        }
+    }
+    s
 }
 
 /// `elu(h + b)` for `h (B, n)` and `b (n,)`, `F32`, CPU. Backward: `elu'(v) = 1` for `v > 0`,

@@ -6,7 +6,7 @@
 
 use crate::error::Result;
 use candle_core::backprop::GradStore;
-use candle_core::{Tensor, Var};
+use candle_core::{CpuStorage, Storage, Tensor, Var};
 
 /// AdamW over a fixed list of variables.
 pub struct Adam {
@@ -49,7 +49,50 @@ impl Adam {
     }
 
     /// One update from `grads` (variables without a gradient are left alone).
+    ///
+    /// Contiguous `F32` CPU variables take one plain pass per variable ([`adam_f32`]) that does
+    /// the operations of the tensor path below in the same order and precision, so both give
+    /// the same bits (`adam_fast_path_is_bit_identical_to_the_tensor_ops` in `tests/gaps.rs`);
+    /// other dtypes and devices take the tensor ops.
     pub fn step(&mut self, grads: &GradStore) -> Result<()> {
+        self.step += 1;
+        let t = self.step as i32;
+        let (b1, b2) = (self.beta1, self.beta2);
+        let c = AdamConstants {
+            b1,
+            b2,
+            c1: 1.0 / (1.0 - b1.powi(t)),
+            c2: 1.0 / (1.0 - b2.powi(t)),
+            eps: self.eps,
+            lr: self.lr,
+            decay: 1.0 - self.lr * self.weight_decay,
+        };
+        for ((var, m), v) in self
+            .vars
+            .iter()
+            .zip(self.m.iter_mut())
+            .zip(self.v.iter_mut())
+        {
+            let Some(g) = grads.get(var) else { continue };
+            if let Some((m2, v2, theta)) = adam_f32_tensors(var.as_tensor(), g, m, v, &c)? {
+                *m = m2;
+                *v = v2;
+                var.set(&theta)?;
+                continue;
+            }
+            *m = ((&*m * b1)? + (g * (1.0 - b1))?)?;
+            *v = ((&*v * b2)? + (g.sqr()? * (1.0 - b2))?)?;
+            let denom = (v.affine(c.c2, 0.0)?.sqrt()? + self.eps)?;
+            let update = (m.affine(c.c1, 0.0)? / denom)?;
+            let theta = (var.as_tensor() * c.decay)?;
+            var.set(&(theta - (update * self.lr)?)?)?;
+        }
+        Ok(())
+    }
+
+    /// The same step on the tensor ops only (the reference of the fast path's test).
+    #[doc(hidden)]
+    pub fn step_reference(&mut self, grads: &GradStore) -> Result<()> {
         self.step += 1;
         let t = self.step as i32;
         let (b1, b2) = (self.beta1, self.beta2);
@@ -104,4 +147,170 @@ impl Adam {
         self.v = v;
         Ok(())
     }
+}
+
+/// The step's scalars: `β₁`, `β₂`, the bias corrections `c₁ = 1/(1 − β₁ᵗ)`, `c₂ = 1/(1 − β₂ᵗ)`,
+/// `ε`, `η` and the decay factor `1 − ηλ`.
+#[derive(Clone, Copy, Debug)]
+pub struct AdamConstants {
+    /// `β₁`.
+    pub b1: f64,
+    /// `β₂`.
+    pub b2: f64,
+    /// `1/(1 − β₁ᵗ)`.
+    pub c1: f64,
+    /// `1/(1 − β₂ᵗ)`.
+    pub c2: f64,
+    /// `ε`.
+    pub eps: f64,
+    /// `η`.
+    pub lr: f64,
+    /// `1 − ηλ`.
+    pub decay: f64,
+}
+
+/// One AdamW step on plain `f32` slices, written to `(m2, v2, theta2)` (each the length of
+/// `theta`). Each line is one tensor op of [`Adam::step_reference`] (`x * a` there is candle's
+/// `affine(a, 0)`, i.e. `x·a + 0` in `f32` with `a` rounded to `f32`), so the results are
+/// bit-identical: `m′ = (m·β₁ + 0) + (g·(1−β₁) + 0)`, `v′ = (v·β₂ + 0) + (g²·(1−β₂) + 0)`,
+/// `θ′ = (θ·(1−ηλ) + 0) − ((m′·c₁ + 0) / (√(v′·c₂ + 0)·1 + ε)·η + 0)`. Dispatched at run time
+/// to AVX-512 or AVX2 code where the CPU has it (the same IEEE operations on every path).
+#[allow(clippy::too_many_arguments)]
+pub fn adam_f32(
+    theta: &[f32],
+    g: &[f32],
+    m: &[f32],
+    v: &[f32],
+    c: &AdamConstants,
+    m2: &mut [f32],
+    v2: &mut [f32],
+    theta2: &mut [f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has the features the function is compiled for.
+            unsafe { adam_avx512(theta, g, m, v, c, m2, v2, theta2) };
+            return;
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: as above.
+            unsafe { adam_avx2(theta, g, m, v, c, m2, v2, theta2) };
+            return;
+        }
+    }
+    adam_portable(theta, g, m, v, c, m2, v2, theta2);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+fn adam_avx512(
+    theta: &[f32],
+    g: &[f32],
+    m: &[f32],
+    v: &[f32],
+    c: &AdamConstants,
+    m2: &mut [f32],
+    v2: &mut [f32],
+    theta2: &mut [f32],
+) {
+    adam_portable(theta, g, m, v, c, m2, v2, theta2)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+fn adam_avx2(
+    theta: &[f32],
+    g: &[f32],
+    m: &[f32],
+    v: &[f32],
+    c: &AdamConstants,
+    m2: &mut [f32],
+    v2: &mut [f32],
+    theta2: &mut [f32],
+) {
+    adam_portable(theta, g, m, v, c, m2, v2, theta2)
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn adam_portable(
+    theta: &[f32],
+    g: &[f32],
+    m: &[f32],
+    v: &[f32],
+    c: &AdamConstants,
+    m2: &mut [f32],
+    v2: &mut [f32],
+    theta2: &mut [f32],
+) {
+    let f = |x: f64| x as f32;
+    let (b1, nb1, b2, nb2) = (f(c.b1), f(1.0 - c.b1), f(c.b2), f(1.0 - c.b2));
+    let (c1, c2, eps, lr, decay) = (f(c.c1), f(c.c2), f(c.eps), f(c.lr), f(c.decay));
+    let n = theta.len();
+    let (g, m, v, m2, v2, theta2) = (
+        &g[..n],
+        &m[..n],
+        &v[..n],
+        &mut m2[..n],
+        &mut v2[..n],
+        &mut theta2[..n],
+    );
+    for i in 0..n {
+        let gi = g[i];
+        let mi = (m[i] * b1 + 0.0) + (gi * nb1 + 0.0);
+        let vi = (v[i] * b2 + 0.0) + ((gi * gi) * nb2 + 0.0);
+        let denom = (vi * c2 + 0.0).sqrt() * 1.0 + eps;
+        let update = (mi * c1 + 0.0) / denom;
+        theta2[i] = (theta[i] * decay + 0.0) - (update * lr + 0.0);
+        m2[i] = mi;
+        v2[i] = vi;
+    }
+}
+
+/// Runs `f` on the contiguous `F32` CPU data of `t`; `None` for any other tensor.
+fn with_f32<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Option<R> {
+    let (storage, layout) = t.storage_and_layout();
+    let (start, end) = layout.contiguous_offsets()?;
+    match &*storage {
+        Storage::Cpu(CpuStorage::F32(d)) => Some(f(&d[start..end])),
+        _ => None,
+    }
+}
+
+/// [`adam_f32`] on tensors when all four are contiguous `F32` on the CPU with one shape;
+/// `None` otherwise (the caller then takes the tensor ops).
+fn adam_f32_tensors(
+    theta: &Tensor,
+    g: &Tensor,
+    m: &Tensor,
+    v: &Tensor,
+    c: &AdamConstants,
+) -> Result<Option<(Tensor, Tensor, Tensor)>> {
+    let shape = theta.shape();
+    if [g, m, v].iter().any(|t| t.shape() != shape) {
+        return Ok(None);
+    }
+    let n = shape.elem_count();
+    let (mut m2, mut v2, mut t2) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
+    let done = with_f32(theta, |th| {
+        with_f32(g, |gv| {
+            with_f32(m, |mv| {
+                with_f32(v, |vv| {
+                    adam_f32(th, gv, mv, vv, c, &mut m2, &mut v2, &mut t2)
+                })
+            })
+        })
+    });
+    if !matches!(done, Some(Some(Some(Some(()))))) {
+        return Ok(None);
+    }
+    let dev = theta.device();
+    Ok(Some((
+        Tensor::from_vec(m2, shape, dev)?,
+        Tensor::from_vec(v2, shape, dev)?,
+        Tensor::from_vec(t2, shape, dev)?,
+    )))
 }

@@ -28,11 +28,13 @@ pub struct PolicyConfig {
     pub min_std: NnReal,
     /// Upper bound of the standard deviation. Default 5.0.
     pub max_std: NnReal,
-    /// The CPU kernels of the dense layers: `"candle"` (default: candle's matmul with the bias
-    /// and ELU fused) or `"faer"` (one fused op per layer on faer's matmul). The two differ by
-    /// float rounding only; which is faster depends on the CPU (train step at the reference
-    /// size: faer 265 ms vs candle 302 ms on an AMD EPYC with AVX2, faer 511 ms vs candle
-    /// 302 ms on an Intel Xeon with AVX-512; README, Performance). GPU tensors always use
+    /// The CPU kernels of the dense layers: `"faer"` (default: one fused op per layer on
+    /// faer's matmul, a vectorised ELU, the backward's two products side by side) or
+    /// `"candle"` (candle's matmul with the bias and ELU fused: the kernels of the runs trained
+    /// before 2026-12-16 that record no `kernels`, kept bit for bit). The two differ by float
+    /// rounding only. One whole update of `configs/aac_pfg.toml` takes 0.48 s on faer against
+    /// 1.08 s on candle, the reference train step 265 against 491 ms (`cargo bench --bench
+    /// ppo`, one run, Intel Xeon with AVX-512; README, Performance). GPU tensors always use
     /// candle's ops.
     pub kernels: MlpKernels,
 }
@@ -41,10 +43,11 @@ pub struct PolicyConfig {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum MlpKernels {
-    /// One fused dense op per layer: faer matmul, bias and ELU in one pass (forward and backward).
-    Faer,
-    /// candle's matmul, then the fused bias + ELU pass (the default).
+    /// One fused dense op per layer: faer matmul, bias and ELU in one pass (forward and
+    /// backward). The default.
     #[default]
+    Faer,
+    /// candle's matmul, then the fused bias + ELU pass (the kernels of earlier runs).
     Candle,
 }
 

@@ -1030,10 +1030,11 @@ impl Ppo {
             }
             for chunk in idx.chunks(mb) {
                 let gather = |src: &[NnReal], w: usize| -> Vec<NnReal> {
-                    chunk
-                        .iter()
-                        .flat_map(|&i| src[i * w..(i + 1) * w].iter().copied())
-                        .collect()
+                    let mut out = Vec::with_capacity(chunk.len() * w);
+                    for &i in chunk {
+                        out.extend_from_slice(&src[i * w..(i + 1) * w]);
+                    }
+                    out
                 };
                 let a_obs = tensor2(&gather(&r.actor_obs, da), da, &self.dev)?;
                 let c_obs = tensor2(&gather(&r.critic_obs, dc), dc, &self.dev)?;
