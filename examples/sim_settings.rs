@@ -52,6 +52,20 @@ fn candidates() -> Vec<(&'static str, SimOptions)> {
             "implicit 20 ms x 1, 2 solver substeps, prediction 10 cm",
             implicit(0.02, 1, 2, 0.1),
         ),
+        (
+            "implicit 20 ms x 1, leg soft CCD 5 cm",
+            SimOptions {
+                leg_soft_ccd: 0.05,
+                ..implicit(0.02, 1, 1, 0.02)
+            },
+        ),
+        (
+            "implicit 20 ms x 1, leg soft CCD 10 cm",
+            SimOptions {
+                leg_soft_ccd: 0.1,
+                ..implicit(0.02, 1, 1, 0.02)
+            },
+        ),
         ("defaults", SimOptions::default()),
     ]
 }
@@ -131,7 +145,12 @@ fn run() -> pfg::Result<()> {
         "| settings | control steps/s | stance height (drift) | Σ foot force / m·g | PD step error 0.2 s / 1 s | drop 0.1 / 0.5 m | push 0.5 / 3 m/s | random actions: terminations / contacts per step |"
     );
     println!("|---|---|---|---|---|---|---|---|");
-    for (name, sim) in candidates() {
+    // `--only SUBSTRING`: just the candidates whose name contains it.
+    let only: String = common::arg("--only", String::new());
+    for (name, sim) in candidates()
+        .into_iter()
+        .filter(|(n, _)| n.contains(only.as_str()))
+    {
         let rate = speed(&sim, worlds, steps, repeats)?;
         let stance = checks::stance(&sim, 10.0);
         let stance_cell = match &stance {

@@ -324,6 +324,72 @@ mod resume {
         let _ = std::fs::remove_dir_all(&db);
     }
 
+    /// Reward scaling: the return statistics and per-env discounted returns are checkpoint
+    /// state, so a resumed run matches the uninterrupted one exactly; the episode returns in
+    /// the log stay raw (Pendulum's are in the hundreds) while the value targets are scaled.
+    #[test]
+    fn reward_scaling_resumes_exactly_and_logs_raw_returns() {
+        let scaled = |d: PathBuf| {
+            let (mut cfg, pol) = small();
+            cfg.steps_per_env = 50;
+            cfg.reward_scaling = true;
+            Runner::new(
+                Pendulum::new(4),
+                cfg,
+                pol,
+                RunnerConfig {
+                    dir: d,
+                    checkpoint_every: 0,
+                    seed: 5,
+                    progress: false,
+                },
+            )
+            .unwrap()
+        };
+        let (da, db) = (dir("scaled-a"), dir("scaled-b"));
+        let mut a = scaled(da.clone());
+        a.train(8).unwrap();
+        let mut b = scaled(db.clone());
+        b.train(4).unwrap();
+        drop(b);
+        let mut c = Runner::resume(&db, Pendulum::new(4)).unwrap();
+        c.train(4).unwrap();
+        assert_eq!(a.history(), c.history());
+        let raw: Vec<f64> = a
+            .history()
+            .iter()
+            .filter_map(|r| r.mean_return[0])
+            .collect();
+        assert!(
+            !raw.is_empty() && raw.iter().all(|r| *r < -100.0),
+            "{raw:?}"
+        );
+        let _ = std::fs::remove_dir_all(&da);
+        let _ = std::fs::remove_dir_all(&db);
+    }
+
+    /// With scaling the stored rewards are `r / std(R)`: Pendulum's rewards (−16…0 per step,
+    /// discounted returns of order −100) become order one, and every value target shrinks
+    /// by the same factor per step.
+    #[test]
+    fn reward_scaling_divides_by_the_return_std() {
+        let collect = |scaling: bool| {
+            let (mut cfg, pol) = small();
+            cfg.steps_per_env = 100;
+            cfg.reward_scaling = scaling;
+            let mut env = Pendulum::new(8);
+            let mut ppo = Ppo::new(cfg, &pol, env.spec(), 3).unwrap();
+            let mut obs = env.reset(3).unwrap();
+            ppo.collect(&mut env, &mut obs).unwrap()
+        };
+        let (plain, scaled) = (collect(false), collect(true));
+        let max = |v: &[f32]| v.iter().fold(0f32, |m, x| m.max(x.abs()));
+        assert!(max(&plain.returns) > 20.0, "{}", max(&plain.returns));
+        assert!(max(&scaled.returns) < 20.0, "{}", max(&scaled.returns));
+        // The same seed acts the same (scaling touches no action), so the raw episode returns agree.
+        assert_eq!(plain.actions, scaled.actions);
+    }
+
     #[test]
     fn missing_or_corrupt_checkpoints_are_clear_errors() {
         let d = dir("missing");

@@ -143,6 +143,13 @@ pub struct PpoConfig {
     pub weight_decay: f64,
     /// Normalise observations with running statistics. Default true.
     pub normalize_observations: bool,
+    /// Scale each reward stream by the running standard deviation of its discounted return,
+    /// as SB3's `VecNormalize(norm_reward=True)`: per env `R ← γR + r` (reset where an episode
+    /// ends), the statistics updated with every step's `R`, and the stored reward
+    /// `clip(r / √(Var[R] + 1e-8), ±10)` (no mean subtracted, so the sign of a reward is kept).
+    /// The advantages and value targets see the scaled rewards; `log.csv`'s episode returns
+    /// and `terms.csv` stay raw. Default false.
+    pub reward_scaling: bool,
     /// An observation row with a NaN, an infinity or an entry beyond this magnitude is
     /// replaced by the normaliser's mean before it is used or counted in the statistics, and
     /// reported (`bad_observations` in `log.csv`). Default 1e6.
@@ -179,6 +186,7 @@ impl Default for PpoConfig {
             max_grad_norm: 1.0,
             weight_decay: 0.0,
             normalize_observations: true,
+            reward_scaling: false,
             observation_limit: 1e6,
             advantage_mixing: None,
             roa: None,
@@ -306,6 +314,10 @@ pub struct Ppo {
     iterations: u64,
     /// Running episode return of every env and stream `(N, heads)`, carried across rollouts.
     episode_acc: Vec<f64>,
+    /// Statistics of the discounted returns per stream (`PpoConfig::reward_scaling`).
+    return_norm: RunningNormalizer,
+    /// The discounted return `R` of every env and stream `(N, heads)` (`reward_scaling`).
+    discounted_return: Vec<f64>,
 }
 
 struct RoaState {
@@ -475,6 +487,8 @@ impl Ppo {
             roa,
             iterations: 0,
             episode_acc: vec![0.0; spec.num_envs * heads],
+            return_norm: RunningNormalizer::new(heads),
+            discounted_return: vec![0.0; spec.num_envs * heads],
         })
     }
 
@@ -532,6 +546,8 @@ impl Ppo {
             "roa_history": self.roa.as_ref().map(|r| r.history.clone()),
             "iterations": self.iterations,
             "episode_acc": self.episode_acc,
+            "return_normalizer": serde_json::to_value(&self.return_norm).map_err(|e| Error::InvalidArgument { what: "normalizer".into(), message: e.to_string() })?,
+            "discounted_return": self.discounted_return,
             "rng": serde_json::to_value(&self.rng).map_err(|e| Error::InvalidArgument { what: "rng state".into(), message: e.to_string() })?,
             "actor_normalizer": serde_json::to_value(&self.actor_norm).map_err(|e| Error::InvalidArgument { what: "normalizer".into(), message: e.to_string() })?,
             "critic_normalizer": serde_json::to_value(&self.critic_norm).map_err(|e| Error::InvalidArgument { what: "normalizer".into(), message: e.to_string() })?,
@@ -628,6 +644,16 @@ impl Ppo {
             .map_err(|e| bad("actor_normalizer", e))?;
         let critic_norm: RunningNormalizer = serde_json::from_value(field("critic_normalizer")?)
             .map_err(|e| bad("critic_normalizer", e))?;
+        // Written since reward scaling exists; a checkpoint without them starts them fresh.
+        let return_norm: Option<RunningNormalizer> = state
+            .get("return_normalizer")
+            .map(|v| serde_json::from_value(v.clone()).map_err(|e| bad("return_normalizer", e)))
+            .transpose()?;
+        let discounted_return: Option<Vec<f64>> = state
+            .get("discounted_return")
+            .map(|v| serde_json::from_value(v.clone()).map_err(|e| bad("discounted_return", e)))
+            .transpose()?;
+
         let size = |k: &str, got: usize, want: usize, means: &str| -> Result<()> {
             if got == want {
                 Ok(())
@@ -663,6 +689,23 @@ impl Ppo {
             self.critic_norm.dim(),
             "critic observation size",
         )?;
+        if let Some(n) = &return_norm {
+            n.check("checkpoint state field 'return_normalizer'")?;
+            size(
+                "return_normalizer",
+                n.dim(),
+                self.return_norm.dim(),
+                "reward streams",
+            )?;
+        }
+        if let (true, Some(d)) = (per_env, &discounted_return) {
+            size(
+                "discounted_return",
+                d.len(),
+                self.discounted_return.len(),
+                "num_envs × reward streams",
+            )?;
+        }
         let mut roa_state = None;
         if let Some(r) = self.roa.as_ref() {
             let step: u64 = serde_json::from_value(field("roa_adam_step")?)
@@ -702,7 +745,52 @@ impl Ppo {
         }
         self.actor_norm = actor_norm;
         self.critic_norm = critic_norm;
+        if let Some(n) = return_norm {
+            self.return_norm = n;
+        }
+        if let (true, Some(d)) = (per_env, discounted_return) {
+            self.discounted_return = d;
+        }
         Ok(())
+    }
+
+    /// `PpoConfig::reward_scaling` for one step's rewards `(N, heads)`: `R ← γR + r`, the
+    /// statistics updated with `R`, `clip(r / √(Var[R] + 1e-8), ±10)` returned, and `R` reset
+    /// for the envs whose episode ended.
+    fn scale_rewards(
+        &mut self,
+        rewards: &[NnReal],
+        terminated: &[bool],
+        truncated: &[bool],
+    ) -> Result<Vec<NnReal>> {
+        let k = self.heads;
+        let gamma = self.cfg.gamma;
+        for (acc, r) in self.discounted_return.iter_mut().zip(rewards) {
+            *acc = gamma * *acc + *r as f64;
+        }
+        let batch: Vec<NnReal> = self
+            .discounted_return
+            .iter()
+            .map(|x| *x as NnReal)
+            .collect();
+        self.return_norm.update(&batch)?;
+        let std: Vec<f64> = self
+            .return_norm
+            .variance()
+            .iter()
+            .map(|v| (v + 1e-8).sqrt())
+            .collect();
+        let scaled = rewards
+            .iter()
+            .enumerate()
+            .map(|(j, r)| ((*r as f64 / std[j % k]).clamp(-10.0, 10.0)) as NnReal)
+            .collect();
+        for (i, (te, tr)) in terminated.iter().zip(truncated).enumerate() {
+            if *te || *tr {
+                self.discounted_return[i * k..(i + 1) * k].fill(0.0);
+            }
+        }
+        Ok(scaled)
     }
 
     fn normalized(&self, norm: &RunningNormalizer, x: &[NnReal]) -> Result<Vec<NnReal>> {
@@ -944,7 +1032,13 @@ impl Ppo {
                 r.std = std;
             }
             r.values.extend(values);
-            rewards.extend(step.rewards);
+            if self.cfg.reward_scaling {
+                let scaled =
+                    self.scale_rewards(&step.rewards, &step.terminated, &step.truncated)?;
+                rewards.extend(scaled);
+            } else {
+                rewards.extend(step.rewards);
+            }
             terminated.extend(step.terminated);
             truncated.extend(step.truncated);
             *obs = step.obs;

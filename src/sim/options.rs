@@ -143,6 +143,15 @@ pub struct SimOptions {
     /// detections (random actions: 114 terminations against the reference's 88), 10 cm
     /// restored the reference's termination count (`examples/sim_settings`).
     pub contact_prediction: Real,
+    /// rapier's soft-CCD prediction distance of the leg links (thighs, shanks and feet) \[m\]
+    /// (default 0: off). Soft CCD adds predictive contacts along a body's motion over the
+    /// coming step (up to this distance), only for the bodies that have it, where
+    /// `contact_prediction` enlarges every pair. Measured as the candidate for one 20 ms step
+    /// (`examples/sim_settings`, 2026-12-16): it does not do what 10 cm of
+    /// `contact_prediction` does — random-action terminations 123 (5 cm) and 125 (10 cm)
+    /// against 121 without it and 89 with the wide prediction — at 82–92 % of the plain
+    /// 20 ms step's speed.
+    pub leg_soft_ccd: Real,
     /// Joint PD drive.
     pub pd: PdOptions,
     /// Divergence detection.
@@ -161,6 +170,7 @@ impl Default for SimOptions {
             pgs_iterations: 4,
             armature: 0.01,
             contact_prediction: 0.02,
+            leg_soft_ccd: 0.0,
             gravity: 9.81,
             ground: true,
             ground_friction: 1.0,
@@ -231,6 +241,7 @@ impl SimOptions {
             self.contact_prediction,
             I::NON_NEGATIVE,
         );
+        c.real(&f("leg_soft_ccd"), self.leg_soft_ccd, I::NON_NEGATIVE);
         c.real(&f("collision_depth"), self.collision_depth, I::NON_NEGATIVE);
         c.real(&f("pd.effort_scale"), self.pd.effort_scale, I::POSITIVE);
         for (name, g) in [("leg", &self.pd.leg), ("arm", &self.pd.arm)]

@@ -178,10 +178,15 @@ impl World {
                 to_gmat(&(i.inertia * s)),
             );
             let pose = state.trunk_pose * poses0[k];
+            let soft_ccd = match b.class {
+                BodyClass::Leg => options.leg_soft_ccd as f32,
+                _ => 0.0,
+            };
             let h = physics.insert_body(
                 RigidBodyBuilder::dynamic()
                     .pose(to_gpose(&pose))
                     .additional_mass_properties(mprops)
+                    .soft_ccd_prediction(soft_ccd)
                     .can_sleep(false),
             );
             bodies.push(h);

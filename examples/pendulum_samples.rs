@@ -1,0 +1,179 @@
+//! Samples to a solved Pendulum-v1 with SB3's protocol: after every rollout the deterministic
+//! policy (the action means) plays 10 fresh episodes and their mean return is the score; a run
+//! needs the first environment-step count at which the score reaches −250. Variants of
+//! `configs/pendulum.toml`'s learner, several seeds each, one table (the peer figures of the
+//! learner issue: SB3's RL-Zoo PPO needs 66–94k steps on this protocol).
+//!
+//! ```text
+//! cargo run --release --example pendulum_samples                       # 3 seeds × 2 variants, 200k steps (~2 min)
+//! cargo run --release --example pendulum_samples -- --seeds 1,2,3,4,5 --max-steps 300000 --variants all
+//! ```
+//!
+//! Columns: steps to −250 (the first score ≥ −250), the lowest score after that (does it stay
+//! solved?), the final score, and the wall time of the run.
+
+use clap::Parser;
+use pfg::math::NnReal;
+use pfg::rl::envs::{PENDULUM_EPISODE_STEPS, Pendulum};
+use pfg::rl::{PolicyConfig, Ppo, PpoConfig, VecEnv};
+use std::time::Instant;
+
+#[derive(Parser)]
+struct Args {
+    /// Seeds, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = vec![1u64, 2, 3])]
+    seeds: Vec<u64>,
+    /// Environment steps per run.
+    #[arg(long, default_value_t = 200_000)]
+    max_steps: usize,
+    /// `default` (configs/pendulum.toml and `+ reward scaling`) or `all` (also 64 minibatches).
+    #[arg(long, default_value = "default")]
+    variants: String,
+}
+
+/// `configs/pendulum.toml`'s learner (16 envs × 256 steps, γ = 0.9, 10 epochs × 8 minibatches,
+/// no entropy bonus, 64-64 networks).
+fn base() -> (PpoConfig, PolicyConfig) {
+    (
+        PpoConfig {
+            gamma: 0.9,
+            lambda: 0.95,
+            entropy_coef: 0.0,
+            epochs: 10,
+            minibatches: 8,
+            steps_per_env: 256,
+            ..PpoConfig::default()
+        },
+        PolicyConfig {
+            actor_hidden: vec![64, 64],
+            critic_hidden: vec![64, 64],
+            ..PolicyConfig::default()
+        },
+    )
+}
+
+/// Mean return of 10 deterministic episodes from fresh starts (seeded by `seed`).
+fn score(ppo: &Ppo, seed: u64) -> pfg::Result<f64> {
+    let mut env = Pendulum::new(10);
+    let mut obs = env.reset(seed)?;
+    let mut total = [0.0f64; 10];
+    for _ in 0..PENDULUM_EPISODE_STEPS {
+        let actions: Vec<NnReal> = ppo.act_deterministic(&obs.actor)?;
+        let step = env.step(&actions)?;
+        for (t, r) in total.iter_mut().zip(&step.rewards) {
+            *t += *r as f64;
+        }
+        obs = step.obs;
+    }
+    Ok(total.iter().sum::<f64>() / 10.0)
+}
+
+struct RunResult {
+    reached: Option<usize>,
+    lowest_after: f64,
+    last: f64,
+    seconds: f64,
+}
+
+fn run_one(
+    cfg: &PpoConfig,
+    pol: &PolicyConfig,
+    seed: u64,
+    max_steps: usize,
+) -> pfg::Result<RunResult> {
+    let mut env = Pendulum::new(16);
+    let mut ppo = Ppo::new(cfg.clone(), pol, env.spec(), seed)?;
+    let mut obs = env.reset(seed)?;
+    let per_rollout = 16 * cfg.steps_per_env;
+    let (mut steps, mut reached, mut lowest_after, mut last) = (0, None, f64::INFINITY, f64::NAN);
+    let t0 = Instant::now();
+    let mut eval_seed = 10_000 + seed * 1000;
+    while steps < max_steps {
+        let r = ppo.collect(&mut env, &mut obs)?;
+        ppo.update(&r)?;
+        steps += per_rollout;
+        eval_seed += 1;
+        last = score(&ppo, eval_seed)?;
+        if reached.is_none() && last >= -250.0 {
+            reached = Some(steps);
+        }
+        if reached.is_some() {
+            lowest_after = lowest_after.min(last);
+        }
+    }
+    Ok(RunResult {
+        reached,
+        lowest_after,
+        last,
+        seconds: t0.elapsed().as_secs_f64(),
+    })
+}
+
+fn run() -> pfg::Result<()> {
+    let args = Args::parse();
+    let (cfg, pol) = base();
+    let mut variants = vec![
+        ("configs/pendulum.toml", cfg.clone()),
+        (
+            "+ reward scaling",
+            PpoConfig {
+                reward_scaling: true,
+                ..cfg.clone()
+            },
+        ),
+    ];
+    if args.variants == "all" {
+        variants.push((
+            "+ reward scaling, 64 minibatches",
+            PpoConfig {
+                reward_scaling: true,
+                minibatches: 64,
+                ..cfg.clone()
+            },
+        ));
+    }
+    println!(
+        "Pendulum-v1, SB3 protocol (deterministic 10-episode score after each 4096-step rollout), {} steps, {} rayon threads",
+        args.max_steps,
+        rayon::current_num_threads()
+    );
+    println!("| variant | seed | steps to −250 | lowest score after | final score | wall [s] |");
+    println!("|---|---|---|---|---|---|");
+    for (name, c) in &variants {
+        let mut reached = Vec::new();
+        for &seed in &args.seeds {
+            let r = run_one(c, &pol, seed, args.max_steps)?;
+            println!(
+                "| {name} | {seed} | {} | {} | {:.1} | {:.1} |",
+                r.reached
+                    .map(|s| s.to_string())
+                    .unwrap_or_else(|| "–".into()),
+                if r.reached.is_some() {
+                    format!("{:.1}", r.lowest_after)
+                } else {
+                    "–".into()
+                },
+                r.last,
+                r.seconds
+            );
+            reached.push(r.reached);
+        }
+        let got: Vec<f64> = reached.iter().flatten().map(|s| *s as f64).collect();
+        if !got.is_empty() {
+            let mean = got.iter().sum::<f64>() / got.len() as f64;
+            println!(
+                "| {name} | mean of the {} of {} seeds that reached | {mean:.0} | | | |",
+                got.len(),
+                reached.len()
+            );
+        }
+    }
+    Ok(())
+}
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
