@@ -5,7 +5,7 @@
 //! learner issue: SB3's RL-Zoo PPO needs 66–94k steps on this protocol).
 //!
 //! ```text
-//! cargo run --release --example pendulum_samples                       # 3 seeds × 2 variants, 200k steps (~2 min)
+//! cargo run --release --example pendulum_samples                       # 3 seeds × 2 variants, 200k steps (~4–6 min)
 //! cargo run --release --example pendulum_samples -- --seeds 1,2,3,4,5 --max-steps 300000 --variants all
 //! ```
 //!
