@@ -26,30 +26,18 @@ struct Args {
     /// Environment steps per run.
     #[arg(long, default_value_t = 200_000)]
     max_steps: usize,
-    /// `default` (configs/pendulum.toml and `+ reward scaling`) or `all` (also 64 minibatches).
+    /// `default` (the config and `+ reward scaling`) or `all` (also 64 minibatches).
     #[arg(long, default_value = "default")]
     variants: String,
+    /// The Pendulum training configuration whose learner is varied.
+    #[arg(long, default_value = "configs/pendulum.toml")]
+    config: std::path::PathBuf,
 }
 
-/// `configs/pendulum.toml`'s learner (16 envs × 256 steps, γ = 0.9, 10 epochs × 8 minibatches,
-/// no entropy bonus, 64-64 networks).
-fn base() -> (PpoConfig, PolicyConfig) {
-    (
-        PpoConfig {
-            gamma: 0.9,
-            lambda: 0.95,
-            entropy_coef: 0.0,
-            epochs: 10,
-            minibatches: 8,
-            steps_per_env: 256,
-            ..PpoConfig::default()
-        },
-        PolicyConfig {
-            actor_hidden: vec![64, 64],
-            critic_hidden: vec![64, 64],
-            ..PolicyConfig::default()
-        },
-    )
+/// The learner of `--config` (default `configs/pendulum.toml`: 16 envs × 256 steps, γ = 0.9,
+/// 10 epochs × 8 minibatches, no entropy bonus, 64-64 networks).
+fn base(path: &std::path::Path) -> pfg::Result<pfg::config::TrainConfig> {
+    pfg::config::TrainConfig::load(path, &[])
 }
 
 /// Mean return of 10 deterministic episodes from fresh starts (seeded by `seed`).
@@ -78,13 +66,14 @@ struct RunResult {
 fn run_one(
     cfg: &PpoConfig,
     pol: &PolicyConfig,
+    num_envs: usize,
     seed: u64,
     max_steps: usize,
 ) -> pfg::Result<RunResult> {
-    let mut env = Pendulum::new(16);
+    let mut env = Pendulum::new(num_envs);
     let mut ppo = Ppo::new(cfg.clone(), pol, env.spec(), seed)?;
     let mut obs = env.reset(seed)?;
-    let per_rollout = 16 * cfg.steps_per_env;
+    let per_rollout = num_envs * cfg.steps_per_env;
     let (mut steps, mut reached, mut lowest_after, mut last) = (0, None, f64::INFINITY, f64::NAN);
     let t0 = Instant::now();
     let mut eval_seed = 10_000 + seed * 1000;
@@ -111,9 +100,10 @@ fn run_one(
 
 fn run() -> pfg::Result<()> {
     let args = Args::parse();
-    let (cfg, pol) = base();
+    let train = base(&args.config)?;
+    let (cfg, pol, num_envs) = (train.ppo, train.policy, train.task.num_envs);
     let mut variants = vec![
-        ("configs/pendulum.toml", cfg.clone()),
+        ("the config", cfg.clone()),
         (
             "+ reward scaling",
             PpoConfig {
@@ -133,7 +123,8 @@ fn run() -> pfg::Result<()> {
         ));
     }
     println!(
-        "Pendulum-v1, SB3 protocol (deterministic 10-episode score after each 4096-step rollout), {} steps, {} rayon threads",
+        "Pendulum-v1, SB3 protocol (deterministic 10-episode score after each {}-step rollout), {} steps, {} rayon threads",
+        num_envs * cfg.steps_per_env,
         args.max_steps,
         rayon::current_num_threads()
     );
@@ -142,7 +133,7 @@ fn run() -> pfg::Result<()> {
     for (name, c) in &variants {
         let mut reached = Vec::new();
         for &seed in &args.seeds {
-            let r = run_one(c, &pol, seed, args.max_steps)?;
+            let r = run_one(c, &pol, num_envs, seed, args.max_steps)?;
             println!(
                 "| {name} | {seed} | {} | {} | {:.1} | {:.1} |",
                 r.reached

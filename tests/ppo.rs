@@ -251,8 +251,13 @@ mod resume {
     }
 
     fn runner(d: PathBuf) -> Runner<Pendulum> {
+        runner_with(d, false)
+    }
+
+    fn runner_with(d: PathBuf, reward_scaling: bool) -> Runner<Pendulum> {
         let (mut cfg, pol) = small();
         cfg.steps_per_env = 50;
+        cfg.reward_scaling = reward_scaling;
         Runner::new(
             Pendulum::new(4),
             cfg,
@@ -329,23 +334,7 @@ mod resume {
     /// the log stay raw (Pendulum's are in the hundreds) while the value targets are scaled.
     #[test]
     fn reward_scaling_resumes_exactly_and_logs_raw_returns() {
-        let scaled = |d: PathBuf| {
-            let (mut cfg, pol) = small();
-            cfg.steps_per_env = 50;
-            cfg.reward_scaling = true;
-            Runner::new(
-                Pendulum::new(4),
-                cfg,
-                pol,
-                RunnerConfig {
-                    dir: d,
-                    checkpoint_every: 0,
-                    seed: 5,
-                    progress: false,
-                },
-            )
-            .unwrap()
-        };
+        let scaled = |d: PathBuf| runner_with(d, true);
         let (da, db) = (dir("scaled-a"), dir("scaled-b"));
         let mut a = scaled(da.clone());
         a.train(8).unwrap();

@@ -51,10 +51,20 @@ impl Adam {
     /// One update from `grads` (variables without a gradient are left alone).
     ///
     /// Contiguous `F32` CPU variables take one plain pass per variable ([`adam_f32`]) that does
-    /// the operations of the tensor path below in the same order and precision, so both give
-    /// the same bits (`adam_fast_path_is_bit_identical_to_the_tensor_ops` in `tests/gaps.rs`);
+    /// the operations of the tensor path in the same order and precision, so both give the
+    /// same bits (`adam_fast_path_is_bit_identical_to_the_tensor_ops` in `tests/gaps.rs`);
     /// other dtypes and devices take the tensor ops.
     pub fn step(&mut self, grads: &GradStore) -> Result<()> {
+        self.step_with(grads, true)
+    }
+
+    /// The same step on the tensor ops only (the reference of the fast path's test).
+    #[doc(hidden)]
+    pub fn step_reference(&mut self, grads: &GradStore) -> Result<()> {
+        self.step_with(grads, false)
+    }
+
+    fn step_with(&mut self, grads: &GradStore, fast: bool) -> Result<()> {
         self.step += 1;
         let t = self.step as i32;
         let (b1, b2) = (self.beta1, self.beta2);
@@ -74,43 +84,20 @@ impl Adam {
             .zip(self.v.iter_mut())
         {
             let Some(g) = grads.get(var) else { continue };
-            if let Some((m2, v2, theta)) = adam_f32_tensors(var.as_tensor(), g, m, v, &c)? {
-                *m = m2;
-                *v = v2;
-                var.set(&theta)?;
-                continue;
+            if fast {
+                if let Some((m2, v2, theta)) = adam_f32_tensors(var.as_tensor(), g, m, v, &c)? {
+                    *m = m2;
+                    *v = v2;
+                    var.set(&theta)?;
+                    continue;
+                }
             }
-            *m = ((&*m * b1)? + (g * (1.0 - b1))?)?;
-            *v = ((&*v * b2)? + (g.sqr()? * (1.0 - b2))?)?;
-            let denom = (v.affine(c.c2, 0.0)?.sqrt()? + self.eps)?;
+            *m = ((&*m * c.b1)? + (g * (1.0 - c.b1))?)?;
+            *v = ((&*v * c.b2)? + (g.sqr()? * (1.0 - c.b2))?)?;
+            let denom = (v.affine(c.c2, 0.0)?.sqrt()? + c.eps)?;
             let update = (m.affine(c.c1, 0.0)? / denom)?;
             let theta = (var.as_tensor() * c.decay)?;
-            var.set(&(theta - (update * self.lr)?)?)?;
-        }
-        Ok(())
-    }
-
-    /// The same step on the tensor ops only (the reference of the fast path's test).
-    #[doc(hidden)]
-    pub fn step_reference(&mut self, grads: &GradStore) -> Result<()> {
-        self.step += 1;
-        let t = self.step as i32;
-        let (b1, b2) = (self.beta1, self.beta2);
-        let c1 = 1.0 / (1.0 - b1.powi(t));
-        let c2 = 1.0 / (1.0 - b2.powi(t));
-        for ((var, m), v) in self
-            .vars
-            .iter()
-            .zip(self.m.iter_mut())
-            .zip(self.v.iter_mut())
-        {
-            let Some(g) = grads.get(var) else { continue };
-            *m = ((&*m * b1)? + (g * (1.0 - b1))?)?;
-            *v = ((&*v * b2)? + (g.sqr()? * (1.0 - b2))?)?;
-            let denom = (v.affine(c2, 0.0)?.sqrt()? + self.eps)?;
-            let update = (m.affine(c1, 0.0)? / denom)?;
-            let theta = (var.as_tensor() * (1.0 - self.lr * self.weight_decay))?;
-            var.set(&(theta - (update * self.lr)?)?)?;
+            var.set(&(theta - (update * c.lr)?)?)?;
         }
         Ok(())
     }
@@ -169,94 +156,71 @@ pub struct AdamConstants {
     pub decay: f64,
 }
 
-/// One AdamW step on plain `f32` slices, written to `(m2, v2, theta2)` (each the length of
-/// `theta`). Each line is one tensor op of [`Adam::step_reference`] (`x * a` there is candle's
-/// `affine(a, 0)`, i.e. `x·a + 0` in `f32` with `a` rounded to `f32`), so the results are
-/// bit-identical: `m′ = (m·β₁ + 0) + (g·(1−β₁) + 0)`, `v′ = (v·β₂ + 0) + (g²·(1−β₂) + 0)`,
+/// The slices of one AdamW step: the inputs `θ, g, m, v` and the outputs `m′, v′, θ′`, all of
+/// one length.
+pub struct AdamSlices<'a> {
+    /// Parameters `θ`.
+    pub theta: &'a [f32],
+    /// Gradient `g`.
+    pub g: &'a [f32],
+    /// First moment `m`.
+    pub m: &'a [f32],
+    /// Second moment `v`.
+    pub v: &'a [f32],
+    /// `m′` (written).
+    pub m_out: &'a mut [f32],
+    /// `v′` (written).
+    pub v_out: &'a mut [f32],
+    /// `θ′` (written).
+    pub theta_out: &'a mut [f32],
+}
+
+/// One AdamW step on plain `f32` slices. Each line is one tensor op of [`Adam::step`]'s tensor
+/// path (`x * a` there is candle's `affine(a, 0)`, i.e. `x·a + 0` in `f32` with `a` rounded to
+/// `f32`), so the results are bit-identical: `m′ = (m·β₁ + 0) + (g·(1−β₁) + 0)`,
+/// `v′ = (v·β₂ + 0) + (g²·(1−β₂) + 0)`,
 /// `θ′ = (θ·(1−ηλ) + 0) − ((m′·c₁ + 0) / (√(v′·c₂ + 0)·1 + ε)·η + 0)`. Dispatched at run time
 /// to AVX-512 or AVX2 code where the CPU has it (the same IEEE operations on every path).
-#[allow(clippy::too_many_arguments)]
-pub fn adam_f32(
-    theta: &[f32],
-    g: &[f32],
-    m: &[f32],
-    v: &[f32],
-    c: &AdamConstants,
-    m2: &mut [f32],
-    v2: &mut [f32],
-    theta2: &mut [f32],
-) {
+pub fn adam_f32(io: AdamSlices<'_>, c: &AdamConstants) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU has the features the function is compiled for.
-            unsafe { adam_avx512(theta, g, m, v, c, m2, v2, theta2) };
+            unsafe { adam_avx512(io, c) };
             return;
         }
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: as above.
-            unsafe { adam_avx2(theta, g, m, v, c, m2, v2, theta2) };
+            unsafe { adam_avx2(io, c) };
             return;
         }
     }
-    adam_portable(theta, g, m, v, c, m2, v2, theta2);
+    adam_portable(io, c);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-#[allow(clippy::too_many_arguments)]
-fn adam_avx512(
-    theta: &[f32],
-    g: &[f32],
-    m: &[f32],
-    v: &[f32],
-    c: &AdamConstants,
-    m2: &mut [f32],
-    v2: &mut [f32],
-    theta2: &mut [f32],
-) {
-    adam_portable(theta, g, m, v, c, m2, v2, theta2)
+fn adam_avx512(io: AdamSlices<'_>, c: &AdamConstants) {
+    adam_portable(io, c)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-fn adam_avx2(
-    theta: &[f32],
-    g: &[f32],
-    m: &[f32],
-    v: &[f32],
-    c: &AdamConstants,
-    m2: &mut [f32],
-    v2: &mut [f32],
-    theta2: &mut [f32],
-) {
-    adam_portable(theta, g, m, v, c, m2, v2, theta2)
+fn adam_avx2(io: AdamSlices<'_>, c: &AdamConstants) {
+    adam_portable(io, c)
 }
 
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn adam_portable(
-    theta: &[f32],
-    g: &[f32],
-    m: &[f32],
-    v: &[f32],
-    c: &AdamConstants,
-    m2: &mut [f32],
-    v2: &mut [f32],
-    theta2: &mut [f32],
-) {
+fn adam_portable(io: AdamSlices<'_>, c: &AdamConstants) {
     let f = |x: f64| x as f32;
     let (b1, nb1, b2, nb2) = (f(c.b1), f(1.0 - c.b1), f(c.b2), f(1.0 - c.b2));
     let (c1, c2, eps, lr, decay) = (f(c.c1), f(c.c2), f(c.eps), f(c.lr), f(c.decay));
-    let n = theta.len();
-    let (g, m, v, m2, v2, theta2) = (
-        &g[..n],
-        &m[..n],
-        &v[..n],
-        &mut m2[..n],
-        &mut v2[..n],
-        &mut theta2[..n],
+    let n = io.theta.len();
+    let (theta, g, m, v) = (io.theta, &io.g[..n], &io.m[..n], &io.v[..n]);
+    let (m2, v2, theta2) = (
+        &mut io.m_out[..n],
+        &mut io.v_out[..n],
+        &mut io.theta_out[..n],
     );
     for i in 0..n {
         let gi = g[i];
@@ -299,7 +263,18 @@ fn adam_f32_tensors(
         with_f32(g, |gv| {
             with_f32(m, |mv| {
                 with_f32(v, |vv| {
-                    adam_f32(th, gv, mv, vv, c, &mut m2, &mut v2, &mut t2)
+                    adam_f32(
+                        AdamSlices {
+                            theta: th,
+                            g: gv,
+                            m: mv,
+                            v: vv,
+                            m_out: &mut m2,
+                            v_out: &mut v2,
+                            theta_out: &mut t2,
+                        },
+                        c,
+                    )
                 })
             })
         })
