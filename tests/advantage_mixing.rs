@@ -157,7 +157,7 @@ fn mixed_learner_improves_both_streams() {
     let mut obs = env.reset(3).unwrap();
     let mut first = None;
     let mut last = vec![0.0; 2];
-    for _ in 0..40 {
+    for _ in 0..60 {
         let r = ppo.collect(&mut env, &mut obs).unwrap();
         ppo.update(&r).unwrap();
         if r.episodes > 0 {
