@@ -545,7 +545,7 @@ fn play(
     }
     let mut env_cfg = cfg.env.clone();
     if command.is_some() {
-        env_cfg.commands.resample_s = 1e9;
+        env_cfg.commands.resample_s = pfg::task::HOLD_FOREVER;
     }
     let mut env = pfg::task::LocoManip::new(env_cfg, num_envs)?;
     let saved = pfg::rl::load_run(run, env.spec())?;
@@ -558,7 +558,7 @@ fn play(
     });
     if let Some(cmd) = fixed {
         for i in 0..num_envs {
-            env.set_command(i, cmd, 1e9);
+            env.set_command(i, cmd, pfg::task::HOLD_FOREVER);
         }
         obs = env.observations()?;
     }
@@ -625,7 +625,7 @@ fn play(
         if let (Some(cmd), false) = (fixed, ended.is_empty()) {
             // A reset draws a new random command; keep the requested one.
             for &i in &ended {
-                env.set_command(i, cmd, 1e9);
+                env.set_command(i, cmd, pfg::task::HOLD_FOREVER);
             }
             obs = env.observations()?;
         }
@@ -636,10 +636,9 @@ fn play(
             let (mut lv, mut av, mut ee, mut fs) = (0.0, 0.0, 0.0, 0);
             for i in 0..num_envs {
                 let r = env.sim().readout(i);
-                let c = env.command(i);
-                let v = r.trunk_lin_vel_body;
-                lv += ((v.x - c.vx).powi(2) + (v.y - c.vy).powi(2)).sqrt();
-                av += (r.trunk_ang_vel_body.z - c.wz).abs();
+                let (el, ea) = pfg::task::eval::velocity_errors(r, &env.command(i));
+                lv += el;
+                av += ea;
                 let (t, f) = env.ee_target(i);
                 ee += (t.translation.vector - r.ee_pose.translation.vector).norm();
                 fs += usize::from(f);

@@ -1,6 +1,7 @@
 //! PPO building blocks against hand-computed values: GAE with a termination and a time-out in
 //! the batch, and the running normaliser against two-pass statistics.
 
+use pfg::math::NnReal;
 use pfg::rl::{GaeInputs, RunningNormalizer, gae};
 
 #[test]
@@ -466,4 +467,76 @@ fn bad_observation_rows_are_replaced_and_listed() {
     assert_eq!(&x[12..15], &[-1e6, 1e6, 0.0]);
     let kept = pfg::rl::rows_except(&x, 3, &bad);
     assert_eq!(kept, vec![1.0, 2.0, 3.0, -1e6, 1e6, 0.0]);
+}
+
+#[test]
+fn storage_gathers_rows_and_bootstraps_from_final_observations() {
+    use pfg::rl::FinalObservation;
+    use pfg::rl::storage::{bootstrap_values, gather_rows};
+    let m: Vec<NnReal> = (0..12).map(|x| x as NnReal).collect(); // 4 rows × 3
+    assert_eq!(
+        gather_rows(&m, 3, &[2, 0]),
+        vec![6.0, 7.0, 8.0, 0.0, 1.0, 2.0]
+    );
+    // T = 2 steps, N = 2 envs, k = 2 streams: values row (t·N + i)·k + s.
+    let values: Vec<NnReal> = (0..8).map(|x| x as NnReal).collect();
+    let last = [100.0, 101.0, 110.0, 111.0];
+    let finals = [FinalObservation {
+        step: 0,
+        env: 1,
+        critic_obs: vec![],
+    }];
+    let next = bootstrap_values(&values, &last, &finals, &[50.0, 51.0], 2, 2);
+    // Step 0 takes step 1's values, except env 1, whose episode ended: its pre-reset value.
+    assert_eq!(next, vec![4.0, 5.0, 50.0, 51.0, 100.0, 101.0, 110.0, 111.0]);
+}
+
+#[test]
+fn stream_gae_is_gae_on_each_stream_apart() {
+    use pfg::rl::storage::stream_gae;
+    use pfg::rl::{GaeInputs, gae};
+    let (n, t) = (2usize, 3usize);
+    let r0: Vec<NnReal> = vec![1.0, 0.5, -1.0, 2.0, 0.0, 1.5];
+    let r1: Vec<NnReal> = vec![0.2, 0.1, 0.3, -0.4, 0.8, 0.0];
+    let v0: Vec<NnReal> = vec![0.1, 0.2, 0.3, 0.4, 0.5, 0.6];
+    let v1: Vec<NnReal> = vec![1.1, 1.2, 1.3, 1.4, 1.5, 1.6];
+    let nv0: Vec<NnReal> = vec![0.3, 0.4, 0.5, 0.6, 0.7, 0.8];
+    let nv1: Vec<NnReal> = vec![1.3, 1.4, 1.5, 1.6, 1.7, 1.8];
+    let terminated = vec![false, true, false, false, false, false];
+    let truncated = vec![false, false, false, true, false, false];
+    let interleave = |a: &[NnReal], b: &[NnReal]| -> Vec<NnReal> {
+        a.iter().zip(b).flat_map(|(x, y)| [*x, *y]).collect()
+    };
+    let (adv, ret) = stream_gae(
+        &interleave(&r0, &r1),
+        &interleave(&v0, &v1),
+        &interleave(&nv0, &nv1),
+        &terminated,
+        &truncated,
+        n,
+        2,
+        0.99,
+        0.95,
+    )
+    .unwrap();
+    assert_eq!(adv.len(), t * n * 2);
+    for (s, (r, v, nv)) in [(&r0, &v0, &nv0), (&r1, &v1, &nv1)].into_iter().enumerate() {
+        let (a, rt) = gae(
+            GaeInputs {
+                rewards: r,
+                values: v,
+                next_values: nv,
+                terminated: &terminated,
+                truncated: &truncated,
+            },
+            n,
+            0.99,
+            0.95,
+        )
+        .unwrap();
+        for i in 0..t * n {
+            assert_eq!(adv[i * 2 + s], a[i]);
+            assert_eq!(ret[i * 2 + s], rt[i]);
+        }
+    }
 }

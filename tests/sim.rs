@@ -699,3 +699,102 @@ fn stiff_arm_gains_settle_only_with_the_implicit_drive() {
     );
     assert!(implicit < 1e-3, "implicit PD left {implicit} rad");
 }
+
+#[test]
+fn foot_state_machine_counts_flight_and_stance() {
+    let dt = 0.02;
+    let mut m = FootMemory {
+        contact: true,
+        ..Default::default()
+    };
+    // Standing: contact time grows, air time stays 0, no touchdown.
+    for k in 1..=3 {
+        let s = advance_foot(m, true, dt);
+        assert_eq!(s.touchdown, None);
+        assert!((s.memory.contact_time - k as Real * dt).abs() < 1e-12);
+        assert_eq!(s.memory.air_time, 0.0);
+        m = s.memory;
+    }
+    // Lift-off: contact time resets, air time grows for 5 steps.
+    for k in 1..=5 {
+        let s = advance_foot(m, false, dt);
+        assert_eq!(s.touchdown, None);
+        assert!(!s.memory.contact);
+        assert_eq!(s.memory.contact_time, 0.0);
+        assert!((s.memory.air_time - k as Real * dt).abs() < 1e-12);
+        m = s.memory;
+    }
+    // Touchdown: the flight of 5 steps plus this one is reported once, stance restarts.
+    let s = advance_foot(m, true, dt);
+    assert!((s.touchdown.unwrap() - 6.0 * dt).abs() < 1e-12);
+    assert!((s.memory.contact_time - dt).abs() < 1e-12);
+    assert_eq!(s.memory.air_time, 0.0);
+    assert!(s.memory.contact);
+    let again = advance_foot(s.memory, true, dt);
+    assert_eq!(again.touchdown, None);
+}
+
+#[test]
+fn drive_is_implicit_inside_the_torque_limit_and_clamped_outside() {
+    let g = JointGains {
+        kp: 20.0,
+        kd: 0.5,
+        tau_max: 10.0,
+    };
+    // τ = 20 (0.3 − 0.1) − 0.5 · 2 + 1 = 4: inside the limit.
+    assert!((g.pd(0.3, 0.1, 2.0, 1.0) - 4.0).abs() < 1e-12);
+    let inside = g.choose(true, 0.3, 0.1, 2.0, 1.0);
+    assert!(inside.implicit);
+    assert_eq!(
+        inside.explicit, 1.0,
+        "implicit: only the feedforward is explicit"
+    );
+    // The explicit mode applies the whole law.
+    let explicit = g.choose(false, 0.3, 0.1, 2.0, 1.0);
+    assert!(!explicit.implicit);
+    assert!((explicit.explicit - 4.0).abs() < 1e-12);
+    // τ = 20 · 1 = 20 > 10: saturated, explicit and clamped in either mode.
+    for mode in [true, false] {
+        let sat = g.choose(mode, 1.0, 0.0, 0.0, 0.0);
+        assert!(!sat.implicit);
+        assert_eq!(sat.explicit, 10.0);
+        assert_eq!(g.choose(mode, -1.0, 0.0, 0.0, 0.0).explicit, -10.0);
+    }
+}
+
+#[test]
+fn divergence_check_names_what_went_wrong() {
+    let limits = ExplosionLimits::default();
+    let origin = pfg::math::Vec3::zeros();
+    let ok = Readout {
+        q: vec![0.0; 3],
+        qd: vec![0.0; 3],
+        tau: vec![0.0; 3],
+        ..Default::default()
+    };
+    assert_eq!(check_readout(&ok, &limits, &origin), Ok(()));
+    let mut nan = ok.clone();
+    nan.qd[1] = Real::NAN;
+    assert_eq!(
+        check_readout(&nan, &limits, &origin),
+        Err(Divergence::NonFinite("joint state"))
+    );
+    let mut fast = ok.clone();
+    fast.qd[2] = -2.0 * limits.max_joint_speed;
+    match check_readout(&fast, &limits, &origin) {
+        Err(Divergence::Limit { what, value, limit }) => {
+            assert_eq!(what, "joint speed");
+            assert_eq!(value, 2.0 * limits.max_joint_speed);
+            assert_eq!(limit, limits.max_joint_speed);
+        }
+        other => panic!("expected a joint-speed limit, got {other:?}"),
+    }
+    let far = pfg::math::Vec3::new(limits.max_distance + 1.0, 0.0, 0.0);
+    assert!(matches!(
+        check_readout(&ok, &limits, &far),
+        Err(Divergence::Limit {
+            what: "trunk distance from its reset position",
+            ..
+        })
+    ));
+}

@@ -12,7 +12,7 @@ use pfg::task::planner::{
     toward_init, trunk_origin_in_proj, uniform_rotation,
 };
 use pfg::task::rewards::{self, PoseError, RewardContext, RewardParams, VelocityCommand};
-use pfg::task::{ACTOR_ITEMS, CRITIC_ITEMS, LocoManip, LocoManipConfig};
+use pfg::task::{ACTOR_ITEMS, CRITIC_ITEMS, LocoManip, LocoManipConfig, Stream};
 use rand::SeedableRng;
 
 fn close(a: &Pose, b: &Pose) -> Real {
@@ -181,7 +181,8 @@ fn observation_layout_matches_table_one() {
             ("roll_pitch", 2),
             ("joint_pos", 18),
             ("joint_vel", 18),
-            ("trunk_twist", 6),
+            ("trunk_lin_vel", 3),
+            ("trunk_ang_vel", 3),
             ("ee_pose_body", 6),
             ("last_action", 18)
         ]
@@ -194,7 +195,8 @@ fn observation_layout_matches_table_one() {
         ("planned_ee_twist", 6),
         ("desired_arm_q", 6),
         ("ik_status", 1),
-        ("trunk_twist", 6),
+        ("trunk_lin_vel", 3),
+        ("trunk_ang_vel", 3),
         ("action_history", 36),
         ("foot_clearance", 4),
         ("foot_period", 4),
@@ -203,7 +205,8 @@ fn observation_layout_matches_table_one() {
         ("foot_touchdown_impulse", 4),
         ("trunk_disturbance", 6),
         ("ee_pose_body", 6),
-        ("ee_twist", 6),
+        ("ee_lin_vel", 3),
+        ("ee_ang_vel", 3),
         ("ee_disturbance", 6),
         ("arm_link_masses", 6),
         ("arm_jacobian", 36),
@@ -708,4 +711,92 @@ fn stage_times_count_the_soft_term_and_resets_of_steps_only() {
     for v in [s.planner_fs, s.soft, s.resets, s.rewards, s.observations] {
         assert!(v >= 0.0, "{s:?}");
     }
+}
+
+#[test]
+fn terminations_are_falls_and_time_outs() {
+    use pfg::task::TerminationOptions;
+    use pfg::task::terminations::{fell, timed_out};
+    let (r, _) = standing_readout();
+    let t = TerminationOptions::default();
+    assert!(!fell(&r, &t), "a standing robot has not fallen");
+    let mut tilted = r.clone();
+    tilted.roll = t.max_roll + 0.01;
+    assert!(fell(&tilted, &t));
+    let mut pitched = r.clone();
+    pitched.pitch = -(t.max_pitch + 0.01);
+    assert!(fell(&pitched, &t));
+    let mut low = r.clone();
+    low.trunk_pose.translation.z = t.min_height - 0.01;
+    assert!(fell(&low, &t));
+    let mut touching = r.clone();
+    touching.collisions.trunk_ground = 1;
+    assert!(fell(&touching, &t));
+    let lenient = TerminationOptions {
+        trunk_contact: false,
+        ..t.clone()
+    };
+    assert!(!fell(&touching, &lenient));
+    assert!(timed_out(false, 1000, 1000));
+    assert!(!timed_out(false, 999, 1000));
+    assert!(
+        !timed_out(true, 1000, 1000),
+        "a fall is terminal, not a time-out"
+    );
+    assert!(!timed_out(false, 10_000, 0), "0: no episode limit");
+}
+
+#[test]
+fn reward_set_weights_splits_and_clips_streams() {
+    use pfg::task::RewardSet;
+    use pfg::task::rewards::Term;
+    use std::sync::Arc;
+    let (r, robot) = standing_readout();
+    let arm = robot.arm_joint_indices();
+    let params = RewardParams::default();
+    let q_arm: Vec<Real> = arm.iter().map(|&j| r.q[j]).collect();
+    let cmd = VelocityCommand::default();
+    let target = r.ee_pose;
+    let c = RewardContext {
+        readout: &r,
+        robot: &robot,
+        command: &cmd,
+        ee_target: &target,
+        feasible: true,
+        q_ideal_arm: &q_arm,
+        arm_joints: &arm,
+        params: &params,
+        soft_feasibility: None,
+    };
+    let term = |name: &str, weight: Real, stream: Stream, v: Real| Term {
+        name: name.into(),
+        weight,
+        stream,
+        f: Arc::new(move |_: &RewardContext| v),
+    };
+    let terms = || {
+        vec![
+            term("walk", 2.0, Stream::Legs, 1.5),
+            term("reach", 0.5, Stream::Arm, 4.0),
+            term("penalty", -1.0, Stream::Legs, 5.0),
+            term("broken", 1.0, Stream::Arm, Real::NAN),
+        ]
+    };
+    let mut sums = vec![0.0; 4];
+    let unsplit = RewardSet::new(terms(), false, false).unwrap();
+    // 2·1.5 + 0.5·4 − 5 + 0 (a non-finite value counts 0).
+    assert_eq!(unsplit.evaluate(&c, &mut sums), [0.0, 0.0]);
+    assert_eq!(sums, vec![3.0, 2.0, -5.0, 0.0]);
+    let split = RewardSet::new(terms(), true, false).unwrap();
+    assert_eq!(split.evaluate(&c, &mut sums), [-2.0, 2.0]);
+    assert_eq!(sums, vec![6.0, 4.0, -10.0, 0.0]);
+    let clipped = RewardSet::new(terms(), true, true).unwrap();
+    assert_eq!(clipped.evaluate(&c, &mut sums), [0.0, 2.0]);
+    let mut twice = terms();
+    twice.push(term("walk", 1.0, Stream::Legs, 0.0));
+    let err = RewardSet::new(twice, false, false)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("walk"), "{err}");
 }

@@ -6,6 +6,7 @@
 //! - [`loss`]: PPO's clipped surrogate and value losses, Gaussian log-probability, entropy, KL;
 //! - [`AdvantageMixing`] and [`RoaConfig`]: the DWBC baselines (advantage mixing, regularized
 //!   online adaptation);
+//! - [`storage`]: the rollout buffer, the minibatch gather, per-stream GAE assembly;
 //! - [`Runner`]: the training loop with logs, checkpoints and exact resume;
 //! - [`RunningNormalizer`]: the observation normaliser that travels with the policy;
 //! - [`onnx`]: ONNX export of the deployed policy (normaliser and ROA history encoder folded in).
@@ -24,6 +25,7 @@ mod policy;
 mod ppo;
 pub mod roa;
 mod runner;
+pub mod storage;
 pub mod tensorboard;
 
 pub use self::deploy::DeployedPolicy;
@@ -33,9 +35,7 @@ pub use self::gae::{GaeInputs, gae};
 pub use self::normalizer::{RunningNormalizer, replace_bad_rows, rows_except};
 pub use self::onnx::{OnnxOptions, OnnxSummary, export_onnx, onnx_bytes};
 pub use self::policy::{ActorCritic, Mlp, MlpKernels, PolicyConfig};
-pub use self::ppo::{
-    AdvantageMixing, CollectTimes, LrSchedule, Ppo, PpoConfig, Rollout, UpdateStats,
-    deterministic_init,
-};
+pub use self::ppo::{AdvantageMixing, LrSchedule, Ppo, PpoConfig, UpdateStats, deterministic_init};
 pub use self::roa::{HistoryBuffer, RoaConfig, RoaNets};
 pub use self::runner::{IterationRecord, Runner, RunnerConfig, SavedRun, load_run};
+pub use self::storage::{CollectTimes, FinalObservation, Rollout};

@@ -5,12 +5,14 @@
 
 use super::device::ComputeDevice;
 use super::env::{Observations, VecEnv};
-use super::gae::{GaeInputs, gae};
 use super::loss;
 use super::normalizer::{RunningNormalizer, replace_bad_rows, rows_except};
 use super::optim::Adam;
 use super::policy::{ActorCritic, PolicyConfig};
 use super::roa::{HistoryBuffer, RoaConfig, RoaNets};
+use super::storage::{
+    CollectTimes, FinalObservation, Rollout, bootstrap_values, gather_rows, stream_gae,
+};
 use crate::error::{Error, Result};
 use crate::math::NnReal;
 use candle_core::{DType, Device, Tensor};
@@ -18,6 +20,9 @@ use candle_nn::{Module, VarBuilder, VarMap};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+
+/// Salt of the action-sampling RNG's seed (`seed ^ salt`), apart from the env's streams.
+const SAMPLING_SEED_SALT: u64 = 0x5eed;
 
 /// How the learning rate evolves.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -192,73 +197,6 @@ impl Default for PpoConfig {
             roa: None,
             device: ComputeDevice::Cpu,
         }
-    }
-}
-
-/// One rollout, row-major `(T, N, ·)`.
-#[derive(Clone, Debug, Default)]
-pub struct Rollout {
-    /// Normalised actor observations `(T·N, actor_obs)`.
-    pub actor_obs: Vec<NnReal>,
-    /// Normalised critic observations `(T·N, critic_obs)`.
-    pub critic_obs: Vec<NnReal>,
-    /// Actions `(T·N, actions)`.
-    pub actions: Vec<NnReal>,
-    /// `log π_old(a|s)` `(T·N)`.
-    pub log_probs: Vec<NnReal>,
-    /// Action means of the old policy `(T·N, actions)`.
-    pub means: Vec<NnReal>,
-    /// Action standard deviations of the old policy `(actions)` (state-independent, fixed
-    /// during a rollout).
-    pub std: Vec<NnReal>,
-    /// Old values `(T·N, heads)`.
-    pub values: Vec<NnReal>,
-    /// Advantages per reward stream `(T·N, heads)`.
-    pub advantages: Vec<NnReal>,
-    /// `log π_old` of the leg and arm action groups `(T·N, 2)` (advantage mixing only).
-    pub group_log_probs: Vec<NnReal>,
-    /// Flattened actor-observation histories `(T·N, H·actor_obs)` (ROA only).
-    pub history: Vec<NnReal>,
-    /// Returns `(T·N, heads)`.
-    pub returns: Vec<NnReal>,
-    /// Mean episode return per stream of the episodes finished during the rollout.
-    pub episode_returns: Vec<NnReal>,
-    /// Number of finished episodes.
-    pub episodes: usize,
-    /// Env steps whose simulation diverged (the env was reset; [`crate::rl::Step::diverged`]).
-    pub diverged: usize,
-    /// Env steps whose action row the env rejected as non-finite ([`crate::rl::Step::invalid_actions`]).
-    pub invalid_actions: usize,
-    /// Observation rows (actor, critic or pre-reset critic) replaced for holding a non-finite
-    /// or out-of-limit entry ([`PpoConfig::observation_limit`]).
-    pub bad_observations: usize,
-    /// Mean per-term reward sums of the finished episodes, as the environment reports them.
-    pub episode_terms: Vec<(String, f64)>,
-    /// Where the rollout's wall time went.
-    pub times: CollectTimes,
-}
-
-/// Wall-clock seconds of the stages of [`Ppo::collect`], summed over the rollout's steps.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
-pub struct CollectTimes {
-    /// Observation checks, normaliser updates and normalisation (and the ROA history).
-    pub normalization: f64,
-    /// Policy inference: action means, std and values.
-    pub policy: f64,
-    /// Action noise and log-probabilities.
-    pub sampling: f64,
-    /// `env.step` (for the task: simulation, planner, FS, rewards, resets, observations).
-    pub env: f64,
-    /// Reward checks, episode sums, storage.
-    pub bookkeeping: f64,
-    /// Bootstrap values and GAE at the end.
-    pub gae: f64,
-}
-
-impl CollectTimes {
-    /// The sum of the stages \[s\].
-    pub fn total(&self) -> f64 {
-        self.normalization + self.policy + self.sampling + self.env + self.bookkeeping + self.gae
     }
 }
 
@@ -479,7 +417,7 @@ impl Ppo {
             opt,
             actor_norm: RunningNormalizer::new(spec.actor_obs),
             critic_norm: RunningNormalizer::new(spec.critic_obs),
-            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed),
+            rng: ChaCha8Rng::seed_from_u64(seed ^ SAMPLING_SEED_SALT),
             actions: spec.actions,
             heads,
             vars,
@@ -917,7 +855,7 @@ impl Ppo {
         let mut rewards = Vec::with_capacity(t_len * n * k);
         let mut terminated = Vec::with_capacity(t_len * n);
         let mut truncated = Vec::with_capacity(t_len * n);
-        let mut finals: Vec<(usize, usize, Vec<NnReal>)> = Vec::new();
+        let mut finals: Vec<FinalObservation> = Vec::new();
         let mut ep_sum = vec![0.0; k];
         let mut term_sums: std::collections::BTreeMap<String, (f64, usize)> =
             std::collections::BTreeMap::new();
@@ -987,7 +925,11 @@ impl Ppo {
             for (i, mut v) in step.final_critic_obs {
                 r.bad_observations +=
                     replace_bad_rows(&mut v, limit, self.critic_norm.mean()).len();
-                finals.push((t, i, v));
+                finals.push(FinalObservation {
+                    step: t,
+                    env: i,
+                    critic_obs: v,
+                });
             }
             let ended: Vec<usize> = step
                 .terminated
@@ -1048,43 +990,27 @@ impl Ppo {
         // pre-reset observation's value wherever an episode ended.
         let last = self.normalized(&self.critic_norm, &obs.critic)?;
         let last_values = self.values_of(&last)?;
-        let mut next_values = Vec::with_capacity(t_len * n * k);
-        next_values.extend_from_slice(&r.values[n * k..]);
-        next_values.extend(last_values);
-        if !finals.is_empty() {
+        let final_values = if finals.is_empty() {
+            Vec::new()
+        } else {
             let fin: Vec<NnReal> = finals
                 .iter()
-                .flat_map(|(_, _, v)| v.iter().copied())
+                .flat_map(|f| f.critic_obs.iter().copied())
                 .collect();
-            let fin_values = self.values_of(&self.normalized(&self.critic_norm, &fin)?)?;
-            for (j, (t, i, _)) in finals.iter().enumerate() {
-                for s in 0..k {
-                    next_values[(t * n + i) * k + s] = fin_values[j * k + s];
-                }
-            }
-        }
-        r.advantages = vec![0.0; t_len * n * k];
-        r.returns = vec![0.0; t_len * n * k];
-        for s in 0..k {
-            let pick = |v: &[NnReal]| v.iter().skip(s).step_by(k).copied().collect::<Vec<_>>();
-            let (rw, vl, nv) = (pick(&rewards), pick(&r.values), pick(&next_values));
-            let (adv, ret) = gae(
-                GaeInputs {
-                    rewards: &rw,
-                    values: &vl,
-                    next_values: &nv,
-                    terminated: &terminated,
-                    truncated: &truncated,
-                },
-                n,
-                self.cfg.gamma as NnReal,
-                self.cfg.lambda as NnReal,
-            )?;
-            for (i, (a, rt)) in adv.iter().zip(&ret).enumerate() {
-                r.advantages[i * k + s] = *a;
-                r.returns[i * k + s] = *rt;
-            }
-        }
+            self.values_of(&self.normalized(&self.critic_norm, &fin)?)?
+        };
+        let next_values = bootstrap_values(&r.values, &last_values, &finals, &final_values, n, k);
+        (r.advantages, r.returns) = stream_gae(
+            &rewards,
+            &r.values,
+            &next_values,
+            &terminated,
+            &truncated,
+            n,
+            k,
+            self.cfg.gamma as NnReal,
+            self.cfg.lambda as NnReal,
+        )?;
         laps.add_to(&mut times.gae);
         r.times = times;
         r.episode_terms = term_sums
@@ -1123,13 +1049,7 @@ impl Ppo {
                 idx.swap(i, self.rng.random_range(0..=i));
             }
             for chunk in idx.chunks(mb) {
-                let gather = |src: &[NnReal], w: usize| -> Vec<NnReal> {
-                    let mut out = Vec::with_capacity(chunk.len() * w);
-                    for &i in chunk {
-                        out.extend_from_slice(&src[i * w..(i + 1) * w]);
-                    }
-                    out
-                };
+                let gather = |src: &[NnReal], w: usize| gather_rows(src, w, chunk);
                 let a_obs = tensor2(&gather(&r.actor_obs, da), da, &self.dev)?;
                 let c_obs = tensor2(&gather(&r.critic_obs, dc), dc, &self.dev)?;
                 let act = tensor2(&gather(&r.actions, na), na, &self.dev)?;

@@ -3,13 +3,14 @@
 //! Each world owns a ChaCha8 stream (`seed`, stream = env index), so randomization, reset noise
 //! and perturbations do not depend on the thread count or on which envs reset when.
 
+use super::divergence::Divergence;
 use super::options::SimOptions;
 use super::randomization::{
     Disturbance, EnvParams, PerturbationOptions, PerturbationState, RandomizationOptions,
 };
 use super::robot::SimRobot;
 use super::state::{EnvState, Readout};
-use super::world::{Divergence, World};
+use super::world::World;
 use crate::error::{Error, Result};
 use crate::kinematics::robots::{ALIENGO_STAND, Z1_HOME};
 use crate::math::{Pose, Real, Vec3};

@@ -13,21 +13,28 @@
 //! follow [`SimRobot::joints`] (for the built-in Aliengo+Z1: the 12 leg joints FR, FL, RR, RL ×
 //! hip, thigh, calf, then the arm's `joint1`…`joint6`).
 
+mod actuation;
 mod batch;
+mod build;
 pub mod checks;
+mod contacts;
 mod convert;
+mod divergence;
 mod options;
 mod randomization;
 mod robot;
 mod state;
 mod world;
 
+pub use actuation::{Drive, JointGains};
 pub use batch::{BatchSim, BatchSimOptions, ResetNoise, StepReport, WorldSnapshot};
+pub use contacts::{CONTACT_DISTANCE, FootMemory, FootStep, advance_foot};
 pub use convert::{from_gpose, to_gpose};
+pub use divergence::{Divergence, check_readout};
 pub use options::{ExplosionLimits, Gains, PdIntegration, PdOptions, SimOptions};
 pub use randomization::{
     Disturbance, EnvParams, PerturbationOptions, PerturbationState, RandomizationOptions, Range,
 };
 pub use robot::{BodyClass, RobotOptions, SimBody, SimFoot, SimJoint, SimRobot};
 pub use state::{CollisionCounts, EnvState, FootReadout, Readout};
-pub use world::{Divergence, World};
+pub use world::World;

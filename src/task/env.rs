@@ -1,65 +1,38 @@
 //! The whole-body loco-manipulation task as a [`VecEnv`]: the simulator, the command planner,
 //! the feasible-state check (Algorithm 1 IK warm-started every control step for every env), the
 //! Table I observations and the Table II rewards.
+//!
+//! A control step ([`LocoManip`]'s `VecEnv::step`) runs named stages, each in the file of its
+//! concept: actions → PD targets (`actuation.rs`), the simulator, commands and trajectories
+//! (`commands.rs`), planner references and FS (`feasibility.rs`), rewards ([`RewardSet`]) and
+//! terminations (`terminations.rs`), episode statistics and resets (`episode.rs`), and the
+//! observations (`observe.rs`). The per-env task state is `state.rs`.
 
+use super::actuation::{ActionMap, invalid_action_rows};
 use super::config::{ArmAction, LocoManipConfig, SoftReward};
-use super::observations::{ACTOR_ITEMS, CRITIC_ITEMS, ObsItem, ObsWriter, layout_dim};
-use super::planner::{
-    EeTrajectory, PlannerOptions, curriculum_level, proj_frame, sample_end_pose, toward_init,
-    trunk_origin_in_proj, uniform_in,
-};
+use super::episode::episode_terms;
+use super::observations::{ACTOR_ITEMS, CRITIC_ITEMS, ObsItem, layout_dim};
+use super::observe::{SOFT_LEAN, critic_one};
+use super::planner::{EeTrajectory, curriculum_level, proj_frame};
 use super::rewards::{
-    RewardContext, Stream, Term, VelocityCommand, builtin_terms, soft_feasibility,
+    RewardContext, RewardSet, Stream, Term, VelocityCommand, builtin_terms, soft_feasibility,
     soft_feasibility_value,
 };
+use super::state::EnvTask;
+use super::terminations::{fell, timed_out};
 use crate::diffsim::SoftFeasibility;
 use crate::error::{Error, Result};
-use crate::kinematics::{ArmFeasibility, so3};
+use crate::kinematics::ArmFeasibility;
 use crate::math::{NnReal, Pose, Real, Vec3};
 use crate::rl::{EnvSpec, Observations, Step, VecEnv};
-use crate::sim::{BatchSim, Readout, SimRobot};
-use rand::{Rng, SeedableRng};
+use crate::sim::{BatchSim, SimRobot};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
-use std::collections::VecDeque;
 
-/// Sensor part of the actor observation (roll/pitch … EE pose), the part latency delays.
-const SENSOR_DIM: usize = 2 + 18 + 18 + 6 + 6;
-
-/// Per-env task state.
-#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
-struct EnvTask {
-    rng: ChaCha8Rng,
-    command: VelocityCommand,
-    command_timer: Real,
-    trajectory: EeTrajectory,
-    trajectory_t: Real,
-    hold_s: Real,
-    ee_target: Pose,
-    q_ideal: Vec<Real>,
-    feasible: bool,
-    last_actions: [Vec<Real>; 2],
-    sensors: VecDeque<Vec<Real>>,
-    latency: usize,
-    steps: usize,
-    term_sums: Vec<Real>,
-    feasible_steps: usize,
-    /// Warm start and minimiser `q*` of the soft feasibility term (arm joints, chain order).
-    #[serde(default)]
-    q_soft: Vec<Real>,
-    /// `F_soft` at the current state and reference.
-    #[serde(default)]
-    soft_value: Real,
-    /// `∂F_soft/∂(trunk pose)`, trunk frame, `(ω, v)`.
-    #[serde(default)]
-    soft_lean: [Real; 6],
-}
-
-/// The optional observation item: the soft feasibility term's trunk gradient.
-const SOFT_LEAN: ObsItem = ObsItem {
-    name: "soft_lean",
-    dim: 6,
-};
+/// Salt of the task streams' seed (`seed ^ TASK_SEED_SALT`, stream = env index), so they
+/// differ from the simulator's streams of the same seed.
+const TASK_SEED_SALT: u64 = 0x7a5c_0000_0000_0001;
 
 /// What one env's step produced.
 struct EnvOutcome {
@@ -70,27 +43,27 @@ struct EnvOutcome {
 
 /// The loco-manipulation environment.
 pub struct LocoManip {
-    cfg: LocoManipConfig,
-    spec: EnvSpec,
-    sim: BatchSim,
-    robot: SimRobot,
-    fs: ArmFeasibility,
-    terms: Vec<Term>,
-    tasks: Vec<EnvTask>,
-    q_nominal: Vec<Real>,
+    pub(super) cfg: LocoManipConfig,
+    pub(super) spec: EnvSpec,
+    pub(super) sim: BatchSim,
+    pub(super) robot: SimRobot,
+    pub(super) fs: ArmFeasibility,
+    pub(super) rewards: RewardSet,
+    pub(super) tasks: Vec<EnvTask>,
+    pub(super) q_nominal: Vec<Real>,
     /// `action_scale` per joint (`arm_action_scale` on the arm joints).
-    action_scales: Vec<Real>,
-    arm: Vec<usize>,
-    seed: u64,
+    pub(super) action_scales: Vec<Real>,
+    pub(super) arm: Vec<usize>,
+    pub(super) seed: u64,
     /// Target-distance curriculum level (see [`PlannerOptions::curriculum_iterations`]).
-    target_level: Real,
+    pub(super) target_level: Real,
     /// `F_soft` and its minimiser, where a soft feature is on.
-    soft: Option<SoftFeasibility>,
+    pub(super) soft: Option<SoftFeasibility>,
     /// Observation layouts: Table I plus the optional items.
-    actor_layout: Vec<ObsItem>,
-    critic_layout: Vec<ObsItem>,
+    pub(super) actor_layout: Vec<ObsItem>,
+    pub(super) critic_layout: Vec<ObsItem>,
     /// Wall time per stage of `step`, summed since the last [`LocoManip::take_stage_times`].
-    times: StageTimes,
+    pub(super) times: StageTimes,
 }
 
 /// Wall-clock seconds spent in each stage of [`LocoManip::step`] (all envs together), summed
@@ -239,13 +212,14 @@ impl LocoManip {
             reward_streams: streams,
             max_episode_steps: max_steps,
         };
+        let rewards = RewardSet::new(terms, cfg.rewards.split_streams, cfg.rewards.only_positive)?;
         let mut env = LocoManip {
             cfg,
             spec,
             sim,
             robot,
             fs,
-            terms,
+            rewards,
             tasks: Vec::new(),
             q_nominal,
             action_scales,
@@ -275,24 +249,17 @@ impl LocoManip {
         stream: Stream,
         f: impl Fn(&RewardContext) -> Real + Send + Sync + 'static,
     ) -> Result<()> {
-        if self.terms.iter().any(|t| t.name == name) {
-            return Err(Error::InvalidArgument {
-                what: format!("reward term '{name}'"),
-                message: "a term of that name exists".into(),
-            });
-        }
-        self.terms.push(Term {
+        self.rewards.add(Term {
             name: name.to_string(),
             weight,
             stream,
             f: std::sync::Arc::new(f),
-        });
-        Ok(())
+        })
     }
 
     /// The terms, in log order.
     pub fn reward_terms(&self) -> &[Term] {
-        &self.terms
+        self.rewards.terms()
     }
 
     /// The configuration.
@@ -409,7 +376,7 @@ impl LocoManip {
         let n = self.spec.num_envs;
         self.tasks = (0..n)
             .map(|i| {
-                let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7a5c_0000_0000_0001);
+                let mut rng = ChaCha8Rng::seed_from_u64(seed ^ TASK_SEED_SALT);
                 rng.set_stream(i as u64);
                 self.fresh_task(i, rng)
             })
@@ -417,286 +384,17 @@ impl LocoManip {
         Ok(())
     }
 
-    fn fresh_task(&self, i: usize, mut rng: ChaCha8Rng) -> EnvTask {
-        let r = self.sim.readout(i);
-        let command = sample_command(&self.cfg, &mut rng);
-        let (trajectory, hold_s) =
-            next_trajectory(r, &self.cfg.planner, self.target_level, &mut rng);
-        let latency = if self.cfg.latency_steps[1] > self.cfg.latency_steps[0] {
-            rng.random_range(self.cfg.latency_steps[0]..=self.cfg.latency_steps[1])
-        } else {
-            self.cfg.latency_steps[0]
-        };
-        let q_arm: Vec<Real> = self.arm.iter().map(|&j| r.q[j]).collect();
-        EnvTask {
-            command,
-            command_timer: self.cfg.commands.resample_s,
-            trajectory,
-            trajectory_t: 0.0,
-            hold_s,
-            ee_target: r.ee_pose,
-            q_soft: q_arm.clone(),
-            soft_value: 0.0,
-            soft_lean: [0.0; 6],
-            q_ideal: q_arm,
-            feasible: false,
-            last_actions: [vec![0.0; 18], vec![0.0; 18]],
-            sensors: VecDeque::new(),
-            latency,
-            steps: 0,
-            term_sums: vec![0.0; self.terms.len()],
-            feasible_steps: 0,
+    /// Env `i`'s task state for a new episode (see [`EnvTask::fresh`]).
+    fn fresh_task(&self, i: usize, rng: ChaCha8Rng) -> EnvTask {
+        EnvTask::fresh(
+            self.sim.readout(i),
+            &self.cfg,
+            self.target_level,
+            &self.arm,
+            self.rewards.terms().len(),
             rng,
-        }
+        )
     }
-
-    /// Writes the observations of every env.
-    fn observe(&mut self) -> Result<Observations> {
-        let n = self.spec.num_envs;
-        let sim = &self.sim;
-        let (cfg, arm, q_nom, fs) = (&self.cfg, &self.arm, &self.q_nominal, &self.fs);
-        let (al, cl) = (&self.actor_layout, &self.critic_layout);
-        let rows: Vec<Result<(Vec<NnReal>, Vec<NnReal>)>> = self
-            .tasks
-            .par_iter_mut()
-            .enumerate()
-            .map(|(i, t)| {
-                let r = sim.readout(i);
-                let actor = actor_one(cfg, al, r, t, q_nom)?;
-                Ok((actor, critic_one(cl, r, sim, i, t, arm, q_nom, fs)?))
-            })
-            .collect();
-        let mut obs = Observations {
-            actor: Vec::with_capacity(n * self.spec.actor_obs),
-            critic: Vec::with_capacity(n * self.spec.critic_obs),
-        };
-        for r in rows {
-            let (a, c) = r?;
-            obs.actor.extend(a);
-            obs.critic.extend(c);
-        }
-        Ok(obs)
-    }
-}
-
-/// The env rows of `actions` (row-major `N × na`) holding a NaN or infinite entry, each with
-/// the first such entry named: `(env, "action k = NaN")`.
-pub fn invalid_action_rows(actions: &[NnReal], na: usize) -> Vec<(usize, String)> {
-    actions
-        .chunks(na.max(1))
-        .enumerate()
-        .filter_map(|(e, row)| {
-            row.iter()
-                .position(|a| !a.is_finite())
-                .map(|k| (e, format!("action {k} = {}", row[k])))
-        })
-        .collect()
-}
-
-fn sample_command<R: Rng + ?Sized>(cfg: &LocoManipConfig, rng: &mut R) -> VelocityCommand {
-    let c = &cfg.commands;
-    if rng.random::<Real>() < c.zero_probability {
-        return VelocityCommand::default();
-    }
-    VelocityCommand {
-        vx: uniform_in(rng, c.vx),
-        vy: uniform_in(rng, c.vy),
-        wz: uniform_in(rng, c.wz),
-    }
-}
-
-fn pose6(p: &Pose) -> [Real; 6] {
-    let t = p.translation.vector;
-    let w = so3::log(&p.rotation);
-    [t.x, t.y, t.z, w.x, w.y, w.z]
-}
-
-/// The next EE reference: from the current EE pose in {Proj} to a pose drawn in the ball around
-/// the trunk, with its duration and the hold after it (draws in that order).
-fn next_trajectory<R: Rng + ?Sized>(
-    r: &Readout,
-    planner: &PlannerOptions,
-    level: Real,
-    rng: &mut R,
-) -> (EeTrajectory, Real) {
-    let init = proj_frame(&r.trunk_pose).inverse() * r.ee_pose;
-    let drawn = sample_end_pose(rng, &trunk_origin_in_proj(&r.trunk_pose), planner);
-    let end = toward_init(&init, &drawn, level);
-    let duration = uniform_in(rng, planner.duration_s);
-    let hold_s = uniform_in(rng, planner.hold_s);
-    (EeTrajectory::new(init, end, duration), hold_s)
-}
-
-fn gauss<R: Rng + ?Sized>(rng: &mut R, sigma: Real) -> Real {
-    if sigma > 0.0 {
-        // Box–Muller.
-        let u1: Real = 1.0 - rng.random::<Real>();
-        let u2: Real = rng.random();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos() * sigma
-    } else {
-        0.0
-    }
-}
-
-fn body(r: &Readout, v: &Vec3) -> Vec3 {
-    r.trunk_pose.rotation.inverse() * v
-}
-
-/// The command item: `(v_x, v_y, ω_z)` and the planned EE pose in the body frame.
-fn command_item(r: &Readout, t: &EnvTask) -> Vec<Real> {
-    let target_body = r.trunk_pose.inverse() * t.ee_target;
-    let mut command = vec![t.command.vx, t.command.vy, t.command.wz];
-    command.extend(pose6(&target_body));
-    command
-}
-
-/// The actor's observation of one env: draws the sensor noise and advances the latency buffer
-/// (call once per control step).
-fn actor_one(
-    cfg: &LocoManipConfig,
-    layout: &[ObsItem],
-    r: &Readout,
-    t: &mut EnvTask,
-    q_nom: &[Real],
-) -> Result<Vec<NnReal>> {
-    let command = command_item(r, t);
-    // Sensors with noise, then latency.
-    let nz = &cfg.noise;
-    let on = nz.enabled;
-    let mut s = Vec::with_capacity(SENSOR_DIM);
-    let rng = &mut t.rng;
-    let mut noisy = |x: Real, sigma: Real| if on { x + gauss(rng, sigma) } else { x };
-    s.push(noisy(r.roll, nz.roll_pitch));
-    s.push(noisy(r.pitch, nz.roll_pitch));
-    for (q, q0) in r.q.iter().zip(q_nom) {
-        s.push(noisy(q - q0, nz.joint_pos));
-    }
-    for qd in &r.qd {
-        s.push(noisy(*qd, nz.joint_vel));
-    }
-    for v in r.trunk_lin_vel_body.iter() {
-        s.push(noisy(*v, nz.lin_vel));
-    }
-    for w in r.trunk_ang_vel_body.iter() {
-        s.push(noisy(*w, nz.ang_vel));
-    }
-    for x in pose6(&r.ee_pose_body) {
-        s.push(noisy(x, nz.ee_pose));
-    }
-    if t.sensors.is_empty() {
-        for _ in 0..=t.latency {
-            t.sensors.push_back(s.clone());
-        }
-    } else {
-        t.sensors.push_back(s);
-    }
-    while t.sensors.len() > t.latency + 1 {
-        t.sensors.pop_front();
-    }
-    let delayed = t.sensors.front().cloned().unwrap_or_default();
-
-    let mut actor = Vec::with_capacity(layout_dim(layout));
-    let mut w = ObsWriter::new(layout, &mut actor);
-    w.push("command", &command)?;
-    let mut k = 0;
-    for item in &ACTOR_ITEMS[1..6] {
-        w.push(item.name, &delayed[k..k + item.dim])?;
-        k += item.dim;
-    }
-    w.push("last_action", &t.last_actions[0])?;
-    if layout.contains(&SOFT_LEAN) {
-        w.push(SOFT_LEAN.name, &t.soft_lean)?;
-    }
-    w.finish()?;
-    Ok(actor)
-}
-
-/// The critic's (exact, privileged) observation of one env; reads only.
-#[allow(clippy::too_many_arguments)]
-fn critic_one(
-    layout: &[ObsItem],
-    r: &Readout,
-    sim: &BatchSim,
-    i: usize,
-    t: &EnvTask,
-    arm: &[usize],
-    q_nom: &[Real],
-    fs: &ArmFeasibility,
-) -> Result<Vec<NnReal>> {
-    let trunk_inv = r.trunk_pose.inverse();
-    let mut critic = Vec::with_capacity(layout_dim(layout));
-    let mut w = ObsWriter::new(layout, &mut critic);
-    w.push("command", &command_item(r, t))?;
-    let mut joints = Vec::with_capacity(72);
-    joints.extend(r.q.iter().zip(q_nom).map(|(q, q0)| q - q0));
-    joints.extend(&r.qd);
-    joints.extend(&r.tau);
-    joints.extend(&r.tau_dot);
-    w.push("joint_states", &joints)?;
-    let tw = t.trajectory.body_twist(t.trajectory_t);
-    w.push("planned_ee_twist", tw.as_slice())?;
-    w.push("desired_arm_q", &t.q_ideal)?;
-    w.push("ik_status", &[if t.feasible { 1.0 } else { 0.0 }])?;
-    let mut twist = r.trunk_lin_vel_body.as_slice().to_vec();
-    twist.extend(r.trunk_ang_vel_body.iter());
-    w.push("trunk_twist", &twist)?;
-    let mut hist = t.last_actions[0].clone();
-    hist.extend(&t.last_actions[1]);
-    w.push("action_history", &hist)?;
-    w.push(
-        "foot_clearance",
-        &r.feet.iter().map(|f| f.clearance).collect::<Vec<_>>(),
-    )?;
-    w.push(
-        "foot_period",
-        &r.feet
-            .iter()
-            .map(|f| f.air_time - f.contact_time)
-            .collect::<Vec<_>>(),
-    )?;
-    let mut feet = Vec::with_capacity(12);
-    for f in &r.feet {
-        let p = trunk_inv * nalgebra::Point3::from(f.position);
-        feet.extend(p.coords.iter());
-    }
-    w.push("foot_position", &feet)?;
-    w.push(
-        "foot_slip",
-        &r.feet.iter().map(|f| f.slip_speed).collect::<Vec<_>>(),
-    )?;
-    w.push(
-        "foot_touchdown_impulse",
-        &r.feet
-            .iter()
-            .map(|f| f.touchdown_impulse)
-            .collect::<Vec<_>>(),
-    )?;
-    let d = &r.disturbance;
-    let mut td = body(r, &d.trunk_force).as_slice().to_vec();
-    td.extend(body(r, &d.trunk_torque).iter());
-    w.push("trunk_disturbance", &td)?;
-    w.push("ee_pose_body", &pose6(&r.ee_pose_body))?;
-    let mut et = body(r, &r.ee_lin_vel).as_slice().to_vec();
-    et.extend(body(r, &r.ee_ang_vel).iter());
-    w.push("ee_twist", &et)?;
-    let mut ed = body(r, &d.ee_force).as_slice().to_vec();
-    ed.extend(body(r, &d.ee_torque).iter());
-    w.push("ee_disturbance", &ed)?;
-    w.push("arm_link_masses", &sim.world(i).arm_link_masses())?;
-    let q_arm: Vec<Real> = arm.iter().map(|&j| r.q[j]).collect();
-    let jac = fs.chain().space_jacobian(&q_arm)?;
-    let mut jv = Vec::with_capacity(36);
-    for row in 0..6 {
-        for col in 0..6 {
-            jv.push(jac[(row, col)]);
-        }
-    }
-    w.push("arm_jacobian", &jv)?;
-    if layout.contains(&SOFT_LEAN) {
-        w.push(SOFT_LEAN.name, &t.soft_lean)?;
-    }
-    w.finish()?;
-    Ok(critic)
 }
 
 impl VecEnv for LocoManip {
@@ -749,51 +447,26 @@ impl VecEnv for LocoManip {
             ));
         }
         let mut laps = crate::laps::Laps::start();
-        // A non-finite action row is not applied: that env acts as with action 0 for the step
-        // (the nominal pose; under `ik_residual` the arm follows its IK prior), and the
+        let mut times = self.times;
+
+        // Actuation. A non-finite action row is not applied: that env acts as with action 0 for
+        // the step (the nominal pose; under `ik_residual` the arm follows its IK prior), and the
         // rejection is reported in `Step::invalid_actions`. The learner stores the sampled
         // action, so such a step trains on an action that was not applied (rare by design).
         let invalid_actions = invalid_action_rows(actions, na);
-        let clip = self.cfg.action_clip;
-        let scale = &self.action_scales;
-        let ik_prior = self.cfg.arm_action == ArmAction::IkResidual;
-        let mut targets = Vec::with_capacity(n * na);
-        for (e, t) in self.tasks.iter_mut().enumerate() {
-            let rejected = invalid_actions.iter().any(|(i, _)| *i == e);
-            let a: Vec<Real> = actions[e * na..(e + 1) * na]
-                .iter()
-                .map(|&x| {
-                    if rejected {
-                        0.0
-                    } else {
-                        (x as Real).clamp(-clip, clip)
-                    }
-                })
-                .collect();
-            let start = targets.len();
-            targets.extend(
-                a.iter()
-                    .zip(&self.q_nominal)
-                    .zip(scale)
-                    .map(|((a, q0), k)| q0 + k * a),
-            );
-            if ik_prior {
-                // q* = clamp(q_ik + scale · a) on the arm joints.
-                for (k, &j) in self.arm.iter().enumerate() {
-                    let lim = &self.robot.joints[j].limits;
-                    let q = t.q_soft[k] + scale[j] * a[j];
-                    targets[start + j] = q.clamp(lim.lower, lim.upper);
-                }
-            }
-            t.last_actions.swap(0, 1);
-            t.last_actions[0] = a;
-        }
-        let mut times = self.times;
+        let targets = self.actuate(actions, &invalid_actions);
         laps.add_to(&mut times.actuation);
+
+        // Simulation.
         let report = self.sim.step(&targets)?;
         laps.add_to(&mut times.simulation);
         let diverged: Vec<usize> = report.diverged.iter().map(|(i, _)| *i).collect();
-        self.advance_commands_and_planner();
+
+        // Commands, planner references, FS (and the soft term, timed apart).
+        let cdt = self.sim.options().sim.control_dt();
+        for (i, t) in self.tasks.iter_mut().enumerate() {
+            t.advance_commands(self.sim.readout(i), &self.cfg, self.target_level, cdt);
+        }
         // Φ(s) of the potential form, before the update below overwrites it.
         let soft_prev: Vec<Real> = if self.cfg.soft_feasibility.reward == SoftReward::Potential {
             self.tasks.iter().map(|t| t.soft_value).collect()
@@ -808,70 +481,7 @@ impl VecEnv for LocoManip {
         times.soft += soft;
 
         // Rewards and terminations.
-        let split = self.cfg.rewards.split_streams;
-        let max_steps = self.spec.max_episode_steps;
-        let (sim, terms, robot, arm, cfg) =
-            (&self.sim, &self.terms, &self.robot, &self.arm, &self.cfg);
-        let soft_form = cfg.soft_feasibility.reward;
-        let diverged_set = &diverged;
-        let outcomes: Vec<EnvOutcome> = self
-            .tasks
-            .par_iter_mut()
-            .enumerate()
-            .map(|(i, t)| {
-                let r = sim.readout(i);
-                let tc = &cfg.termination;
-                let fell = r.roll.abs() > tc.max_roll
-                    || r.pitch.abs() > tc.max_pitch
-                    || r.trunk_pose.translation.z < tc.min_height
-                    || (tc.trunk_contact && r.collisions.trunk_ground > 0);
-                let soft = (soft_form != SoftReward::Off).then(|| {
-                    soft_feasibility_value(
-                        soft_form,
-                        cfg.soft_feasibility.gamma,
-                        soft_prev.get(i).copied().unwrap_or(0.0),
-                        t.soft_value,
-                        fell || diverged_set.contains(&i),
-                    )
-                });
-                let ctx = RewardContext {
-                    readout: r,
-                    robot,
-                    command: &t.command,
-                    ee_target: &t.ee_target,
-                    feasible: t.feasible,
-                    q_ideal_arm: &t.q_ideal,
-                    arm_joints: arm,
-                    params: &cfg.rewards.params,
-                    soft_feasibility: soft,
-                };
-                let mut rewards = [0.0; 2];
-                for (k, term) in terms.iter().enumerate() {
-                    let v = (term.f)(&ctx);
-                    let wv = if v.is_finite() { term.weight * v } else { 0.0 };
-                    t.term_sums[k] += wv;
-                    let s = if split && term.stream == Stream::Arm {
-                        1
-                    } else {
-                        0
-                    };
-                    rewards[s] += wv;
-                }
-                if cfg.rewards.only_positive {
-                    rewards = rewards.map(|r| r.max(0.0));
-                }
-                t.steps += 1;
-                if t.feasible {
-                    t.feasible_steps += 1;
-                }
-                EnvOutcome {
-                    rewards,
-                    terminated: fell,
-                    truncated: !fell && max_steps > 0 && t.steps >= max_steps,
-                }
-            })
-            .collect();
-
+        let outcomes = self.score(&diverged, &soft_prev);
         let streams = self.spec.reward_streams.len();
         let mut step = Step {
             rewards: Vec::with_capacity(n * streams),
@@ -898,60 +508,15 @@ impl VecEnv for LocoManip {
             }
         }
         laps.add_to(&mut times.rewards);
-        if !done.is_empty() {
-            // Final critic observations before the reset (for time-out bootstrapping).
-            for &i in &done {
-                let c = critic_one(
-                    &self.critic_layout,
-                    self.sim.readout(i),
-                    &self.sim,
-                    i,
-                    &self.tasks[i],
-                    &self.arm,
-                    &self.q_nominal,
-                    &self.fs,
-                )?;
-                step.final_critic_obs.push((i, c));
-            }
-            let mut sums = vec![0.0; self.terms.len()];
-            let (mut rate, mut vel) = (0.0, 0.0);
-            let lin = self.terms.iter().position(|t| t.name == "linear_velocity");
-            for &i in &done {
-                let t = &self.tasks[i];
-                for (k, v) in t.term_sums.iter().enumerate() {
-                    sums[k] += v;
-                }
-                rate += t.feasible_steps as Real / t.steps.max(1) as Real;
-                if let Some(l) = lin {
-                    let w = self.terms[l].weight;
-                    if w != 0.0 {
-                        vel += t.term_sums[l] / w / t.steps.max(1) as Real;
-                    }
-                }
-            }
-            let m = done.len() as Real;
-            step.episode_terms = self
-                .terms
-                .iter()
-                .zip(&sums)
-                .map(|(t, s)| (t.name.clone(), (s / m) as NnReal))
-                .collect();
-            step.episode_terms
-                .push(("ik_solution_rate".into(), (rate / m) as NnReal));
-            step.episode_terms
-                .push(("velocity_tracking_reward".into(), (vel / m) as NnReal));
-            self.sim.reset(&done)?;
-            for &i in &done {
-                let rng = self.tasks[i].rng.clone();
-                self.tasks[i] = self.fresh_task(i, rng);
-            }
-            let soft_before = self.times.soft;
-            self.update_targets_and_ik_of(&done)?;
-            let soft = self.times.soft - soft_before;
-            times.soft += soft;
-            times.resets -= soft;
-        }
+
+        // Episode statistics and resets (the soft term's share timed apart).
+        let soft_before = self.times.soft;
+        self.finish_episodes(&done, &mut step)?;
+        times.soft += self.times.soft - soft_before;
+        times.resets -= self.times.soft - soft_before;
         laps.add_to(&mut times.resets);
+
+        // Observations.
         step.obs = self.observe()?;
         laps.add_to(&mut times.observations);
         times.steps += 1;
@@ -961,6 +526,106 @@ impl VecEnv for LocoManip {
 }
 
 impl LocoManip {
+    /// The actuation stage: every env's PD targets from its action row (rejected rows as
+    /// action 0); records the clipped actions as the envs' last actions.
+    fn actuate(&mut self, actions: &[NnReal], invalid: &[(usize, String)]) -> Vec<Real> {
+        let na = self.spec.actions;
+        let map = ActionMap {
+            q_nominal: &self.q_nominal,
+            scales: &self.action_scales,
+            clip: self.cfg.action_clip,
+            arm: &self.arm,
+            joints: &self.robot.joints,
+            ik_prior: self.cfg.arm_action == ArmAction::IkResidual,
+        };
+        let mut targets = Vec::with_capacity(self.tasks.len() * na);
+        for (e, t) in self.tasks.iter_mut().enumerate() {
+            let rejected = invalid.iter().any(|(i, _)| *i == e);
+            let row = &actions[e * na..(e + 1) * na];
+            let a = map.targets(row, rejected, &t.q_soft, &mut targets);
+            t.last_actions.push(a);
+        }
+        targets
+    }
+
+    /// The reward and termination stage: per env, the stream rewards of the Table II terms (and
+    /// the soft term, where on), whether it fell, and whether it timed out; advances the
+    /// episode counters. `soft_prev` is `Φ(s)` of the potential form (empty otherwise).
+    fn score(&mut self, diverged: &[usize], soft_prev: &[Real]) -> Vec<EnvOutcome> {
+        let max_steps = self.spec.max_episode_steps;
+        let (sim, rewards, robot, arm, cfg) =
+            (&self.sim, &self.rewards, &self.robot, &self.arm, &self.cfg);
+        let soft_form = cfg.soft_feasibility.reward;
+        self.tasks
+            .par_iter_mut()
+            .enumerate()
+            .map(|(i, t)| {
+                let r = sim.readout(i);
+                let fell = fell(r, &cfg.termination);
+                let soft = (soft_form != SoftReward::Off).then(|| {
+                    soft_feasibility_value(
+                        soft_form,
+                        cfg.soft_feasibility.gamma,
+                        soft_prev.get(i).copied().unwrap_or(0.0),
+                        t.soft_value,
+                        fell || diverged.contains(&i),
+                    )
+                });
+                let ctx = RewardContext {
+                    readout: r,
+                    robot,
+                    command: &t.command,
+                    ee_target: &t.ee_target,
+                    feasible: t.feasible,
+                    q_ideal_arm: &t.q_ideal,
+                    arm_joints: arm,
+                    params: &cfg.rewards.params,
+                    soft_feasibility: soft,
+                };
+                let rewards = rewards.evaluate(&ctx, &mut t.term_sums);
+                t.steps += 1;
+                if t.feasible {
+                    t.feasible_steps += 1;
+                }
+                EnvOutcome {
+                    rewards,
+                    terminated: fell,
+                    truncated: timed_out(fell, t.steps, max_steps),
+                }
+            })
+            .collect()
+    }
+
+    /// The episode stage for the envs in `done`: their final critic observations (for time-out
+    /// bootstrapping) and episode statistics into `step`, then their resets (world, task state,
+    /// references and FS).
+    fn finish_episodes(&mut self, done: &[usize], step: &mut Step) -> Result<()> {
+        if done.is_empty() {
+            return Ok(());
+        }
+        for &i in done {
+            let c = critic_one(
+                &self.critic_layout,
+                self.sim.readout(i),
+                &self.sim,
+                i,
+                &self.tasks[i],
+                &self.arm,
+                &self.q_nominal,
+                &self.fs,
+            )?;
+            step.final_critic_obs.push((i, c));
+        }
+        let ended: Vec<&EnvTask> = done.iter().map(|&i| &self.tasks[i]).collect();
+        step.episode_terms = episode_terms(self.rewards.terms(), &ended);
+        self.sim.reset(done)?;
+        for &i in done {
+            let rng = self.tasks[i].rng.clone();
+            self.tasks[i] = self.fresh_task(i, rng);
+        }
+        self.update_targets_and_ik_of(done)
+    }
+
     fn snapshot_json(&self) -> Result<serde_json::Value> {
         let v = serde_json::json!({
             "kind": "loco_manip",
@@ -990,10 +655,13 @@ impl LocoManip {
                 tasks.len(),
             ));
         }
-        if tasks.iter().any(|t| t.term_sums.len() != self.terms.len()) {
+        if tasks
+            .iter()
+            .any(|t| t.term_sums.len() != self.rewards.terms().len())
+        {
             return Err(bad(format!(
                 "the checkpoint logs a different set of reward terms (this env has {})",
-                self.terms.len()
+                self.rewards.terms().len()
             )));
         }
         self.sim.restore(&worlds)?;
@@ -1005,99 +673,5 @@ impl LocoManip {
             .filter(|&i| self.tasks[i].q_soft.len() != 6)
             .collect();
         self.update_soft_of(&missing)
-    }
-
-    /// Advances command timers and trajectories by one control step; resamples what expired.
-    fn advance_commands_and_planner(&mut self) {
-        let cdt = self.sim.options().sim.control_dt();
-        let cfg = &self.cfg;
-        let level = self.target_level;
-        for (i, t) in self.tasks.iter_mut().enumerate() {
-            t.command_timer -= cdt;
-            if t.command_timer <= 0.0 {
-                t.command = sample_command(cfg, &mut t.rng);
-                t.command_timer = cfg.commands.resample_s;
-            }
-            t.trajectory_t += cdt;
-            if t.trajectory_t >= t.trajectory.duration + t.hold_s {
-                (t.trajectory, t.hold_s) =
-                    next_trajectory(self.sim.readout(i), &cfg.planner, level, &mut t.rng);
-                t.trajectory_t = 0.0;
-            }
-        }
-    }
-
-    /// World-frame EE targets from the planner and `FS` by Algorithm 1 for every env, warm
-    /// started from each env's previous `^{ideal}q`.
-    fn update_targets_and_ik(&mut self) -> Result<()> {
-        let all: Vec<usize> = (0..self.spec.num_envs).collect();
-        self.update_targets_and_ik_of(&all)
-    }
-
-    /// [`Self::update_targets_and_ik`] for the listed envs only (after resets).
-    fn update_targets_and_ik_of(&mut self, ids: &[usize]) -> Result<()> {
-        let n = ids.len();
-        let mut trunks = Vec::with_capacity(n);
-        let mut targets = Vec::with_capacity(n);
-        let mut q_ideal = Vec::with_capacity(n * 6);
-        let mut q_real = Vec::with_capacity(n * 6);
-        for &i in ids {
-            let r = self.sim.readout(i);
-            let t = &mut self.tasks[i];
-            t.ee_target = proj_frame(&r.trunk_pose) * t.trajectory.pose(t.trajectory_t);
-            trunks.push(r.trunk_pose);
-            targets.push(t.ee_target);
-            q_ideal.extend(&t.q_ideal);
-            q_real.extend(self.arm.iter().map(|&j| r.q[j]));
-        }
-        let reports = self
-            .fs
-            .check_batch(&trunks, &targets, &mut q_ideal, &q_real)?;
-        for (k, &i) in ids.iter().enumerate() {
-            let t = &mut self.tasks[i];
-            t.feasible = reports[k].success;
-            t.q_ideal.copy_from_slice(&q_ideal[k * 6..(k + 1) * 6]);
-        }
-        self.update_soft_of(ids)
-    }
-
-    /// `F_soft`, its trunk gradient and the minimiser `q*` for the listed envs' current state
-    /// and reference (nothing where no soft option is on). Warm-started from each env's last
-    /// minimiser, or from the measured arm where it has none (a fresh env, or a checkpoint
-    /// written without the soft options).
-    fn update_soft_of(&mut self, ids: &[usize]) -> Result<()> {
-        let started = std::time::Instant::now();
-        let r = self.update_soft_of_untimed(ids);
-        self.times.soft += started.elapsed().as_secs_f64();
-        r
-    }
-
-    fn update_soft_of_untimed(&mut self, ids: &[usize]) -> Result<()> {
-        let Some(sf) = &self.soft else {
-            return Ok(());
-        };
-        let n = ids.len();
-        let mut trunks = Vec::with_capacity(n);
-        let mut targets = Vec::with_capacity(n);
-        let mut q_soft = Vec::with_capacity(n * 6);
-        for &i in ids {
-            let (r, t) = (self.sim.readout(i), &self.tasks[i]);
-            trunks.push(r.trunk_pose);
-            targets.push(t.ee_target);
-            if t.q_soft.len() == 6 {
-                q_soft.extend(&t.q_soft);
-            } else {
-                q_soft.extend(self.arm.iter().map(|&j| r.q[j]));
-            }
-        }
-        let points = sf.evaluate_with_lean(&trunks, &targets, &mut q_soft)?;
-        for (k, &i) in ids.iter().enumerate() {
-            let t = &mut self.tasks[i];
-            t.q_soft = q_soft[k * 6..(k + 1) * 6].to_vec();
-            t.soft_value = points[k].value;
-            t.soft_lean
-                .copy_from_slice(points[k].trunk_gradient.as_slice());
-        }
-        Ok(())
     }
 }

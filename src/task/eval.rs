@@ -2,6 +2,7 @@
 //! FK targets, velocity tracking errors over random commands, and the workspace map of tracking
 //! accuracy (Fig. 6). Fixed seeds; results as JSON and as a markdown table.
 
+use super::commands::HOLD_FOREVER;
 use super::config::LocoManipConfig;
 use super::env::LocoManip;
 use super::planner::proj_frame;
@@ -13,6 +14,11 @@ use crate::rl::{DeployedPolicy, VecEnv};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+
+/// Seed salts of the evaluation's draws (`options.seed ^ salt`): the pose targets and the
+/// velocity commands come from streams of their own.
+const POSE_TARGET_SALT: u64 = 0x7a11;
+const VELOCITY_COMMAND_SALT: u64 = 0x7e10;
 
 /// What the evaluation runs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -49,7 +55,7 @@ impl EvalOptions {
 pub fn eval_env_config(cfg: &LocoManipConfig) -> LocoManipConfig {
     let mut e = cfg.clone();
     e.episode_length_s = 1e6;
-    e.commands.resample_s = 1e9;
+    e.commands.resample_s = HOLD_FOREVER;
     e
 }
 
@@ -109,6 +115,16 @@ pub struct PoseTracking {
     pub falls: usize,
     /// Every target.
     pub samples: Vec<TargetResult>,
+}
+
+/// One step's velocity-tracking errors of a readout against a command: the planar linear error
+/// `‖(v_x − c_x, v_y − c_y)‖` \[m/s\] and the yaw-rate error `|ω_z − c_ωz|` \[rad/s\], body frame
+/// (LVTE and AVTE average them over a command's measured steps).
+pub fn velocity_errors(r: &crate::sim::Readout, command: &VelocityCommand) -> (Real, Real) {
+    let v = r.trunk_lin_vel_body;
+    let linear = ((v.x - command.vx).powi(2) + (v.y - command.vy).powi(2)).sqrt();
+    let angular = (r.trunk_ang_vel_body.z - command.wz).abs();
+    (linear, angular)
 }
 
 /// Velocity-tracking summary (LVTE, AVTE: mean ± std over commands).
@@ -207,7 +223,7 @@ pub fn run_round(
 /// The pose-tracking targets in {Proj}: FK of `options.targets` uniform random Z1
 /// configurations placed on the `nominal` trunk, drawn from `options.seed`.
 pub fn pose_targets(nominal: &Pose, options: &EvalOptions) -> Vec<Pose> {
-    let mut rng = ChaCha8Rng::seed_from_u64(options.seed ^ 0x7a11);
+    let mut rng = ChaCha8Rng::seed_from_u64(options.seed ^ POSE_TARGET_SALT);
     let fs = crate::kinematics::ArmFeasibility::aliengo_z1();
     let (chain, mount) = (fs.chain(), *fs.mount());
     let proj_trunk = proj_frame(nominal).inverse() * nominal;
@@ -224,10 +240,10 @@ pub fn pose_targets(nominal: &Pose, options: &EvalOptions) -> Vec<Pose> {
 /// chunk hold their EE pose.
 pub fn start_pose_round(env: &mut LocoManip, chunk: &[Pose], options: &EvalOptions) {
     for i in 0..env.spec().num_envs {
-        env.set_command(i, VelocityCommand::default(), 1e9);
+        env.set_command(i, VelocityCommand::default(), HOLD_FOREVER);
         match chunk.get(i) {
-            Some(t) => env.set_ee_goal(i, *t, options.target_duration_s, 1e9),
-            None => env.hold_ee(i, 1e9),
+            Some(t) => env.set_ee_goal(i, *t, options.target_duration_s, HOLD_FOREVER),
+            None => env.hold_ee(i, HOLD_FOREVER),
         }
     }
 }
@@ -316,7 +332,7 @@ pub fn evaluate_velocity_tracking(
     let n = env.spec().num_envs;
     let cdt = env.sim().options().sim.control_dt();
     let sigma = env.config().rewards.params.lin_vel_sigma;
-    let mut rng = ChaCha8Rng::seed_from_u64(options.seed ^ 0x7e10);
+    let mut rng = ChaCha8Rng::seed_from_u64(options.seed ^ VELOCITY_COMMAND_SALT);
     env.reset(options.seed.wrapping_add(1))?;
     let c = options.command_range;
     let commands: Vec<VelocityCommand> = (0..options.commands)
@@ -333,8 +349,8 @@ pub fn evaluate_velocity_tracking(
     for chunk in commands.chunks(n) {
         for i in 0..n {
             let cmd = chunk.get(i).copied().unwrap_or_default();
-            env.set_command(i, cmd, 1e9);
-            env.hold_ee(i, 1e9);
+            env.set_command(i, cmd, HOLD_FOREVER);
+            env.hold_ee(i, HOLD_FOREVER);
         }
         let active = chunk.len();
         let mut acc = vec![(0.0, 0.0, 0.0, 0usize); active];
@@ -345,9 +361,7 @@ pub fn evaluate_velocity_tracking(
             for (i, a) in acc.iter_mut().enumerate() {
                 let r = e.sim().readout(i);
                 let cmd = e.command(i);
-                let v = r.trunk_lin_vel_body;
-                let el = ((v.x - cmd.vx).powi(2) + (v.y - cmd.vy).powi(2)).sqrt();
-                let ea = (r.trunk_ang_vel_body.z - cmd.wz).abs();
+                let (el, ea) = velocity_errors(r, &cmd);
                 *a = (a.0 + el, a.1 + ea, a.2 + (-el / sigma).exp(), a.3 + 1);
             }
         })?;

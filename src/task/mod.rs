@@ -7,13 +7,22 @@
 //! - [`LocoManip`]: the [`crate::rl::VecEnv`] tying simulator, planner, FS and rewards;
 //! - [`LocoManipConfig`]: its configuration.
 
+mod actuation;
+mod commands;
 mod config;
 mod env;
+mod episode;
 pub mod eval;
+mod feasibility;
 pub mod observations;
+mod observe;
 pub mod planner;
 pub mod rewards;
+mod state;
+pub mod terminations;
 
+pub use actuation::invalid_action_rows;
+pub use commands::HOLD_FOREVER;
 pub use config::{
     ArmAction, CommandOptions, LocoManipConfig, NoiseOptions, RewardOptions, SoftFeasibilityTerm,
     SoftReward, TerminationOptions,
@@ -21,4 +30,4 @@ pub use config::{
 pub use env::{LocoManip, StageTimes};
 pub use eval::{EvalOptions, EvalReport, evaluate_pose_tracking, evaluate_velocity_tracking};
 pub use observations::{ACTOR_ITEMS, CRITIC_ITEMS, ObsItem};
-pub use rewards::{PoseError, RewardContext, RewardParams, Stream, VelocityCommand};
+pub use rewards::{PoseError, RewardContext, RewardParams, RewardSet, Stream, VelocityCommand};

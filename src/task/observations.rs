@@ -20,25 +20,54 @@ const fn item(name: &'static str, dim: usize) -> ObsItem {
     ObsItem { name, dim }
 }
 
-/// The actor's observations (Table I, 77 values; noise and latency applied).
-pub const ACTOR_ITEMS: [ObsItem; 7] = [
-    item("command", 9),
+/// The actor's sensor items (noise and latency applied), in the order the actor writes them
+/// after `command`. Component orders: `roll_pitch` (roll, pitch) \[rad\]; `joint_pos` `q − q_nom`
+/// and `joint_vel` `q̇` in actuated-joint order (12 legs FR, FL, RR, RL × hip, thigh, calf, then
+/// the arm's 6) \[rad, rad/s\]; `trunk_lin_vel` (vx, vy, vz) and `trunk_ang_vel` (ωx, ωy, ωz) in
+/// the trunk frame \[m/s, rad/s\]; `ee_pose_body` (x, y, z, then the rotation vector `log R`) of
+/// the EE in the trunk frame \[m, rad\].
+pub const SENSOR_ITEMS: [ObsItem; 6] = [
     item("roll_pitch", 2),
     item("joint_pos", 18),
     item("joint_vel", 18),
-    item("trunk_twist", 6),
+    item("trunk_lin_vel", 3),
+    item("trunk_ang_vel", 3),
     item("ee_pose_body", 6),
+];
+
+/// The actor's observations (Table I, 77 values; noise and latency applied): `command`
+/// (vx, vy, ωz of the velocity command, then the planned EE pose in the trunk frame as
+/// x, y, z, `log R`), the [`SENSOR_ITEMS`], and `last_action` (the 18 clipped actions of the
+/// last step).
+pub const ACTOR_ITEMS: [ObsItem; 8] = [
+    item("command", 9),
+    SENSOR_ITEMS[0],
+    SENSOR_ITEMS[1],
+    SENSOR_ITEMS[2],
+    SENSOR_ITEMS[3],
+    SENSOR_ITEMS[4],
+    SENSOR_ITEMS[5],
     item("last_action", 18),
 ];
 
 /// The critic's privileged observations (Table I, 230 values; exact, no noise or latency).
-pub const CRITIC_ITEMS: [ObsItem; 18] = [
+/// Component orders: `command` as the actor's; `joint_states` `q − q_nom`, `q̇`, `τ`, `τ̇` (18
+/// each, actuated-joint order); `planned_ee_twist` the reference's body twist (ω, v);
+/// `desired_arm_q` Algorithm 1's `^{ideal}q` (arm chain order); `ik_status` FS (1 or 0);
+/// `trunk_lin_vel`, `trunk_ang_vel` (trunk frame); `action_history` `a_t`, `a_{t−1}`; the foot
+/// items per foot FR, FL, RR, RL (`foot_position` x, y, z in the trunk frame); the
+/// disturbances (force x, y, z, then torque x, y, z, trunk frame); `ee_pose_body` as the
+/// actor's; `ee_lin_vel`, `ee_ang_vel` (the EE frame origin's velocity and the EE's angular
+/// velocity, trunk frame); `arm_link_masses` (simulated, randomization applied);
+/// `arm_jacobian` the arm's 6×6 space Jacobian, row-major, rows (ω, v).
+pub const CRITIC_ITEMS: [ObsItem; 20] = [
     item("command", 9),
     item("joint_states", 72),
     item("planned_ee_twist", 6),
     item("desired_arm_q", 6),
     item("ik_status", 1),
-    item("trunk_twist", 6),
+    item("trunk_lin_vel", 3),
+    item("trunk_ang_vel", 3),
     item("action_history", 36),
     item("foot_clearance", 4),
     item("foot_period", 4),
@@ -47,7 +76,8 @@ pub const CRITIC_ITEMS: [ObsItem; 18] = [
     item("foot_touchdown_impulse", 4),
     item("trunk_disturbance", 6),
     item("ee_pose_body", 6),
-    item("ee_twist", 6),
+    item("ee_lin_vel", 3),
+    item("ee_ang_vel", 3),
     item("ee_disturbance", 6),
     item("arm_link_masses", 6),
     item("arm_jacobian", 36),
@@ -150,6 +180,8 @@ mod tests {
         assert_eq!(layout_dim(&CRITIC_ITEMS), 230);
         assert_eq!(item_range(&ACTOR_ITEMS, "last_action"), Some(59..77));
         assert_eq!(item_range(&CRITIC_ITEMS, "arm_jacobian"), Some(194..230));
+        assert_eq!(item_range(&ACTOR_ITEMS, "roll_pitch"), Some(9..11));
+        assert_eq!(item_range(&ACTOR_ITEMS, "ee_pose_body"), Some(53..59));
     }
 
     #[test]

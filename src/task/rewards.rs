@@ -384,6 +384,71 @@ pub struct Term {
     pub f: std::sync::Arc<CustomTermFn>,
 }
 
+/// The weighted terms of a task and how their values become the stream rewards: one per step
+/// `r = Σ_i w_i f_i(s)` over the terms (non-finite values count 0), split by [`Stream`] into
+/// (legs, arm) when `split_streams`, each stream clipped at zero when `only_positive`.
+#[derive(Clone)]
+pub struct RewardSet {
+    terms: Vec<Term>,
+    /// Two streams (legs, arm) instead of one total.
+    pub split_streams: bool,
+    /// Clip each stream's step reward at zero (legged_gym's `only_positive_rewards`).
+    pub only_positive: bool,
+}
+
+impl RewardSet {
+    /// A set of `terms` (names must be distinct).
+    pub fn new(terms: Vec<Term>, split_streams: bool, only_positive: bool) -> crate::Result<Self> {
+        let mut set = RewardSet {
+            terms: Vec::with_capacity(terms.len()),
+            split_streams,
+            only_positive,
+        };
+        for t in terms {
+            set.add(t)?;
+        }
+        Ok(set)
+    }
+
+    /// Adds a term at the end of the log order; errors if its name is taken.
+    pub fn add(&mut self, term: Term) -> crate::Result<()> {
+        if self.terms.iter().any(|t| t.name == term.name) {
+            return Err(crate::Error::InvalidArgument {
+                what: format!("reward term '{}'", term.name),
+                message: "a term of that name exists".into(),
+            });
+        }
+        self.terms.push(term);
+        Ok(())
+    }
+
+    /// The terms, in log order.
+    pub fn terms(&self) -> &[Term] {
+        &self.terms
+    }
+
+    /// The step reward per stream (`[total, 0]` unsplit, `[legs, arm]` split) for `ctx`; adds
+    /// each term's weighted value to `sums` (one entry per term, log order).
+    pub fn evaluate(&self, ctx: &RewardContext, sums: &mut [Real]) -> [Real; 2] {
+        let mut rewards = [0.0; 2];
+        for (k, term) in self.terms.iter().enumerate() {
+            let v = (term.f)(ctx);
+            let wv = if v.is_finite() { term.weight * v } else { 0.0 };
+            sums[k] += wv;
+            let s = if self.split_streams && term.stream == Stream::Arm {
+                1
+            } else {
+                0
+            };
+            rewards[s] += wv;
+        }
+        if self.only_positive {
+            rewards = rewards.map(|r| r.max(0.0));
+        }
+        rewards
+    }
+}
+
 impl Clone for Term {
     fn clone(&self) -> Self {
         Term {

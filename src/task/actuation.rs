@@ -1,0 +1,75 @@
+//! Actions to PD targets: each action row clipped and scaled around the nominal pose
+//! (`q* = q_nom + k · a`), or under the IK prior the arm's targets around the soft minimiser
+//! (`q* = clamp(q_ik + k · a)`); non-finite rows are rejected (applied as action 0) and named.
+
+use crate::math::{NnReal, Real};
+use crate::sim::SimJoint;
+
+/// The env rows of `actions` (row-major `N × na`) holding a NaN or infinite entry, each with
+/// the first such entry named: `(env, "action k = NaN")`.
+pub fn invalid_action_rows(actions: &[NnReal], na: usize) -> Vec<(usize, String)> {
+    actions
+        .chunks(na.max(1))
+        .enumerate()
+        .filter_map(|(e, row)| {
+            row.iter()
+                .position(|a| !a.is_finite())
+                .map(|k| (e, format!("action {k} = {}", row[k])))
+        })
+        .collect()
+}
+
+/// How one action row becomes PD targets (the env's fixed part).
+pub(super) struct ActionMap<'a> {
+    /// Joint positions of action 0 \[rad\].
+    pub(super) q_nominal: &'a [Real],
+    /// Radians per action unit, per joint.
+    pub(super) scales: &'a [Real],
+    /// Actions are clipped to `±clip` first.
+    pub(super) clip: Real,
+    /// Arm joint indices (in actuated-joint order) and the robot's joints, for the IK prior's
+    /// limits; `ik_prior` switches it on.
+    pub(super) arm: &'a [usize],
+    pub(super) joints: &'a [SimJoint],
+    pub(super) ik_prior: bool,
+}
+
+impl ActionMap<'_> {
+    /// The clipped action (zeros for a rejected row) and its PD targets, appended to `targets`.
+    /// `q_soft` is the env's soft minimiser (arm joints, chain order), read under the IK prior.
+    pub(super) fn targets(
+        &self,
+        row: &[NnReal],
+        rejected: bool,
+        q_soft: &[Real],
+        targets: &mut Vec<Real>,
+    ) -> Vec<Real> {
+        let clip = self.clip;
+        let a: Vec<Real> = row
+            .iter()
+            .map(|&x| {
+                if rejected {
+                    0.0
+                } else {
+                    (x as Real).clamp(-clip, clip)
+                }
+            })
+            .collect();
+        let start = targets.len();
+        targets.extend(
+            a.iter()
+                .zip(self.q_nominal)
+                .zip(self.scales)
+                .map(|((a, q0), k)| q0 + k * a),
+        );
+        if self.ik_prior {
+            // q* = clamp(q_ik + scale · a) on the arm joints.
+            for (k, &j) in self.arm.iter().enumerate() {
+                let lim = &self.joints[j].limits;
+                let q = q_soft[k] + self.scales[j] * a[j];
+                targets[start + j] = q.clamp(lim.lower, lim.upper);
+            }
+        }
+        a
+    }
+}

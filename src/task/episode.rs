@@ -1,0 +1,37 @@
+//! Episode statistics of the envs that ended in a step: the mean per-episode sum of every
+//! weighted reward term, the IK solution rate and the velocity-tracking reward (the Fig. 5
+//! curves), logged by the runner as `terms.csv`.
+
+use super::rewards::Term;
+use super::state::EnvTask;
+use crate::math::{NnReal, Real};
+
+/// The means over `ended` of each term's weighted episode sum (log order), then
+/// `ik_solution_rate` (the fraction of steps where FS held) and `velocity_tracking_reward`
+/// (the unweighted per-step `linear_velocity` term).
+pub(super) fn episode_terms(terms: &[Term], ended: &[&EnvTask]) -> Vec<(String, NnReal)> {
+    let mut sums = vec![0.0; terms.len()];
+    let (mut rate, mut vel) = (0.0, 0.0);
+    let lin = terms.iter().position(|t| t.name == "linear_velocity");
+    for t in ended {
+        for (k, v) in t.term_sums.iter().enumerate() {
+            sums[k] += v;
+        }
+        rate += t.feasible_steps as Real / t.steps.max(1) as Real;
+        if let Some(l) = lin {
+            let w = terms[l].weight;
+            if w != 0.0 {
+                vel += t.term_sums[l] / w / t.steps.max(1) as Real;
+            }
+        }
+    }
+    let m = ended.len() as Real;
+    let mut out: Vec<(String, NnReal)> = terms
+        .iter()
+        .zip(&sums)
+        .map(|(t, s)| (t.name.clone(), (s / m) as NnReal))
+        .collect();
+    out.push(("ik_solution_rate".into(), (rate / m) as NnReal));
+    out.push(("velocity_tracking_reward".into(), (vel / m) as NnReal));
+    out
+}
