@@ -13,15 +13,30 @@
 //! grew during training, is one the policy has not learned to use.
 
 mod common;
-use common::{arg, main_with};
+use common::main_with;
 
 use pfg::rl::VecEnv;
 use pfg::task::{LocoManip, eval};
 
+/// Command-line options (`--help` lists them).
+#[derive(clap::Parser)]
+struct Args {
+    /// The run folder.
+    #[arg(long, default_value = "results/aac_pfg")]
+    run: String,
+    /// Evaluation targets.
+    #[arg(long, default_value_t = 256)]
+    targets: usize,
+    /// Parallel envs.
+    #[arg(long, default_value_t = 128)]
+    num_envs: usize,
+}
+
 fn run() -> pfg::Result<()> {
-    let dir = std::path::PathBuf::from(arg("--run", "results/aac_pfg".to_string()));
-    let n_targets: usize = arg("--targets", 256);
-    let num_envs: usize = arg("--num-envs", 128);
+    let args = <Args as clap::Parser>::parse();
+    let dir = std::path::PathBuf::from(args.run.clone());
+    let n_targets: usize = args.targets;
+    let num_envs: usize = args.num_envs;
     let train = pfg::config::TrainConfig::load(&dir.join("config.toml"), &[])?;
     let cfg = eval::eval_env_config(&train.env);
     let options = eval::EvalOptions {

@@ -10,15 +10,26 @@
 //! end velocities (zero by construction), and writes the paths projected on the x–z plane.
 
 mod common;
-use common::arg;
 
 use pfg::kinematics::{ArmFeasibility, robots};
 use pfg::task::planner::{EeTrajectory, PlannerOptions, sample_end_pose};
 use rand::SeedableRng;
 
+/// Command-line options (`--help` lists them).
+#[derive(clap::Parser)]
+struct Args {
+    /// The sampling seed.
+    #[arg(long, default_value_t = 4)]
+    seed: u64,
+    /// The figure.
+    #[arg(long, default_value = "results/command_planner.png")]
+    out: std::path::PathBuf,
+}
+
 fn run() -> pfg::Result<()> {
-    let seed: u64 = arg("--seed", 4);
-    let out: std::path::PathBuf = arg("--out", "results/command_planner.png".into());
+    let args = <Args as clap::Parser>::parse();
+    let seed: u64 = args.seed;
+    let out: std::path::PathBuf = args.out.clone();
     let fs = ArmFeasibility::aliengo_z1();
     // The nominal trunk 0.40 m above the ground: body origin at (0, 0, 0.40) in {Proj}.
     let body = pfg::math::Vec3::new(0.0, 0.0, 0.40);

@@ -11,7 +11,6 @@
 //! the loss falls as it learns to command the targets. Prints the loss and writes its curve.
 
 mod common;
-use common::arg;
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{AdamW, Module, Optimizer, ParamsAdamW, VarBuilder, VarMap};
@@ -65,10 +64,25 @@ fn features(poses: &[pfg::math::Pose], dev: &Device) -> candle_core::Result<Tens
     Tensor::from_vec(v, (poses.len(), 9), dev)
 }
 
+/// Command-line options (`--help` lists them).
+#[derive(clap::Parser)]
+struct Args {
+    /// Training steps.
+    #[arg(long, default_value_t = 300)]
+    steps: usize,
+    /// Targets per batch.
+    #[arg(long, default_value_t = 256)]
+    batch: usize,
+    /// The loss figure.
+    #[arg(long, default_value = "ik_layer_loss.png")]
+    out: String,
+}
+
 fn run() -> pfg::Result<()> {
-    let steps: usize = arg("--steps", 300);
-    let batch: usize = arg("--batch", 256);
-    let out: String = arg("--out", "ik_layer_loss.png".to_string());
+    let args = <Args as clap::Parser>::parse();
+    let steps: usize = args.steps;
+    let batch: usize = args.batch;
+    let out: String = args.out.clone();
     let dev = Device::Cpu;
     let arm = robots::z1_chain();
     let layer = IkLayer::new(arm.clone(), 40);

@@ -13,23 +13,48 @@
 //! against these numbers.
 
 mod common;
-use common::{arg, main_with};
+use common::main_with;
 
 use pfg::math::{NnReal, Real};
 use pfg::rl::VecEnv;
 use pfg::task::{LocoManip, LocoManipConfig, eval};
 
+/// Command-line options (`--help` lists them).
+#[derive(clap::Parser)]
+struct Args {
+    /// Evaluation targets.
+    #[arg(long, default_value_t = 5000)]
+    targets: usize,
+    /// Parallel envs.
+    #[arg(long, default_value_t = 128)]
+    num_envs: usize,
+    /// Arm Kp (default: the simulator's).
+    #[arg(long)]
+    arm_kp: Option<Real>,
+    /// Arm Kd (default: the simulator's).
+    #[arg(long)]
+    arm_kd: Option<Real>,
+    /// Turn the arm's gravity compensation off.
+    #[arg(long)]
+    no_compensation: bool,
+}
+
 fn run() -> pfg::Result<()> {
-    let n_targets: usize = arg("--targets", 5000);
-    let num_envs: usize = arg("--num-envs", 128);
+    let args = <Args as clap::Parser>::parse();
+    let n_targets: usize = args.targets;
+    let num_envs: usize = args.num_envs;
     let mut cfg = LocoManipConfig {
         // As in `pfg eval`: no time-outs, so only falls end an env's round.
         episode_length_s: 1e6,
         ..LocoManipConfig::default()
     };
-    cfg.sim.sim.pd.arm.kp = arg("--arm-kp", cfg.sim.sim.pd.arm.kp);
-    cfg.sim.sim.pd.arm.kd = arg("--arm-kd", cfg.sim.sim.pd.arm.kd);
-    cfg.sim.sim.pd.arm_gravity_compensation = !std::env::args().any(|a| a == "--no-compensation");
+    if let Some(kp) = args.arm_kp {
+        cfg.sim.sim.pd.arm.kp = kp;
+    }
+    if let Some(kd) = args.arm_kd {
+        cfg.sim.sim.pd.arm.kd = kd;
+    }
+    cfg.sim.sim.pd.arm_gravity_compensation = !args.no_compensation;
     let options = eval::EvalOptions {
         targets: n_targets,
         ..Default::default()

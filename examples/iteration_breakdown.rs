@@ -78,7 +78,7 @@ fn run() -> pfg::Result<()> {
     for it in 0..=args.iterations {
         env.take_stage_times();
         let t0 = Instant::now();
-        let rollout = ppo.collect(&mut env, &mut obs)?;
+        let rollout = pfg::rl::collect_rollout(&mut ppo, &mut env, &mut obs)?;
         let t1 = Instant::now();
         ppo.update(&rollout)?;
         let t2 = Instant::now();

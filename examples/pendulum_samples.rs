@@ -78,7 +78,7 @@ fn run_one(
     let t0 = Instant::now();
     let mut eval_seed = 10_000 + seed * 1000;
     while steps < max_steps {
-        let r = ppo.collect(&mut env, &mut obs)?;
+        let r = pfg::rl::collect_rollout(&mut ppo, &mut env, &mut obs)?;
         ppo.update(&r)?;
         steps += per_rollout;
         eval_seed += 1;

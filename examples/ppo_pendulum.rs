@@ -12,15 +12,32 @@
 //! the library default. `--resume` continues the run in `--dir`.
 
 mod common;
-use common::arg;
 
 use pfg::rl::envs::Pendulum;
 use pfg::rl::{PolicyConfig, PpoConfig, Runner, RunnerConfig};
 
+/// Command-line options (`--help` lists them).
+#[derive(clap::Parser)]
+struct Args {
+    /// Training iterations.
+    #[arg(long, default_value_t = 120)]
+    iterations: usize,
+    /// The seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// The run folder.
+    #[arg(long, default_value = "runs/pendulum")]
+    dir: std::path::PathBuf,
+    /// Continue the run in `--dir` from its checkpoint.
+    #[arg(long)]
+    resume: bool,
+}
+
 fn run() -> pfg::Result<()> {
-    let iterations: usize = arg("--iterations", 120);
-    let seed: u64 = arg("--seed", 1);
-    let dir: std::path::PathBuf = arg("--dir", "runs/pendulum".into());
+    let args = <Args as clap::Parser>::parse();
+    let iterations: usize = args.iterations;
+    let seed: u64 = args.seed;
+    let dir: std::path::PathBuf = args.dir.clone();
     let num_envs = 16;
     let cfg = PpoConfig {
         gamma: 0.9,
@@ -36,7 +53,7 @@ fn run() -> pfg::Result<()> {
         critic_hidden: vec![64, 64],
         ..PolicyConfig::default()
     };
-    let mut runner = if std::env::args().any(|a| a == "--resume") {
+    let mut runner = if args.resume {
         Runner::resume(&dir, Pendulum::new(num_envs))?
     } else {
         Runner::new(

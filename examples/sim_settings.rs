@@ -133,10 +133,28 @@ fn class(o: Outcome) -> &'static str {
     }
 }
 
+/// Command-line options (`--help` lists them).
+#[derive(clap::Parser)]
+struct Args {
+    /// Worlds stepped in parallel.
+    #[arg(long, default_value_t = 256)]
+    worlds: usize,
+    /// Control steps per timing.
+    #[arg(long, default_value_t = 25)]
+    steps: usize,
+    /// Timings (the median is shown).
+    #[arg(long, default_value_t = 5)]
+    repeats: usize,
+    /// Only the candidates whose name contains this.
+    #[arg(long, default_value = "")]
+    only: String,
+}
+
 fn run() -> pfg::Result<()> {
-    let worlds: usize = common::arg("--worlds", 256);
-    let steps: usize = common::arg("--steps", 25);
-    let repeats: usize = common::arg("--repeats", 5);
+    let args = <Args as clap::Parser>::parse();
+    let worlds: usize = args.worlds;
+    let steps: usize = args.steps;
+    let repeats: usize = args.repeats;
     println!(
         "{worlds} worlds, {} rayon threads; stance 10 s; drops from 0.1 / 0.5 m; sideways pushes of 0.5 / 3 m/s",
         rayon::current_num_threads()
@@ -146,7 +164,7 @@ fn run() -> pfg::Result<()> {
     );
     println!("|---|---|---|---|---|---|---|---|");
     // `--only SUBSTRING`: just the candidates whose name contains it.
-    let only: String = common::arg("--only", String::new());
+    let only: String = args.only.clone();
     for (name, sim) in candidates()
         .into_iter()
         .filter(|(n, _)| n.contains(only.as_str()))

@@ -10,17 +10,31 @@
 //! link) and the simulation speed; writes a PNG of trunk height and foot forces over time.
 
 mod common;
-use common::arg;
 
 use pfg::math::Real;
 use pfg::sim::{
     BatchSim, BatchSimOptions, PerturbationOptions, RandomizationOptions, ResetNoise, SimRobot,
 };
 
+/// Command-line options (`--help` lists them).
+#[derive(clap::Parser)]
+struct Args {
+    /// Seconds standing.
+    #[arg(long, default_value_t = 3.0)]
+    stand: Real,
+    /// Seconds of arm motion.
+    #[arg(long, default_value_t = 5.0)]
+    arm: Real,
+    /// The figure.
+    #[arg(long, default_value = "results/sim_stand.png")]
+    out: std::path::PathBuf,
+}
+
 fn run() -> pfg::Result<()> {
-    let stand: Real = arg("--stand", 3.0);
-    let arm_s: Real = arg("--arm", 5.0);
-    let out: std::path::PathBuf = arg("--out", "results/sim_stand.png".into());
+    let args = <Args as clap::Parser>::parse();
+    let stand: Real = args.stand;
+    let arm_s: Real = args.arm;
+    let out: std::path::PathBuf = args.out.clone();
     let options = BatchSimOptions {
         num_envs: 1,
         randomization: RandomizationOptions::disabled(),

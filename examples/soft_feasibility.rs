@@ -89,11 +89,16 @@ impl Observe<TrunkSearchState> for PathPrinter {
     }
 }
 
+/// Command-line options (`--help` lists them).
+#[derive(clap::Parser)]
+struct Args {
+    /// The figure.
+    #[arg(long, default_value = "soft_feasibility.png")]
+    out: String,
+}
+
 fn run() -> pfg::Result<()> {
-    let out = std::env::args()
-        .skip_while(|a| a != "--out")
-        .nth(1)
-        .unwrap_or_else(|| "soft_feasibility.png".into());
+    let out = <Args as clap::Parser>::parse().out;
     let sf = SoftFeasibility::aliengo_z1();
     let fs = ArmFeasibility::aliengo_z1();
     // A reaching-forward-and-down arm configuration as the common warm start.

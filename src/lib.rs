@@ -13,5 +13,6 @@ pub mod render;
 pub mod rl;
 pub mod sim;
 pub mod task;
+pub mod workflow;
 
 pub use error::{Error, Result};

@@ -10,8 +10,9 @@
 
 use clap::{Parser, Subcommand};
 use pfg::config::{TaskName, TrainConfig};
+use pfg::rl::VecEnv;
 use pfg::rl::envs::Pendulum;
-use pfg::rl::{Runner, VecEnv};
+use pfg::workflow;
 use std::path::PathBuf;
 
 #[derive(Parser)]
@@ -204,7 +205,9 @@ fn run(cli: Cli) -> pfg::Result<()> {
                     .to_string()
             });
             let report = evaluate(&run, &name, &options, num_envs, true)?;
-            write_single_report(&out.unwrap_or_else(|| run.clone()), report)
+            let files = workflow::write_single_report(&out.unwrap_or_else(|| run.clone()), report)?;
+            print_report(&files);
+            Ok(())
         }
         Command::Play {
             run,
@@ -217,16 +220,14 @@ fn run(cli: Cli) -> pfg::Result<()> {
             seed,
         } => play(
             &run,
-            seconds,
-            num_envs,
-            command,
-            &Recording {
-                gif,
-                frames,
-                fps,
-                table: true,
+            &workflow::PlayOptions {
+                seconds,
+                num_envs,
+                command: velocity_command(command)?,
+                seed,
             },
-            seed,
+            &workflow::Recording { gif, frames, fps },
+            true,
         ),
         Command::Ablate {
             configs,
@@ -242,7 +243,22 @@ fn run(cli: Cli) -> pfg::Result<()> {
                 commands,
                 ..Default::default()
             };
-            ablate(&configs, iterations, num_envs, &out, &options, &overrides)
+            let files = workflow::ablate(
+                &configs,
+                iterations,
+                num_envs,
+                &out,
+                &options,
+                &overrides,
+                |m| {
+                    println!(
+                        "== {}: {} iterations × {} envs",
+                        m.name, m.iterations, m.num_envs
+                    )
+                },
+            )?;
+            print_report(&files);
+            Ok(())
         }
         Command::Export {
             run,
@@ -288,7 +304,7 @@ fn run(cli: Cli) -> pfg::Result<()> {
             } else {
                 requested
             };
-            save_config(&cfg)?;
+            workflow::save_config(&cfg)?;
             match cfg.task.name {
                 TaskName::Pendulum => train(Pendulum::new(cfg.task.num_envs), &cfg, resume),
                 TaskName::LocoManip => train(
@@ -318,7 +334,7 @@ fn quickstart(
         "runner.checkpoint_every=20".to_string(),
     ];
     let cfg = TrainConfig::from_toml_str(AAC_PFG, "configs/aac_pfg.toml", &sets)?;
-    save_config(&cfg)?;
+    workflow::save_config(&cfg)?;
     println!(
         "training AAC+PFG on the built-in Aliengo + Z1: {iterations} iterations × {num_envs} envs × {} steps \
          ({:.1} % of the documented run's samples; it learns to stand and step, not yet to reach)",
@@ -362,20 +378,26 @@ fn quickstart(
             documented.display()
         );
     }
-    write_report(dir, &reports)?;
+    print_report(&workflow::write_report(dir, &reports)?);
     let gif = dir.join("policy.gif");
     play(
         dir,
-        4.0,
-        1,
-        Some(vec![0.5, 0.0, 0.0]),
-        &Recording {
+        &workflow::PlayOptions {
+            seconds: 4.0,
+            num_envs: 1,
+            command: Some(pfg::task::VelocityCommand {
+                vx: 0.5,
+                vy: 0.0,
+                wz: 0.0,
+            }),
+            seed: None,
+        },
+        &workflow::Recording {
             gif: Some(gif.clone()),
             frames: None,
             fps: 12.5,
-            table: false,
         },
-        None,
+        false,
     )?;
     println!();
     println!("watch:   {}  (this run)", gif.display());
@@ -398,25 +420,20 @@ fn quickstart(
 /// The shipped AAC+PFG configuration (the quickstart's base).
 const AAC_PFG: &str = include_str!("../configs/aac_pfg.toml");
 
-fn io<T>(path: &std::path::Path, r: std::io::Result<T>) -> pfg::Result<T> {
-    r.map_err(|source| pfg::Error::Io {
-        path: path.to_path_buf(),
-        source,
-    })
-}
-
-fn run_config(run: &std::path::Path) -> pfg::Result<TrainConfig> {
-    let cfg = TrainConfig::load(&run.join("config.toml"), &[])?;
-    if cfg.task.name != TaskName::LocoManip {
-        return Err(pfg::Error::InvalidArgument {
-            what: run.join("config.toml").display().to_string(),
-            message: "eval and play need a loco_manip run".into(),
-        });
+/// `--command vx,vy,wz` as a velocity command.
+fn velocity_command(c: Option<Vec<f64>>) -> pfg::Result<Option<pfg::task::VelocityCommand>> {
+    match c {
+        None => Ok(None),
+        Some(c) if c.len() == 3 => Ok(Some(pfg::task::VelocityCommand {
+            vx: c[0],
+            vy: c[1],
+            wz: c[2],
+        })),
+        Some(c) => Err(pfg::Error::len_mismatch("--command vx,vy,wz", 3, c.len())),
     }
-    Ok(cfg)
 }
 
-/// Evaluates the run's policy; with `curves`, also writes `<run>/training_curves.png`.
+/// Evaluates a run folder, telling how long it took.
 fn evaluate(
     run: &std::path::Path,
     name: &str,
@@ -424,346 +441,94 @@ fn evaluate(
     num_envs: usize,
     curves: bool,
 ) -> pfg::Result<pfg::task::EvalReport> {
-    let cfg = run_config(run)?;
-    let mut env = pfg::task::LocoManip::new(pfg::task::eval::eval_env_config(&cfg.env), num_envs)?;
-    let saved = pfg::rl::load_run(run, env.spec())?;
-    if curves {
-        write_task_curves(run, &saved.history)?;
-    }
-    let mut policy = pfg::rl::DeployedPolicy::new(&saved.ppo, num_envs, env.spec().actor_obs);
-    let started = std::time::Instant::now();
-    let pose = pfg::task::evaluate_pose_tracking(&mut env, &mut policy, options)?;
-    let velocity = pfg::task::evaluate_velocity_tracking(&mut env, &mut policy, options)?;
-    eprintln!(
-        "evaluated {name} in {:.0} s",
-        started.elapsed().as_secs_f64()
+    let e = workflow::evaluate_run(run, name, options, num_envs, curves)?;
+    eprintln!("evaluated {name} in {:.0} s", e.seconds);
+    Ok(e.report)
+}
+
+/// Prints a written report's table and files.
+fn print_report(files: &workflow::ReportFiles) {
+    print!("{}", files.table);
+    println!(
+        "wrote {} and {}",
+        files.json.display(),
+        files.markdown.display()
     );
-    Ok(pfg::task::EvalReport {
-        name: name.to_string(),
-        iterations: saved.iteration,
-        env_steps: saved.env_steps,
-        pose,
-        velocity,
-        options: options.clone(),
-    })
 }
 
-/// `(iteration, value)` of a logged per-episode diagnostic (`ik_solution_rate`, …).
-fn term_curve(history: &[pfg::rl::IterationRecord], key: &str) -> Vec<(f64, f64)> {
-    history
-        .iter()
-        .filter_map(|r| {
-            r.episode_terms
-                .iter()
-                .find(|(n, _)| n == key)
-                .map(|(_, v)| (r.iteration as f64, *v))
-        })
-        .collect()
-}
-
-/// `<run>/training_curves.png`: the IK solution rate and the velocity-tracking reward over
-/// training (the two quantities of the paper's Fig. 5).
-fn write_task_curves(
-    run: &std::path::Path,
-    history: &[pfg::rl::IterationRecord],
-) -> pfg::Result<()> {
-    pfg::plot::task_curves(
-        &run.join("training_curves.png"),
-        &format!(
-            "{}: per-episode diagnostics, mean over each iteration's episodes",
-            run.display()
-        ),
-        &term_curve(history, "ik_solution_rate"),
-        &term_curve(history, "velocity_tracking_reward"),
-    )
-}
-
-/// Creates the run folder and writes the configuration beside the run (`config.toml`).
-fn save_config(cfg: &TrainConfig) -> pfg::Result<()> {
-    io(&cfg.runner.dir, std::fs::create_dir_all(&cfg.runner.dir))?;
-    let path = cfg.runner.dir.join("config.toml");
-    io(&path, std::fs::write(&path, cfg.to_toml()?))
-}
-
-/// One run's report: the workspace map (errors 0 → 0.3 m), eval.json and eval.md in `out`.
-fn write_single_report(out: &std::path::Path, report: pfg::task::EvalReport) -> pfg::Result<()> {
-    io(out, std::fs::create_dir_all(out))?;
-    report.workspace_map(&out.join("workspace_map.png"), 0.3)?;
-    write_report(out, &[report])
-}
-
-fn write_report(out: &std::path::Path, reports: &[pfg::task::EvalReport]) -> pfg::Result<()> {
-    io(out, std::fs::create_dir_all(out))?;
-    let json = out.join("eval.json");
-    let text = serde_json::to_string_pretty(reports).map_err(|e| pfg::Error::InvalidArgument {
-        what: "eval report".into(),
-        message: e.to_string(),
-    })?;
-    io(&json, std::fs::write(&json, text))?;
-    let md = out.join("eval.md");
-    let table = pfg::task::EvalReport::markdown_table(reports);
-    io(&md, std::fs::write(&md, &table))?;
-    print!("{table}");
-    println!("wrote {} and {}", json.display(), md.display());
-    Ok(())
-}
-
-/// What `play` records besides its printed table.
-struct Recording {
-    gif: Option<PathBuf>,
-    frames: Option<PathBuf>,
-    fps: f64,
-    /// Print the tracking table while playing.
-    table: bool,
-}
-
+/// `pfg play`: the tracking table as it goes, then what was recorded.
 fn play(
     run: &std::path::Path,
-    seconds: f64,
-    num_envs: usize,
-    command: Option<Vec<f64>>,
-    recording: &Recording,
-    seed: Option<u64>,
+    options: &workflow::PlayOptions,
+    recording: &workflow::Recording,
+    table: bool,
 ) -> pfg::Result<()> {
-    let cfg = run_config(run)?;
-    if let Some(c) = &command {
-        if c.len() != 3 {
-            return Err(pfg::Error::len_mismatch("--command vx,vy,wz", 3, c.len()));
+    let mut header = table;
+    let summary = workflow::play(run, options, recording, |row| {
+        if !table {
+            return;
         }
-    }
-    if !(recording.fps > 0.0 && recording.fps <= 100.0) {
-        return Err(pfg::Error::InvalidArgument {
-            what: "--fps".into(),
-            message: format!("{}: outside (0, 100]", recording.fps),
-        });
-    }
-    if !(seconds > 0.0 && seconds.is_finite()) || num_envs == 0 {
-        return Err(pfg::Error::InvalidArgument {
-            what: "play".into(),
-            message: format!("--seconds {seconds} and --num-envs {num_envs} must be > 0"),
-        });
-    }
-    let mut env_cfg = cfg.env.clone();
-    if command.is_some() {
-        env_cfg.commands.resample_s = pfg::task::HOLD_FOREVER;
-    }
-    let mut env = pfg::task::LocoManip::new(env_cfg, num_envs)?;
-    let saved = pfg::rl::load_run(run, env.spec())?;
-    let mut policy = pfg::rl::DeployedPolicy::new(&saved.ppo, num_envs, env.spec().actor_obs);
-    let mut obs = env.reset(seed.unwrap_or(cfg.runner.seed.wrapping_add(99)))?;
-    let fixed = command.as_ref().map(|c| pfg::task::VelocityCommand {
-        vx: c[0],
-        vy: c[1],
-        wz: c[2],
-    });
-    if let Some(cmd) = fixed {
-        for i in 0..num_envs {
-            env.set_command(i, cmd, pfg::task::HOLD_FOREVER);
-        }
-        obs = env.observations()?;
-    }
-    if recording.table {
-        println!(
-            "policy of {} ({} iterations, {} env steps); env 0 every 0.5 s, errors averaged over all envs",
-            run.display(),
-            saved.iteration,
-            saved.env_steps
-        );
-        println!(
-            "   t [s]   cmd vx   vy    wz  |  v_x   v_y   w_z  |  mean LVTE  AVTE  EE pos err  FS  falls"
-        );
-    }
-    let cdt = env.sim().options().sim.control_dt();
-    let steps = (seconds / cdt).round() as usize;
-    let mut falls = 0;
-    let every = ((1.0 / (recording.fps * cdt)).round() as usize).max(1);
-    let view = pfg::render::View::default();
-    let mut gif = match &recording.gif {
-        Some(path) => Some(pfg::render::GifWriter::create(
-            path,
-            view.size,
-            (1000.0 * every as f64 * cdt).round() as u32,
-        )?),
-        None => None,
-    };
-    if let Some(dir) = &recording.frames {
-        io(dir, std::fs::create_dir_all(dir))?;
-    }
-    let mut frame_index = 0usize;
-    let mut record = |env: &pfg::task::LocoManip, t: f64, falls: usize| -> pfg::Result<()> {
-        if gif.is_none() && recording.frames.is_none() {
-            return Ok(());
-        }
-        let mut scene = pfg::render::env_scene(env, 0);
-        scene
-            .hud
-            .insert(0, format!("t = {t:5.2} s   falls {falls}"));
-        let cam = pfg::render::follow_camera(env, 0, &view);
-        if let Some(g) = gif.as_mut() {
-            g.frame(&cam, &scene)?;
-        }
-        if let Some(dir) = &recording.frames {
-            pfg::render::write_png(
-                &dir.join(format!("frame_{frame_index:04}.png")),
-                &cam,
-                &scene,
-            )?;
-        }
-        frame_index += 1;
-        Ok(())
-    };
-    record(&env, 0.0, 0)?;
-    for k in 0..steps {
-        let a = policy.act(&obs.actor)?;
-        let step = env.step(&a)?;
-        let ended: Vec<usize> = (0..num_envs)
-            .filter(|&i| step.terminated[i] || step.truncated[i])
-            .collect();
-        falls += (0..num_envs).filter(|&i| step.terminated[i]).count();
-        policy.reset_envs(&ended);
-        obs = step.obs;
-        if let (Some(cmd), false) = (fixed, ended.is_empty()) {
-            // A reset draws a new random command; keep the requested one.
-            for &i in &ended {
-                env.set_command(i, cmd, pfg::task::HOLD_FOREVER);
-            }
-            obs = env.observations()?;
-        }
-        if (k + 1) % every == 0 {
-            record(&env, (k + 1) as f64 * cdt, falls)?;
-        }
-        if recording.table && (k + 1) % 25 == 0 {
-            let (mut lv, mut av, mut ee, mut fs) = (0.0, 0.0, 0.0, 0);
-            for i in 0..num_envs {
-                let r = env.sim().readout(i);
-                let (el, ea) = pfg::task::eval::velocity_errors(r, &env.command(i));
-                lv += el;
-                av += ea;
-                let (t, f) = env.ee_target(i);
-                ee += (t.translation.vector - r.ee_pose.translation.vector).norm();
-                fs += usize::from(f);
-            }
-            let m = num_envs as f64;
-            let r = env.sim().readout(0);
-            let c = env.command(0);
+        if std::mem::take(&mut header) {
             println!(
-                "{:8.2}  {:6.2} {:5.2} {:5.2} | {:5.2} {:5.2} {:5.2} |  {:9.3} {:5.3} {:10.3} {:3} {:5}",
-                (k + 1) as f64 * cdt,
-                c.vx,
-                c.vy,
-                c.wz,
-                r.trunk_lin_vel_body.x,
-                r.trunk_lin_vel_body.y,
-                r.trunk_ang_vel_body.z,
-                lv / m,
-                av / m,
-                ee / m,
-                fs,
-                falls
+                "policy of {}; env 0 every 0.5 s, errors averaged over all envs",
+                run.display()
+            );
+            println!(
+                "   t [s]   cmd vx   vy    wz  |  v_x   v_y   w_z  |  mean LVTE  AVTE  EE pos err  FS  falls"
             );
         }
-    }
-    if let (Some(g), Some(path)) = (gif, &recording.gif) {
-        let n = g.finish()?;
         println!(
-            "wrote {} ({n} frames, {:.1} s of env 0 at {} × {}, {:.1} fps: a frame every {every} control steps)",
+            "{:8.2}  {:6.2} {:5.2} {:5.2} | {:5.2} {:5.2} {:5.2} |  {:9.3} {:5.3} {:10.3} {:3} {:5}",
+            row.time,
+            row.command.vx,
+            row.command.vy,
+            row.command.wz,
+            row.velocity[0],
+            row.velocity[1],
+            row.velocity[2],
+            row.linear_error,
+            row.angular_error,
+            row.ee_error,
+            row.feasible,
+            row.falls
+        );
+    })?;
+    if table {
+        println!(
+            "({} iterations, {} env steps of training; {} falls in {:.1} s)",
+            summary.iteration,
+            summary.env_steps,
+            summary.falls,
+            summary.steps as f64 * summary.control_dt
+        );
+    }
+    if let Some(path) = &recording.gif {
+        println!(
+            "wrote {} ({} frames, {:.1} s of env 0 at {} × {}, {:.1} fps: a frame every {} control steps)",
             path.display(),
-            steps as f64 * cdt,
-            view.size.0,
-            view.size.1,
-            1.0 / (every as f64 * cdt)
+            summary.gif_frames,
+            summary.steps as f64 * summary.control_dt,
+            summary.frame_size.0,
+            summary.frame_size.1,
+            1.0 / (summary.frame_every as f64 * summary.control_dt),
+            summary.frame_every
         );
     }
     if let Some(dir) = &recording.frames {
-        println!("wrote {frame_index} PNG frames to {}", dir.display());
+        println!(
+            "wrote {} PNG frames to {}",
+            summary.png_frames,
+            dir.display()
+        );
     }
     Ok(())
 }
 
-fn ablate(
-    configs: &[PathBuf],
-    iterations: Option<usize>,
-    num_envs: Option<usize>,
-    out: &std::path::Path,
-    options: &pfg::task::EvalOptions,
-    overrides: &[String],
-) -> pfg::Result<()> {
-    let mut reports = Vec::new();
-    let mut ik_curves = Vec::new();
-    let mut vel_curves = Vec::new();
-    for path in configs {
-        let name = path
-            .file_stem()
-            .and_then(|s| s.to_str())
-            .unwrap_or("method")
-            .to_string();
-        let dir = out.join(&name);
-        let mut sets = overrides.to_vec();
-        sets.push(format!("runner.dir=\"{}\"", dir.display()));
-        if let Some(i) = iterations {
-            sets.push(format!("task.iterations={i}"));
-        }
-        if let Some(n) = num_envs {
-            sets.push(format!("task.num_envs={n}"));
-        }
-        let cfg = TrainConfig::load(path, &sets)?;
-        if cfg.task.name != TaskName::LocoManip {
-            return Err(pfg::Error::InvalidArgument {
-                what: path.display().to_string(),
-                message: "the ablation compares loco_manip configurations".into(),
-            });
-        }
-        save_config(&cfg)?;
-        println!(
-            "== {name}: {} iterations × {} envs",
-            cfg.task.iterations, cfg.task.num_envs
-        );
-        let env = pfg::task::LocoManip::new(cfg.env.clone(), cfg.task.num_envs)?;
-        let mut runner = Runner::new(env, cfg.ppo.clone(), cfg.policy.clone(), cfg.runner.clone())?;
-        runner.train(cfg.task.iterations)?;
-        ik_curves.push((
-            name.clone(),
-            term_curve(runner.history(), "ik_solution_rate"),
-        ));
-        vel_curves.push((
-            name.clone(),
-            term_curve(runner.history(), "velocity_tracking_reward"),
-        ));
-        reports.push(evaluate(&dir, &name, options, cfg.task.num_envs, true)?);
-    }
-    fn series(c: &[(String, Vec<(f64, f64)>)]) -> Vec<(&str, Vec<(f64, f64)>)> {
-        c.iter().map(|(n, v)| (n.as_str(), v.clone())).collect()
-    }
-    pfg::plot::LinePlot {
-        y_range: Some((0.0, 1.0)),
-        ..pfg::plot::LinePlot::new(pfg::plot::IK_TITLE, "iteration", pfg::plot::IK_LABEL)
-    }
-    .write(&out.join("fig5_ik_solution_rate.png"), &series(&ik_curves))?;
-    pfg::plot::LinePlot::new(pfg::plot::VEL_TITLE, "iteration", pfg::plot::VEL_LABEL).write(
-        &out.join("fig5_velocity_tracking_reward.png"),
-        &series(&vel_curves),
-    )?;
-    write_report(out, &reports)
-}
-
+/// `pfg train`: trains, then prints the final returns and where the files are.
 fn train<E: VecEnv>(env: E, cfg: &TrainConfig, resume: bool) -> pfg::Result<()> {
-    let mut runner = if resume {
-        let mut r = Runner::resume(&cfg.runner.dir, env)?;
-        r.set_reporting(cfg.runner.checkpoint_every, cfg.runner.progress);
-        r
-    } else {
-        Runner::new(env, cfg.ppo.clone(), cfg.policy.clone(), cfg.runner.clone())?
-    };
     // A resumed run trains `task.iterations` more.
-    runner.train(cfg.task.iterations)?;
-    for (s, name) in runner
-        .env()
-        .spec()
-        .reward_streams
-        .clone()
-        .iter()
-        .enumerate()
-    {
+    let runner = workflow::train(env, cfg, resume)?;
+    for (s, name) in runner.env().spec().reward_streams.iter().enumerate() {
         if let Some((steps, r)) = runner.return_curve(s).last() {
             println!(
                 "final mean episode return ({name}) {r:.2} after {steps:.0} environment steps"

@@ -158,7 +158,7 @@ fn mixed_learner_improves_both_streams() {
     let mut first = None;
     let mut last = vec![0.0; 2];
     for _ in 0..60 {
-        let r = ppo.collect(&mut env, &mut obs).unwrap();
+        let r = pfg::rl::collect_rollout(&mut ppo, &mut env, &mut obs).unwrap();
         ppo.update(&r).unwrap();
         if r.episodes > 0 {
             first.get_or_insert(r.episode_returns.clone());
@@ -210,7 +210,7 @@ fn per_action_entropy_bonus_acts_on_its_own_dim() {
         let mut ppo = Ppo::new(cfg, &pol, env.spec(), 5).unwrap();
         let mut obs = env.reset(5).unwrap();
         for _ in 0..6 {
-            let r = ppo.collect(&mut env, &mut obs).unwrap();
+            let r = pfg::rl::collect_rollout(&mut ppo, &mut env, &mut obs).unwrap();
             ppo.update(&r).unwrap();
         }
         ppo.policy().std().unwrap().to_vec1().unwrap()

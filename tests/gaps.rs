@@ -1208,3 +1208,38 @@ fn cli_quickstart_tiny() {
     }
     let _ = std::fs::remove_dir_all(dir.parent().unwrap());
 }
+
+#[test]
+fn learner_state_round_trips_and_a_bad_field_is_named() {
+    let dir = temp_dir("learner-state");
+    let ppo = learner(PpoConfig::default());
+    let (_, state) = saved(&ppo, &dir, "a");
+    // The derived state is what the checkpoint holds, key for key.
+    let typed: pfg::rl::LearnerState = serde_json::from_value(state.clone()).unwrap();
+    assert_eq!(serde_json::to_value(&typed).unwrap(), state);
+    assert_eq!(typed.learning_rate, ppo.learning_rate());
+    // A checkpoint that predates reward scaling (no return statistics) still loads.
+    let mut old = state.clone();
+    old.as_object_mut().unwrap().remove("return_normalizer");
+    old.as_object_mut().unwrap().remove("discounted_return");
+    let mut other = learner(PpoConfig::default());
+    other.load_state(&dir.join("a.safetensors"), &old).unwrap();
+    // A field of the wrong type is named.
+    let mut bad = state.clone();
+    bad["rng"] = serde_json::json!("not an rng");
+    let err = other
+        .load_state(&dir.join("a.safetensors"), &bad)
+        .err()
+        .expect("a corrupted rng state must not load")
+        .to_string();
+    assert!(err.contains("'rng'"), "{err}");
+    let mut missing = state;
+    missing.as_object_mut().unwrap().remove("episode_acc");
+    let err = other
+        .load_state(&dir.join("a.safetensors"), &missing)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("episode_acc"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -29,7 +29,7 @@ fn run(seed: u64) -> (Vec<String>, Vec<f32>) {
     let mut obs = env.reset(seed).unwrap();
     let mut log = Vec::new();
     for _ in 0..3 {
-        let r = ppo.collect(&mut env, &mut obs).unwrap();
+        let r = pfg::rl::collect_rollout(&mut ppo, &mut env, &mut obs).unwrap();
         let s = ppo.update(&r).unwrap();
         log.push(format!(
             "{:?} {:?}",
@@ -369,7 +369,7 @@ mod resume {
             let mut env = Pendulum::new(8);
             let mut ppo = Ppo::new(cfg, &pol, env.spec(), 3).unwrap();
             let mut obs = env.reset(3).unwrap();
-            ppo.collect(&mut env, &mut obs).unwrap()
+            pfg::rl::collect_rollout(&mut ppo, &mut env, &mut obs).unwrap()
         };
         let (plain, scaled) = (collect(false), collect(true));
         let max = |v: &[f32]| v.iter().fold(0f32, |m, x| m.max(x.abs()));

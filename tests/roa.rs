@@ -86,7 +86,7 @@ fn train(seed: u64, iterations: usize) -> (Vec<(f64, f64)>, Vec<f32>) {
     let mut obs = env.reset(seed).unwrap();
     let mut log = Vec::new();
     for _ in 0..iterations {
-        let r = ppo.collect(&mut env, &mut obs).unwrap();
+        let r = pfg::rl::collect_rollout(&mut ppo, &mut env, &mut obs).unwrap();
         let s = ppo.update(&r).unwrap();
         log.push((s.adaptation_loss, s.roa_regularization));
     }

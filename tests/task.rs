@@ -226,6 +226,29 @@ fn standing_readout() -> (Readout, SimRobot) {
 
 use common::quiet_task_cfg as quiet_cfg;
 
+/// A reward context with FS = 1 and no soft term.
+fn feasible_context<'a>(
+    r: &'a Readout,
+    robot: &'a SimRobot,
+    command: &'a VelocityCommand,
+    target: &'a Pose,
+    q_ideal_arm: &'a [Real],
+    arm_joints: &'a [usize],
+    params: &'a RewardParams,
+) -> RewardContext<'a> {
+    RewardContext {
+        readout: r,
+        robot,
+        command,
+        ee_target: target,
+        feasible: true,
+        q_ideal_arm,
+        arm_joints,
+        params,
+        soft_feasibility: None,
+    }
+}
+
 #[test]
 fn reward_terms_on_hand_cases() {
     let (mut r, robot) = standing_readout();
@@ -261,17 +284,7 @@ fn reward_terms_on_hand_cases() {
     let far: Vec<Real> = q_arm.iter().map(|q| q + 1.0).collect();
     assert!((ctx(true, &far, &r) - 0.2).abs() < 1e-12);
     assert_eq!(ctx(false, &q_arm, &r), 0.0);
-    let c = RewardContext {
-        readout: &r,
-        robot: &robot,
-        command: &cmd,
-        ee_target: &target,
-        feasible: true,
-        q_ideal_arm: &q_arm,
-        arm_joints: &arm,
-        params: &params,
-        soft_feasibility: None,
-    };
+    let c = feasible_context(&r, &robot, &cmd, &target, &q_arm, &arm, &params);
     assert!((rewards::linear_velocity(&c) - (-0.2f64 / 0.25).exp()).abs() < 1e-12);
     assert!((rewards::angular_velocity(&c) - (-0.04f64 / 0.25).exp()).abs() < 1e-12);
     assert!((rewards::pose_tracking(&c) - 1.0).abs() < 1e-12);
@@ -403,7 +416,7 @@ fn divergences_are_reported_in_the_step_and_counted_in_the_rollout() {
         ..Default::default()
     };
     let mut ppo = pfg::rl::Ppo::new(ppo_cfg, &pol, env.spec(), 1).unwrap();
-    let r = ppo.collect(&mut env, &mut obs).unwrap();
+    let r = pfg::rl::collect_rollout(&mut ppo, &mut env, &mut obs).unwrap();
     assert!(r.diverged > 0 && r.diverged <= 8, "{} diverged", r.diverged);
 }
 
@@ -757,17 +770,7 @@ fn reward_set_weights_splits_and_clips_streams() {
     let q_arm: Vec<Real> = arm.iter().map(|&j| r.q[j]).collect();
     let cmd = VelocityCommand::default();
     let target = r.ee_pose;
-    let c = RewardContext {
-        readout: &r,
-        robot: &robot,
-        command: &cmd,
-        ee_target: &target,
-        feasible: true,
-        q_ideal_arm: &q_arm,
-        arm_joints: &arm,
-        params: &params,
-        soft_feasibility: None,
-    };
+    let c = feasible_context(&r, &robot, &cmd, &target, &q_arm, &arm, &params);
     let term = |name: &str, weight: Real, stream: Stream, v: Real| Term {
         name: name.into(),
         weight,

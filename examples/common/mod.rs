@@ -1,15 +1,6 @@
 //! Helpers shared by the example programs (not an example itself).
 #![allow(dead_code)]
 
-/// The value after `name` on the command line, parsed, or `default`.
-pub fn arg<T: std::str::FromStr>(name: &str, default: T) -> T {
-    std::env::args()
-        .skip_while(|a| a != name)
-        .nth(1)
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
-
 /// Creates the folder that will hold `path`.
 pub fn ensure_parent(path: &std::path::Path) -> pfg::Result<()> {
     match path.parent().filter(|d| !d.as_os_str().is_empty()) {

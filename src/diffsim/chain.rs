@@ -232,19 +232,21 @@ impl TensorChain {
     }
 }
 
+/// A row-major homogeneous 4×4 matrix (16 values) as a pose: the translation column and the
+/// rotation block as they are (no re-orthonormalisation). The one conversion the tensor paths
+/// use to leave candle.
+pub fn pose_from_rows(m: &[f64]) -> Pose {
+    let h = Mat4::from_row_slice(m);
+    Pose::from_parts(
+        nalgebra::Translation3::new(h[(0, 3)], h[(1, 3)], h[(2, 3)]),
+        crate::math::Rot3::from_matrix_unchecked(h.fixed_view::<3, 3>(0, 0).into_owned()),
+    )
+}
+
 /// Converts `(B, 4, 4)` tensors into poses (for tests and plotting).
 pub fn poses_from_tensor(t: &Tensor) -> Result<Vec<Pose>> {
     let v: Vec<f64> = t.to_dtype(DType::F64)?.flatten_all()?.to_vec1()?;
-    Ok(v.chunks(16)
-        .map(|m| {
-            let h = Mat4::from_row_slice(m);
-            let r = h.fixed_view::<3, 3>(0, 0).into_owned();
-            Pose::from_parts(
-                nalgebra::Translation3::new(h[(0, 3)], h[(1, 3)], h[(2, 3)]),
-                crate::math::Rot3::from_matrix_unchecked(r),
-            )
-        })
-        .collect())
+    Ok(v.chunks(16).map(pose_from_rows).collect())
 }
 
 /// Converts poses into a `(B, 4, 4)` tensor.

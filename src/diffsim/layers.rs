@@ -8,9 +8,10 @@
 //!   pass gives the implicit-function gradient `dq* = J_b(q*)⁺ δ` for a body perturbation
 //!   `x → x·exp(δ)` of the target (exact when the target is reached, Gauss–Newton otherwise).
 
+use super::chain::pose_from_rows;
 use crate::error::{Error, Result};
 use crate::kinematics::{Chain, IkOptions, LimitColumns, MAX_DOF, ik};
-use crate::math::{Mat4, Mat6, Pose, Real, Rot3, Twist};
+use crate::math::{Mat6, Pose, Real, Twist};
 use candle_core::{CpuStorage, CustomOp1, DType, Device, Layout, Shape, Tensor};
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -135,14 +136,6 @@ struct IkOp {
     q_start: Arc<Vec<Real>>,
 }
 
-fn pose_of(m: &[f64]) -> Pose {
-    let h = Mat4::from_row_slice(m);
-    Pose::from_parts(
-        nalgebra::Translation3::new(h[(0, 3)], h[(1, 3)], h[(2, 3)]),
-        Rot3::from_matrix_unchecked(h.fixed_view::<3, 3>(0, 0).into_owned()),
-    )
-}
-
 impl CustomOp1 for IkOp {
     fn name(&self) -> &'static str {
         "pfg-ik-layer"
@@ -161,7 +154,7 @@ impl CustomOp1 for IkOp {
             CpuStorage::F32(v) => v[start..end].iter().map(|&x| x as f64).collect(),
             _ => candle_core::bail!("IkLayer supports F32 and F64 targets"),
         };
-        let targets: Vec<Pose> = data.chunks(16).map(pose_of).collect();
+        let targets: Vec<Pose> = data.chunks(16).map(pose_from_rows).collect();
         let n = self.layer.chain.dof();
         let mut q = vec![0.0; targets.len() * n];
         ik::minimize_batch(
@@ -206,7 +199,7 @@ impl CustomOp1 for IkOp {
                 .cholesky()
                 .map(|ch| ch.solve(&jg))
                 .unwrap_or_else(Twist::zeros);
-            let gm = super::tangent_grad_to_matrix(&pose_of(&x[16 * k..16 * (k + 1)]), &gd);
+            let gm = super::tangent_grad_to_matrix(&pose_from_rows(&x[16 * k..16 * (k + 1)]), &gd);
             for r in 0..4 {
                 for c in 0..4 {
                     o[4 * r + c] = gm[(r, c)];

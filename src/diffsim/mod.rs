@@ -18,7 +18,7 @@ pub mod lie;
 mod soft_feasibility;
 mod trunk_search;
 
-pub use self::chain::{TensorChain, poses_from_tensor, poses_to_tensor};
+pub use self::chain::{TensorChain, pose_from_rows, poses_from_tensor, poses_to_tensor};
 pub use self::fk_op::FkOp;
 pub use self::layers::{IkLayer, JointLimitHead};
 pub use self::soft_feasibility::{

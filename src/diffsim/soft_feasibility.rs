@@ -348,12 +348,12 @@ fn read_poses(
         CpuStorage::F32(v) => v[start..end].iter().map(|&x| x as f64).collect(),
         _ => candle_core::bail!("pose tensors must be F32 or F64"),
     };
-    Ok(data.chunks(16).map(pose_from_rows).collect())
+    Ok(data.chunks(16).map(super::chain::pose_from_rows).collect())
 }
 
 fn tensor_poses(t: &Tensor) -> candle_core::Result<Vec<Pose>> {
     let v: Vec<f64> = t.to_dtype(DType::F64)?.flatten_all()?.to_vec1()?;
-    Ok(v.chunks(16).map(pose_from_rows).collect())
+    Ok(v.chunks(16).map(super::chain::pose_from_rows).collect())
 }
 
 fn storage_like(values: Vec<f64>, like: &candle_core::CpuStorage) -> candle_core::CpuStorage {
@@ -484,12 +484,4 @@ impl candle_core::CustomOp2 for TrunkTargetRhoSquaredOp {
             Some(matrix_grads(&targets, &gt, target)?),
         ))
     }
-}
-
-fn pose_from_rows(m: &[f64]) -> Pose {
-    let h = crate::math::Mat4::from_row_slice(m);
-    Pose::from_parts(
-        nalgebra::Translation3::new(h[(0, 3)], h[(1, 3)], h[(2, 3)]),
-        crate::math::Rot3::from_matrix_unchecked(h.fixed_view::<3, 3>(0, 0).into_owned()),
-    )
 }

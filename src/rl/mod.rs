@@ -35,7 +35,11 @@ pub use self::gae::{GaeInputs, gae};
 pub use self::normalizer::{RunningNormalizer, replace_bad_rows, rows_except};
 pub use self::onnx::{OnnxOptions, OnnxSummary, export_onnx, onnx_bytes};
 pub use self::policy::{ActorCritic, Mlp, MlpKernels, PolicyConfig};
-pub use self::ppo::{AdvantageMixing, LrSchedule, Ppo, PpoConfig, UpdateStats, deterministic_init};
+pub use self::ppo::{
+    AdvantageMixing, LearnerState, LrSchedule, Ppo, PpoConfig, UpdateStats, deterministic_init,
+};
 pub use self::roa::{HistoryBuffer, RoaConfig, RoaNets};
-pub use self::runner::{IterationRecord, Runner, RunnerConfig, SavedRun, load_run};
-pub use self::storage::{CollectTimes, FinalObservation, Rollout};
+pub use self::runner::{
+    IterationRecord, Runner, RunnerConfig, SavedRun, collect_rollout, load_run,
+};
+pub use self::storage::{CollectTimes, FinalObservation, Rollout, RolloutBuffer};

@@ -4,14 +4,15 @@
 //! learning rate, epochs × minibatches, running observation normalisers, and NaN guards.
 
 use super::device::ComputeDevice;
-use super::env::{Observations, VecEnv};
+use super::env::{EnvSpec, Observations, Step};
 use super::loss;
 use super::normalizer::{RunningNormalizer, replace_bad_rows, rows_except};
 use super::optim::Adam;
 use super::policy::{ActorCritic, PolicyConfig};
 use super::roa::{HistoryBuffer, RoaConfig, RoaNets};
 use super::storage::{
-    CollectTimes, FinalObservation, Rollout, bootstrap_values, gather_rows, stream_gae,
+    FinalObservation, PendingStep, Rollout, RolloutBuffer, bootstrap_values, gather_rows,
+    stream_gae,
 };
 use crate::error::{Error, Result};
 use crate::math::NnReal;
@@ -226,6 +227,38 @@ pub struct UpdateStats {
     pub adaptation_loss: f64,
     /// Mean global gradient norm before clipping, over the steps taken.
     pub grad_norm: f64,
+}
+
+/// The learner's state besides its tensors (parameters and Adam moments, in the safetensors
+/// file): what `checkpoint.json` stores under `learner`. Field names are the JSON keys, in
+/// the order the earlier hand-written JSON had (alphabetical).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct LearnerState {
+    /// The actor observations' running normaliser.
+    pub actor_normalizer: RunningNormalizer,
+    /// Adam's step count.
+    pub adam_step: u64,
+    /// The critic observations' running normaliser.
+    pub critic_normalizer: RunningNormalizer,
+    /// The discounted return of every env and stream `(N, heads)` (`reward_scaling`; absent in
+    /// checkpoints written before it existed).
+    #[serde(default)]
+    pub discounted_return: Option<Vec<f64>>,
+    /// Running episode return of every env and stream `(N, heads)`.
+    pub episode_acc: Vec<f64>,
+    /// Updates done.
+    pub iterations: u64,
+    /// The current learning rate.
+    pub learning_rate: f64,
+    /// Statistics of the discounted returns per stream (absent in older checkpoints).
+    #[serde(default)]
+    pub return_normalizer: Option<RunningNormalizer>,
+    /// The action-sampling RNG.
+    pub rng: ChaCha8Rng,
+    /// The history encoder's Adam step count (ROA; `null` otherwise).
+    pub roa_adam_step: Option<u64>,
+    /// The observation histories (ROA; `null` otherwise).
+    pub roa_history: Option<HistoryBuffer>,
 }
 
 /// The PPO learner: policy, optimiser, normalisers and the sampling RNG.
@@ -477,19 +510,27 @@ impl Ppo {
             path: tensors.into(),
             source,
         })?;
-        Ok(serde_json::json!({
-            "learning_rate": self.lr,
-            "adam_step": self.opt.step,
-            "roa_adam_step": self.roa.as_ref().map(|r| r.opt.step),
-            "roa_history": self.roa.as_ref().map(|r| r.history.clone()),
-            "iterations": self.iterations,
-            "episode_acc": self.episode_acc,
-            "return_normalizer": serde_json::to_value(&self.return_norm).map_err(|e| Error::InvalidArgument { what: "normalizer".into(), message: e.to_string() })?,
-            "discounted_return": self.discounted_return,
-            "rng": serde_json::to_value(&self.rng).map_err(|e| Error::InvalidArgument { what: "rng state".into(), message: e.to_string() })?,
-            "actor_normalizer": serde_json::to_value(&self.actor_norm).map_err(|e| Error::InvalidArgument { what: "normalizer".into(), message: e.to_string() })?,
-            "critic_normalizer": serde_json::to_value(&self.critic_norm).map_err(|e| Error::InvalidArgument { what: "normalizer".into(), message: e.to_string() })?,
-        }))
+        serde_json::to_value(self.learner_state()).map_err(|e| Error::InvalidArgument {
+            what: "learner state".into(),
+            message: e.to_string(),
+        })
+    }
+
+    /// The learner's state besides its tensors, as a checkpoint stores it.
+    pub fn learner_state(&self) -> LearnerState {
+        LearnerState {
+            actor_normalizer: self.actor_norm.clone(),
+            adam_step: self.opt.step,
+            critic_normalizer: self.critic_norm.clone(),
+            discounted_return: Some(self.discounted_return.clone()),
+            episode_acc: self.episode_acc.clone(),
+            iterations: self.iterations,
+            learning_rate: self.lr,
+            return_normalizer: Some(self.return_norm.clone()),
+            rng: self.rng.clone(),
+            roa_adam_step: self.roa.as_ref().map(|r| r.opt.step),
+            roa_history: self.roa.as_ref().map(|r| r.history.clone()),
+        }
     }
 
     /// Restores what [`Ppo::save_state`] wrote. The learner must have been built with the same
@@ -558,40 +599,20 @@ impl Ppo {
             }
             opt.set_moments(m, v)
         };
-        let field = |k: &str| {
-            state.get(k).cloned().ok_or_else(|| Error::InvalidArgument {
-                what: "checkpoint state".into(),
-                message: format!("missing field '{k}'"),
-            })
-        };
-        let bad = |k: &str, e: serde_json::Error| Error::InvalidArgument {
-            what: format!("checkpoint state field '{k}'"),
-            message: e.to_string(),
-        };
         // Decoded and size-checked before anything below is replaced.
-        let lr: f64 =
-            serde_json::from_value(field("learning_rate")?).map_err(|e| bad("learning_rate", e))?;
-        let adam_step =
-            serde_json::from_value(field("adam_step")?).map_err(|e| bad("adam_step", e))?;
-        let rng = serde_json::from_value(field("rng")?).map_err(|e| bad("rng", e))?;
-        let iterations =
-            serde_json::from_value(field("iterations")?).map_err(|e| bad("iterations", e))?;
-        let episode_acc: Vec<f64> =
-            serde_json::from_value(field("episode_acc")?).map_err(|e| bad("episode_acc", e))?;
-        let actor_norm: RunningNormalizer = serde_json::from_value(field("actor_normalizer")?)
-            .map_err(|e| bad("actor_normalizer", e))?;
-        let critic_norm: RunningNormalizer = serde_json::from_value(field("critic_normalizer")?)
-            .map_err(|e| bad("critic_normalizer", e))?;
-        // Written since reward scaling exists; a checkpoint without them starts them fresh.
-        let return_norm: Option<RunningNormalizer> = state
-            .get("return_normalizer")
-            .map(|v| serde_json::from_value(v.clone()).map_err(|e| bad("return_normalizer", e)))
-            .transpose()?;
-        let discounted_return: Option<Vec<f64>> = state
-            .get("discounted_return")
-            .map(|v| serde_json::from_value(v.clone()).map_err(|e| bad("discounted_return", e)))
-            .transpose()?;
-
+        let LearnerState {
+            actor_normalizer: actor_norm,
+            adam_step,
+            critic_normalizer: critic_norm,
+            discounted_return,
+            episode_acc,
+            iterations,
+            learning_rate: lr,
+            return_normalizer: return_norm,
+            rng,
+            roa_adam_step,
+            roa_history,
+        } = self.decode_state(state)?;
         let size = |k: &str, got: usize, want: usize, means: &str| -> Result<()> {
             if got == want {
                 Ok(())
@@ -646,10 +667,12 @@ impl Ppo {
         }
         let mut roa_state = None;
         if let Some(r) = self.roa.as_ref() {
-            let step: u64 = serde_json::from_value(field("roa_adam_step")?)
-                .map_err(|e| bad("roa_adam_step", e))?;
-            let history: HistoryBuffer =
-                serde_json::from_value(field("roa_history")?).map_err(|e| bad("roa_history", e))?;
+            let missing = |k: &str| Error::InvalidArgument {
+                what: "checkpoint state".into(),
+                message: format!("missing field '{k}' (the learner has ROA encoders)"),
+            };
+            let step = roa_adam_step.ok_or_else(|| missing("roa_adam_step"))?;
+            let history = roa_history.ok_or_else(|| missing("roa_history"))?;
             let (got, want) = (history.shape(), r.history.shape());
             if per_env && got != want {
                 return Err(Error::InvalidArgument {
@@ -690,6 +713,32 @@ impl Ppo {
             self.discounted_return = d;
         }
         Ok(())
+    }
+
+    /// Decodes a checkpoint's learner state; a field that does not decode is named (found by
+    /// swapping the checkpoint's fields one at a time into this learner's own, valid state).
+    fn decode_state(&self, state: &serde_json::Value) -> Result<LearnerState> {
+        let err = match serde_json::from_value::<LearnerState>(state.clone()) {
+            Ok(s) => return Ok(s),
+            Err(e) => e,
+        };
+        let own = serde_json::to_value(self.learner_state()).ok();
+        if let (Some(obj), Some(serde_json::Value::Object(good))) = (state.as_object(), own) {
+            for (k, v) in obj {
+                let mut probe = good.clone();
+                probe.insert(k.clone(), v.clone());
+                if let Err(e) = serde_json::from_value::<LearnerState>(probe.into()) {
+                    return Err(Error::InvalidArgument {
+                        what: format!("checkpoint state field '{k}'"),
+                        message: e.to_string(),
+                    });
+                }
+            }
+        }
+        Err(Error::InvalidArgument {
+            what: "checkpoint state".into(),
+            message: err.to_string(),
+        })
     }
 
     /// `PpoConfig::reward_scaling` for one step's rewards `(N, heads)`: `R ← γR + r`, the
@@ -846,150 +895,185 @@ impl Ppo {
             .to_vec1()?)
     }
 
-    /// Runs `steps_per_env` steps of `env` from `obs` (updated in place) with the stochastic
-    /// policy and computes advantages and returns.
-    pub fn collect<E: VecEnv>(&mut self, env: &mut E, obs: &mut Observations) -> Result<Rollout> {
-        let spec = env.spec().clone();
-        let (n, t_len, k) = (spec.num_envs, self.cfg.steps_per_env, self.heads);
-        let mut r = Rollout::default();
-        let mut rewards = Vec::with_capacity(t_len * n * k);
-        let mut terminated = Vec::with_capacity(t_len * n);
-        let mut truncated = Vec::with_capacity(t_len * n);
-        let mut finals: Vec<FinalObservation> = Vec::new();
-        let mut ep_sum = vec![0.0; k];
-        let mut term_sums: std::collections::BTreeMap<String, (f64, usize)> =
-            std::collections::BTreeMap::new();
+    /// Starts a rollout from the observations `obs` the env returned last: replaces (and
+    /// counts) their non-finite or out-of-limit rows (see [`PpoConfig::observation_limit`]).
+    /// The rollout loop ([`crate::rl::collect_rollout`]) then alternates [`Ppo::act`],
+    /// `env.step` and [`Ppo::process_step`], and ends with [`Ppo::finish_rollout`].
+    pub fn begin_rollout(&self, spec: &EnvSpec, obs: &mut Observations) -> RolloutBuffer {
         // Observation rows with a non-finite or out-of-limit entry are replaced by the
         // normaliser's mean as they arrive (here for the caller's, after each step for the
         // env's), counted, and left out of that step's statistics update (a row replaced on a
         // rollout's last step reaches the next rollout's first update as the mean it became).
         let limit = self.cfg.observation_limit;
-        let mut bad_a = replace_bad_rows(&mut obs.actor, limit, self.actor_norm.mean());
-        let mut bad_c = replace_bad_rows(&mut obs.critic, limit, self.critic_norm.mean());
-        r.bad_observations += bad_a.len() + bad_c.len();
-        let mut laps = crate::laps::Laps::start();
-        let mut times = CollectTimes::default();
-        for t in 0..t_len {
-            if self.cfg.normalize_observations {
-                self.actor_norm
-                    .update(&rows_except(&obs.actor, spec.actor_obs, &bad_a))?;
-                self.critic_norm
-                    .update(&rows_except(&obs.critic, spec.critic_obs, &bad_c))?;
-            }
-            let a_obs = self.normalized(&self.actor_norm, &obs.actor)?;
-            let c_obs = self.normalized(&self.critic_norm, &obs.critic)?;
-            if let Some(roa) = self.roa.as_mut() {
-                roa.history.push(&a_obs)?;
-                r.history.extend_from_slice(roa.history.flat());
-            }
-            laps.add_to(&mut times.normalization);
-            let a_in = self.actor_input(
-                &tensor2(&a_obs, spec.actor_obs, &self.dev)?,
-                &tensor2(&c_obs, spec.critic_obs, &self.dev)?,
-            )?;
-            let mean: Vec<NnReal> = self.policy.action_mean(&a_in)?.flatten_all()?.to_vec1()?;
-            let std: Vec<NnReal> = self.policy.std()?.to_vec1()?;
-            laps.add_to(&mut times.policy);
-            let mut actions = Vec::with_capacity(n * self.actions);
-            for i in 0..n {
-                let legs = self.cfg.advantage_mixing.as_ref().map(|m| m.leg_actions);
-                let mut lp = [0.0f64; 2];
-                for j in 0..self.actions {
-                    let eps = normal(&mut self.rng);
-                    let a = mean[i * self.actions + j] + std[j] * eps;
-                    actions.push(a);
-                    let term = -0.5 * (eps as f64).powi(2)
-                        - (std[j] as f64).ln()
-                        - 0.918_938_533_204_672_8;
-                    lp[usize::from(legs.is_some_and(|l| j >= l))] += term;
-                }
-                r.log_probs.push((lp[0] + lp[1]) as NnReal);
-                if legs.is_some() {
-                    r.group_log_probs.extend([lp[0] as NnReal, lp[1] as NnReal]);
-                }
-            }
-            laps.add_to(&mut times.sampling);
-            let values = self.values_of(&c_obs)?;
-            laps.add_to(&mut times.policy);
-            let mut step = env.step(&actions)?;
-            laps.add_to(&mut times.env);
-            bad_a = replace_bad_rows(&mut step.obs.actor, limit, self.actor_norm.mean());
-            bad_c = replace_bad_rows(&mut step.obs.critic, limit, self.critic_norm.mean());
-            r.bad_observations += bad_a.len() + bad_c.len();
-            if step.rewards.iter().any(|x| !x.is_finite()) {
-                return Err(Error::NonFinite {
-                    what: format!("reward at rollout step {t}"),
-                    value: "NaN/inf".into(),
-                });
-            }
-            for (i, mut v) in step.final_critic_obs {
-                r.bad_observations +=
-                    replace_bad_rows(&mut v, limit, self.critic_norm.mean()).len();
-                finals.push(FinalObservation {
-                    step: t,
-                    env: i,
-                    critic_obs: v,
-                });
-            }
-            let ended: Vec<usize> = step
-                .terminated
-                .iter()
-                .zip(&step.truncated)
-                .enumerate()
-                .filter(|(_, (a, b))| **a || **b)
-                .map(|(i, _)| i)
-                .collect();
-            for (acc, rew) in self.episode_acc.iter_mut().zip(&step.rewards) {
-                *acc += *rew as f64;
-            }
-            for &i in &ended {
-                for (sum, acc) in ep_sum
-                    .iter_mut()
-                    .zip(&mut self.episode_acc[i * k..(i + 1) * k])
-                {
-                    *sum += *acc;
-                    *acc = 0.0;
-                }
-            }
-            for (name, mean) in &step.episode_terms {
-                let e = term_sums.entry(name.clone()).or_insert((0.0, 0usize));
-                e.0 += *mean as f64 * ended.len() as f64;
-                e.1 += ended.len();
-            }
-            r.episodes += ended.len();
-            r.diverged += step.diverged.len();
-            r.invalid_actions += step.invalid_actions.len();
-            if let Some(roa) = self.roa.as_mut() {
-                for (i, (te, tr)) in step.terminated.iter().zip(&step.truncated).enumerate() {
-                    if *te || *tr {
-                        roa.history.clear_env(i);
-                    }
-                }
-            }
-            r.actor_obs.extend(a_obs);
-            r.critic_obs.extend(c_obs);
-            r.actions.extend(actions);
-            r.means.extend(mean);
-            if r.std.is_empty() {
-                r.std = std;
-            }
-            r.values.extend(values);
-            if self.cfg.reward_scaling {
-                let scaled =
-                    self.scale_rewards(&step.rewards, &step.terminated, &step.truncated)?;
-                rewards.extend(scaled);
-            } else {
-                rewards.extend(step.rewards);
-            }
-            terminated.extend(step.terminated);
-            truncated.extend(step.truncated);
-            *obs = step.obs;
-            laps.add_to(&mut times.bookkeeping);
+        let bad_actor = replace_bad_rows(&mut obs.actor, limit, self.actor_norm.mean());
+        let bad_critic = replace_bad_rows(&mut obs.critic, limit, self.critic_norm.mean());
+        RolloutBuffer::new(
+            spec,
+            self.cfg.steps_per_env,
+            self.heads,
+            bad_actor,
+            bad_critic,
+        )
+    }
+
+    /// The acting half of a rollout step: updates the observation normalisers with `obs` (its
+    /// rejected rows left out), normalises it, pushes the ROA history, and samples actions
+    /// `(N, actions)` from the stochastic policy with their log-probabilities and the values;
+    /// keeps all of it in `buf` for [`Ppo::process_step`].
+    pub fn act(&mut self, obs: &Observations, buf: &mut RolloutBuffer) -> Result<Vec<NnReal>> {
+        let (n, da, dc) = (buf.num_envs, buf.actor_obs, buf.critic_obs);
+        if self.cfg.normalize_observations {
+            self.actor_norm
+                .update(&rows_except(&obs.actor, da, &buf.bad_actor))?;
+            self.critic_norm
+                .update(&rows_except(&obs.critic, dc, &buf.bad_critic))?;
         }
+        let a_obs = self.normalized(&self.actor_norm, &obs.actor)?;
+        let c_obs = self.normalized(&self.critic_norm, &obs.critic)?;
+        if let Some(roa) = self.roa.as_mut() {
+            roa.history.push(&a_obs)?;
+            buf.rollout.history.extend_from_slice(roa.history.flat());
+        }
+        buf.lap(|t| &mut t.normalization);
+        let a_in = self.actor_input(
+            &tensor2(&a_obs, da, &self.dev)?,
+            &tensor2(&c_obs, dc, &self.dev)?,
+        )?;
+        let mean: Vec<NnReal> = self.policy.action_mean(&a_in)?.flatten_all()?.to_vec1()?;
+        let std: Vec<NnReal> = self.policy.std()?.to_vec1()?;
+        buf.lap(|t| &mut t.policy);
+        let r = &mut buf.rollout;
+        let mut actions = Vec::with_capacity(n * self.actions);
+        for i in 0..n {
+            let legs = self.cfg.advantage_mixing.as_ref().map(|m| m.leg_actions);
+            let mut lp = [0.0f64; 2];
+            for j in 0..self.actions {
+                let eps = normal(&mut self.rng);
+                let a = mean[i * self.actions + j] + std[j] * eps;
+                actions.push(a);
+                let term =
+                    -0.5 * (eps as f64).powi(2) - (std[j] as f64).ln() - 0.918_938_533_204_672_8;
+                lp[usize::from(legs.is_some_and(|l| j >= l))] += term;
+            }
+            r.log_probs.push((lp[0] + lp[1]) as NnReal);
+            if legs.is_some() {
+                r.group_log_probs.extend([lp[0] as NnReal, lp[1] as NnReal]);
+            }
+        }
+        buf.lap(|t| &mut t.sampling);
+        let values = self.values_of(&c_obs)?;
+        buf.lap(|t| &mut t.policy);
+        buf.pending = Some(PendingStep {
+            actor_obs: a_obs,
+            critic_obs: c_obs,
+            actions: actions.clone(),
+            means: mean,
+            std,
+            values,
+        });
+        Ok(actions)
+    }
+
+    /// The bookkeeping half of a rollout step, after `env.step` on [`Ppo::act`]'s actions:
+    /// checks the rewards, replaces bad observation rows, keeps the pre-reset critic
+    /// observations, sums episode returns and reward terms, clears the ROA histories of the
+    /// envs that ended, scales the rewards (`reward_scaling`) and stores the step. Returns the
+    /// observations to act on next.
+    pub fn process_step(&mut self, step: Step, buf: &mut RolloutBuffer) -> Result<Observations> {
+        let Some(pending) = buf.pending.take() else {
+            return Err(Error::InvalidArgument {
+                what: "Ppo::process_step".into(),
+                message: "no actions pending: call Ppo::act before each env step".into(),
+            });
+        };
+        let mut step = step;
+        let (t, k) = (buf.step, self.heads);
+        let limit = self.cfg.observation_limit;
+        let r = &mut buf.rollout;
+        buf.bad_actor = replace_bad_rows(&mut step.obs.actor, limit, self.actor_norm.mean());
+        buf.bad_critic = replace_bad_rows(&mut step.obs.critic, limit, self.critic_norm.mean());
+        r.bad_observations += buf.bad_actor.len() + buf.bad_critic.len();
+        if step.rewards.iter().any(|x| !x.is_finite()) {
+            return Err(Error::NonFinite {
+                what: format!("reward at rollout step {t}"),
+                value: "NaN/inf".into(),
+            });
+        }
+        for (i, mut v) in step.final_critic_obs {
+            r.bad_observations += replace_bad_rows(&mut v, limit, self.critic_norm.mean()).len();
+            buf.finals.push(FinalObservation {
+                step: t,
+                env: i,
+                critic_obs: v,
+            });
+        }
+        let ended: Vec<usize> = step
+            .terminated
+            .iter()
+            .zip(&step.truncated)
+            .enumerate()
+            .filter(|(_, (a, b))| **a || **b)
+            .map(|(i, _)| i)
+            .collect();
+        for (acc, rew) in self.episode_acc.iter_mut().zip(&step.rewards) {
+            *acc += *rew as f64;
+        }
+        for &i in &ended {
+            for (sum, acc) in buf
+                .episode_sum
+                .iter_mut()
+                .zip(&mut self.episode_acc[i * k..(i + 1) * k])
+            {
+                *sum += *acc;
+                *acc = 0.0;
+            }
+        }
+        for (name, mean) in &step.episode_terms {
+            let e = buf.term_sums.entry(name.clone()).or_insert((0.0, 0usize));
+            e.0 += *mean as f64 * ended.len() as f64;
+            e.1 += ended.len();
+        }
+        r.episodes += ended.len();
+        r.diverged += step.diverged.len();
+        r.invalid_actions += step.invalid_actions.len();
+        if let Some(roa) = self.roa.as_mut() {
+            for (i, (te, tr)) in step.terminated.iter().zip(&step.truncated).enumerate() {
+                if *te || *tr {
+                    roa.history.clear_env(i);
+                }
+            }
+        }
+        r.actor_obs.extend(pending.actor_obs);
+        r.critic_obs.extend(pending.critic_obs);
+        r.actions.extend(pending.actions);
+        r.means.extend(pending.means);
+        if r.std.is_empty() {
+            r.std = pending.std;
+        }
+        r.values.extend(pending.values);
+        if self.cfg.reward_scaling {
+            let scaled = self.scale_rewards(&step.rewards, &step.terminated, &step.truncated)?;
+            buf.rewards.extend(scaled);
+        } else {
+            buf.rewards.extend(step.rewards);
+        }
+        buf.terminated.extend(step.terminated);
+        buf.truncated.extend(step.truncated);
+        buf.step += 1;
+        buf.lap(|t| &mut t.bookkeeping);
+        Ok(step.obs)
+    }
+
+    /// Ends a rollout at observations `obs` (the last step's): bootstrap values, advantages
+    /// and returns per stream, the episode averages and the stage times.
+    pub fn finish_rollout(&mut self, buf: RolloutBuffer, obs: &Observations) -> Result<Rollout> {
+        let mut buf = buf;
+        let (n, k) = (buf.num_envs, self.heads);
         // V(s_{t+1}): the next step's value, the last observation's value at the end, and the
         // pre-reset observation's value wherever an episode ended.
         let last = self.normalized(&self.critic_norm, &obs.critic)?;
         let last_values = self.values_of(&last)?;
+        let finals = std::mem::take(&mut buf.finals);
         let final_values = if finals.is_empty() {
             Vec::new()
         } else {
@@ -999,35 +1083,21 @@ impl Ppo {
                 .collect();
             self.values_of(&self.normalized(&self.critic_norm, &fin)?)?
         };
+        let r = &mut buf.rollout;
         let next_values = bootstrap_values(&r.values, &last_values, &finals, &final_values, n, k);
         (r.advantages, r.returns) = stream_gae(
-            &rewards,
+            &buf.rewards,
             &r.values,
             &next_values,
-            &terminated,
-            &truncated,
+            &buf.terminated,
+            &buf.truncated,
             n,
             k,
             self.cfg.gamma as NnReal,
             self.cfg.lambda as NnReal,
         )?;
-        laps.add_to(&mut times.gae);
-        r.times = times;
-        r.episode_terms = term_sums
-            .into_iter()
-            .map(|(name, (sum, c))| (name, sum / c.max(1) as f64))
-            .collect();
-        r.episode_returns = ep_sum
-            .iter()
-            .map(|s| {
-                if r.episodes > 0 {
-                    (*s / r.episodes as f64) as NnReal
-                } else {
-                    NnReal::NAN
-                }
-            })
-            .collect();
-        Ok(r)
+        buf.lap(|t| &mut t.gae);
+        Ok(buf.into_rollout())
     }
 
     /// `epochs × minibatches` gradient steps on a rollout.

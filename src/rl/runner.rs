@@ -1,5 +1,9 @@
 //! The on-policy training loop: rollout, update, log, checkpoint — and exact resume.
 //!
+//! The rollout loop is [`collect_rollout`] (as in rsl_rl, the runner owns it): the learner
+//! acts ([`Ppo::act`]), the env steps, the learner stores the step ([`Ppo::process_step`]), and
+//! at the end it computes the returns ([`Ppo::finish_rollout`]).
+//!
 //! Per iteration the runner appends a row to `<dir>/log.csv` (returns per stream, losses, KL,
 //! learning rate, std, episodes, time split between simulation and update), shows a progress bar,
 //! and every `checkpoint_every` iterations (and at the end) writes a checkpoint, and TensorBoard
@@ -17,6 +21,7 @@
 use super::env::{Observations, VecEnv};
 use super::policy::PolicyConfig;
 use super::ppo::{Ppo, PpoConfig, UpdateStats};
+use super::storage::Rollout;
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::io::Write;
@@ -162,6 +167,37 @@ pub fn load_run(dir: &Path, spec: &super::EnvSpec) -> Result<SavedRun> {
     })
 }
 
+/// One `log.csv` row: the iteration's record and its two timings.
+struct LogRow<'a> {
+    rec: &'a IterationRecord,
+    sim_seconds: f64,
+    update_seconds: f64,
+}
+
+/// The `log.csv` columns after `iteration,env_steps,return_<stream>…`, each with its cell's
+/// formatting: the header and every row come from this one list, so they cannot drift apart.
+const LOG_COLUMNS: &[(&str, fn(&LogRow<'_>) -> String)] = &[
+    ("episodes", |r| r.rec.episodes.to_string()),
+    ("surrogate", |r| r.rec.surrogate.to_string()),
+    ("value_loss", |r| r.rec.value_loss.to_string()),
+    ("entropy", |r| r.rec.entropy.to_string()),
+    ("kl", |r| r.rec.kl.to_string()),
+    ("learning_rate", |r| r.rec.learning_rate.to_string()),
+    ("std", |r| r.rec.std.to_string()),
+    ("skipped_non_finite", |r| {
+        r.rec.skipped_non_finite.to_string()
+    }),
+    ("roa_regularization", |r| {
+        r.rec.roa_regularization.to_string()
+    }),
+    ("adaptation_loss", |r| r.rec.adaptation_loss.to_string()),
+    ("sim_seconds", |r| format!("{:.4}", r.sim_seconds)),
+    ("update_seconds", |r| format!("{:.4}", r.update_seconds)),
+    ("diverged", |r| r.rec.diverged.to_string()),
+    ("invalid_actions", |r| r.rec.invalid_actions.to_string()),
+    ("bad_observations", |r| r.rec.bad_observations.to_string()),
+];
+
 /// PPO on one environment.
 pub struct Runner<E: VecEnv> {
     env: E,
@@ -175,6 +211,23 @@ pub struct Runner<E: VecEnv> {
     history: Vec<IterationRecord>,
     /// Checkpoints written so far, this run and the runs it resumed.
     generation: u64,
+}
+
+/// One rollout of `ppo`'s `steps_per_env` steps on `env` from `obs` (updated in place): the
+/// loop rsl_rl's runner owns — act, step the env, process the step — then the returns.
+pub fn collect_rollout<E: VecEnv>(
+    ppo: &mut Ppo,
+    env: &mut E,
+    obs: &mut Observations,
+) -> Result<Rollout> {
+    let mut buf = ppo.begin_rollout(env.spec(), obs);
+    for _ in 0..ppo.config().steps_per_env {
+        let actions = ppo.act(obs, &mut buf)?;
+        let step = env.step(&actions)?;
+        buf.lap(|t| &mut t.env);
+        *obs = ppo.process_step(step, &mut buf)?;
+    }
+    ppo.finish_rollout(buf, obs)
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
@@ -276,7 +329,9 @@ impl<E: VecEnv> Runner<E> {
                 .map(|s| format!("return_{s}"))
                 .collect::<Vec<_>>()
                 .join(",");
-            writeln!(csv, "iteration,env_steps,{streams},episodes,surrogate,value_loss,entropy,kl,learning_rate,std,skipped_non_finite,roa_regularization,adaptation_loss,sim_seconds,update_seconds,diverged,invalid_actions,bad_observations").map_err(io_err(&csv_path))?;
+            let columns: Vec<&str> = LOG_COLUMNS.iter().map(|(name, _)| *name).collect();
+            writeln!(csv, "iteration,env_steps,{streams},{}", columns.join(","))
+                .map_err(io_err(&csv_path))?;
         }
         // Per-term episode sums (and the env's diagnostics) in their own CSV: the names are
         // known only once episodes end, and a resumed run keeps the header it started with.
@@ -309,7 +364,7 @@ impl<E: VecEnv> Runner<E> {
         for _ in 0..iterations {
             let t0 = Instant::now();
             self.env.set_training_progress(self.iteration);
-            let rollout = self.ppo.collect(&mut self.env, &mut self.obs)?;
+            let rollout = collect_rollout(&mut self.ppo, &mut self.env, &mut self.obs)?;
             let t1 = Instant::now();
             let stats: UpdateStats = self.ppo.update(&rollout)?;
             let t2 = Instant::now();
@@ -343,26 +398,18 @@ impl<E: VecEnv> Runner<E> {
                 .map(|r| r.map(|v| format!("{v:.3}")).unwrap_or_default())
                 .collect::<Vec<_>>()
                 .join(",");
+            let row = LogRow {
+                rec: &rec,
+                sim_seconds: (t1 - t0).as_secs_f64(),
+                update_seconds: (t2 - t1).as_secs_f64(),
+            };
+            let cells: Vec<String> = LOG_COLUMNS.iter().map(|(_, cell)| cell(&row)).collect();
             writeln!(
                 csv,
-                "{},{},{rets},{},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{},{},{}",
+                "{},{},{rets},{}",
                 rec.iteration,
                 rec.env_steps,
-                rec.episodes,
-                rec.surrogate,
-                rec.value_loss,
-                rec.entropy,
-                rec.kl,
-                rec.learning_rate,
-                rec.std,
-                rec.skipped_non_finite,
-                rec.roa_regularization,
-                rec.adaptation_loss,
-                (t1 - t0).as_secs_f64(),
-                (t2 - t1).as_secs_f64(),
-                rec.diverged,
-                rec.invalid_actions,
-                rec.bad_observations
+                cells.join(",")
             )
             .map_err(io_err(&csv_path))?;
             if !rec.episode_terms.is_empty() {

@@ -2,10 +2,12 @@
 //! minibatch gather, and the assembly of advantages and returns per reward stream from the
 //! stored values, the bootstrap values and the episode ends.
 
+use super::env::EnvSpec;
 use super::gae::{GaeInputs, gae};
 use crate::error::Result;
 use crate::math::NnReal;
 use serde::Serialize;
+use std::collections::BTreeMap;
 
 /// One rollout, row-major `(T, N, ·)`.
 #[derive(Clone, Debug, Default)]
@@ -50,7 +52,7 @@ pub struct Rollout {
     pub times: CollectTimes,
 }
 
-/// Wall-clock seconds of the stages of [`super::Ppo::collect`], summed over the rollout's steps.
+/// Wall-clock seconds of the stages of a rollout ([`super::collect_rollout`]), summed over its steps.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct CollectTimes {
     /// Observation checks, normaliser updates and normalisation (and the ROA history).
@@ -155,4 +157,108 @@ pub fn stream_gae(
         }
     }
     Ok((advantages, returns))
+}
+
+/// One step's rows between [`super::Ppo::act`] and [`super::Ppo::process_step`].
+#[derive(Clone, Debug)]
+pub struct PendingStep {
+    pub(super) actor_obs: Vec<NnReal>,
+    pub(super) critic_obs: Vec<NnReal>,
+    pub(super) actions: Vec<NnReal>,
+    pub(super) means: Vec<NnReal>,
+    pub(super) std: Vec<NnReal>,
+    pub(super) values: Vec<NnReal>,
+}
+
+/// A rollout being collected: the [`Rollout`] rows stored so far and what its end needs (raw
+/// or scaled rewards and episode ends per step, the pre-reset critic observations, episode and
+/// term sums, the rows rejected in the last observations, the stage timer).
+#[derive(Clone, Debug)]
+pub struct RolloutBuffer {
+    pub(super) rollout: Rollout,
+    pub(super) num_envs: usize,
+    pub(super) actor_obs: usize,
+    pub(super) critic_obs: usize,
+    pub(super) step: usize,
+    pub(super) rewards: Vec<NnReal>,
+    pub(super) terminated: Vec<bool>,
+    pub(super) truncated: Vec<bool>,
+    pub(super) finals: Vec<FinalObservation>,
+    pub(super) episode_sum: Vec<f64>,
+    pub(super) term_sums: BTreeMap<String, (f64, usize)>,
+    pub(super) bad_actor: Vec<usize>,
+    pub(super) bad_critic: Vec<usize>,
+    pub(super) pending: Option<PendingStep>,
+    laps: crate::laps::Laps,
+    times: CollectTimes,
+}
+
+impl RolloutBuffer {
+    /// An empty buffer for `steps` steps of the env `spec` with `heads` reward streams, whose
+    /// first observations had the rows `bad_actor` / `bad_critic` replaced.
+    pub(super) fn new(
+        spec: &EnvSpec,
+        steps: usize,
+        heads: usize,
+        bad_actor: Vec<usize>,
+        bad_critic: Vec<usize>,
+    ) -> Self {
+        let n = spec.num_envs;
+        let rollout = Rollout {
+            bad_observations: bad_actor.len() + bad_critic.len(),
+            ..Default::default()
+        };
+        RolloutBuffer {
+            rollout,
+            num_envs: n,
+            actor_obs: spec.actor_obs,
+            critic_obs: spec.critic_obs,
+            step: 0,
+            rewards: Vec::with_capacity(steps * n * heads),
+            terminated: Vec::with_capacity(steps * n),
+            truncated: Vec::with_capacity(steps * n),
+            finals: Vec::new(),
+            episode_sum: vec![0.0; heads],
+            term_sums: BTreeMap::new(),
+            bad_actor,
+            bad_critic,
+            pending: None,
+            laps: crate::laps::Laps::start(),
+            times: CollectTimes::default(),
+        }
+    }
+
+    /// Adds the time since the last lap to the stage `stage` picks.
+    pub fn lap(&mut self, stage: impl FnOnce(&mut CollectTimes) -> &mut f64) {
+        self.laps.add_to(stage(&mut self.times));
+    }
+
+    /// Steps stored so far.
+    pub fn steps(&self) -> usize {
+        self.step
+    }
+
+    /// The finished rollout: stage times, the per-term episode means and the mean episode
+    /// return per stream (NaN where no episode ended) filled in.
+    pub(super) fn into_rollout(self) -> Rollout {
+        let mut r = self.rollout;
+        r.times = self.times;
+        r.episode_terms = self
+            .term_sums
+            .into_iter()
+            .map(|(name, (sum, c))| (name, sum / c.max(1) as f64))
+            .collect();
+        r.episode_returns = self
+            .episode_sum
+            .iter()
+            .map(|s| {
+                if r.episodes > 0 {
+                    (*s / r.episodes as f64) as NnReal
+                } else {
+                    NnReal::NAN
+                }
+            })
+            .collect();
+        r
+    }
 }

@@ -126,11 +126,8 @@ impl World {
             self.explicit[k] = drive.explicit;
             self.tau[k] = self.explicit[k];
         }
-        let Some(mb) = self
-            .physics
-            .multibody_joints
-            .get_multibody_mut(self.multibody)
-        else {
+        let bodies = &mut self.physics.multibody_joints;
+        let Some(mb) = bodies.get_multibody_mut(self.multibody) else {
             return;
         };
         // rapier's limit row only pushes while the step starts past a limit (its impulse

@@ -58,11 +58,8 @@ impl World {
     /// Writes joint coordinates and velocities of `state` into the multibody.
     pub(super) fn set_coordinates(&mut self, state: &EnvState) {
         let robot = self.robot.clone();
-        let Some(mb) = self
-            .physics
-            .multibody_joints
-            .get_multibody_mut(self.multibody)
-        else {
+        let bodies = &mut self.physics.multibody_joints;
+        let Some(mb) = bodies.get_multibody_mut(self.multibody) else {
             return;
         };
         let mut disp = vec![0.0f32; mb.ndofs()];

@@ -1,0 +1,224 @@
+//! Watching a trained policy: `num_envs` envs run it deterministically for a while (under a
+//! fixed velocity command if asked), a row of tracking errors every 0.5 s goes to the caller,
+//! and env 0 can be recorded as a GIF or PNG frames.
+
+use super::run_dir::{io, loco_manip_config};
+use crate::error::{Error, Result};
+use crate::math::Real;
+use crate::rl::{DeployedPolicy, VecEnv, load_run};
+use crate::task::{HOLD_FOREVER, LocoManip, VelocityCommand, eval::velocity_errors};
+use std::path::{Path, PathBuf};
+
+/// What to play.
+#[derive(Clone, Debug)]
+pub struct PlayOptions {
+    /// Simulated seconds (> 0).
+    pub seconds: Real,
+    /// Parallel envs (≥ 1); the rows average over them, the recording shows env 0.
+    pub num_envs: usize,
+    /// A velocity command `(v_x, v_y, ω_z)` held by every env (also after a reset); `None`:
+    /// the env's random commands.
+    pub command: Option<VelocityCommand>,
+    /// The env seed; `None`: the run's seed + 99 (episodes it did not train on).
+    pub seed: Option<u64>,
+}
+
+/// What `play` records of env 0.
+#[derive(Clone, Debug, Default)]
+pub struct Recording {
+    /// An animated GIF (written to `<path>.tmp`, renamed when finished).
+    pub gif: Option<PathBuf>,
+    /// A folder for one PNG per recorded frame.
+    pub frames: Option<PathBuf>,
+    /// Frames per second of simulated time, in (0, 100].
+    pub fps: f64,
+}
+
+/// One row of the tracking table, every 0.5 s of simulated time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlayRow {
+    /// Simulated time \[s\].
+    pub time: Real,
+    /// Env 0's command.
+    pub command: VelocityCommand,
+    /// Env 0's body-frame `(v_x, v_y, ω_z)` \[m/s, rad/s\].
+    pub velocity: [Real; 3],
+    /// Mean over the envs of the planar linear velocity error \[m/s\].
+    pub linear_error: Real,
+    /// Mean over the envs of the yaw-rate error \[rad/s\].
+    pub angular_error: Real,
+    /// Mean over the envs of the EE's distance to its reference \[m\].
+    pub ee_error: Real,
+    /// Envs whose reference is feasible (FS).
+    pub feasible: usize,
+    /// Falls so far, all envs.
+    pub falls: usize,
+}
+
+/// What a play did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlaySummary {
+    /// Iterations and env steps the policy was trained for.
+    pub iteration: usize,
+    /// Env steps the policy was trained for.
+    pub env_steps: usize,
+    /// Control steps played.
+    pub steps: usize,
+    /// Control period \[s\].
+    pub control_dt: Real,
+    /// Falls, all envs.
+    pub falls: usize,
+    /// GIF frames written (0 without a GIF) and the control steps between frames.
+    pub gif_frames: usize,
+    /// Control steps between recorded frames.
+    pub frame_every: usize,
+    /// PNG frames written.
+    pub png_frames: usize,
+    /// The recording's size in pixels.
+    pub frame_size: (u32, u32),
+}
+
+/// Plays the policy of run folder `run`; `on_row` receives a [`PlayRow`] every 0.5 s.
+pub fn play(
+    run: &Path,
+    options: &PlayOptions,
+    recording: &Recording,
+    mut on_row: impl FnMut(&PlayRow),
+) -> Result<PlaySummary> {
+    let cfg = loco_manip_config(run)?;
+    if !(recording.fps > 0.0 && recording.fps <= 100.0) {
+        return Err(Error::InvalidArgument {
+            what: "--fps".into(),
+            message: format!("{}: outside (0, 100]", recording.fps),
+        });
+    }
+    let (seconds, num_envs) = (options.seconds, options.num_envs);
+    if !(seconds > 0.0 && seconds.is_finite()) || num_envs == 0 {
+        return Err(Error::InvalidArgument {
+            what: "play".into(),
+            message: format!("--seconds {seconds} and --num-envs {num_envs} must be > 0"),
+        });
+    }
+    let fixed = options.command;
+    let mut env_cfg = cfg.env.clone();
+    if fixed.is_some() {
+        env_cfg.commands.resample_s = HOLD_FOREVER;
+    }
+    let mut env = LocoManip::new(env_cfg, num_envs)?;
+    let saved = load_run(run, env.spec())?;
+    let mut policy = DeployedPolicy::new(&saved.ppo, num_envs, env.spec().actor_obs);
+    let mut obs = env.reset(options.seed.unwrap_or(cfg.runner.seed.wrapping_add(99)))?;
+    if let Some(cmd) = fixed {
+        for i in 0..num_envs {
+            env.set_command(i, cmd, HOLD_FOREVER);
+        }
+        obs = env.observations()?;
+    }
+    let cdt = env.sim().options().sim.control_dt();
+    let steps = (seconds / cdt).round() as usize;
+    let mut falls = 0;
+    let every = ((1.0 / (recording.fps * cdt)).round() as usize).max(1);
+    let view = crate::render::View::default();
+    let mut gif = match &recording.gif {
+        Some(path) => Some(crate::render::GifWriter::create(
+            path,
+            view.size,
+            (1000.0 * every as f64 * cdt).round() as u32,
+        )?),
+        None => None,
+    };
+    if let Some(dir) = &recording.frames {
+        io(dir, std::fs::create_dir_all(dir))?;
+    }
+    let mut frame_index = 0usize;
+    let mut record = |env: &LocoManip, t: f64, falls: usize| -> Result<()> {
+        if gif.is_none() && recording.frames.is_none() {
+            return Ok(());
+        }
+        let mut scene = crate::render::env_scene(env, 0);
+        scene
+            .hud
+            .insert(0, format!("t = {t:5.2} s   falls {falls}"));
+        let cam = crate::render::follow_camera(env, 0, &view);
+        if let Some(g) = gif.as_mut() {
+            g.frame(&cam, &scene)?;
+        }
+        if let Some(dir) = &recording.frames {
+            crate::render::write_png(
+                &dir.join(format!("frame_{frame_index:04}.png")),
+                &cam,
+                &scene,
+            )?;
+        }
+        frame_index += 1;
+        Ok(())
+    };
+    record(&env, 0.0, 0)?;
+    for k in 0..steps {
+        let a = policy.act(&obs.actor)?;
+        let step = env.step(&a)?;
+        let ended: Vec<usize> = (0..num_envs)
+            .filter(|&i| step.terminated[i] || step.truncated[i])
+            .collect();
+        falls += (0..num_envs).filter(|&i| step.terminated[i]).count();
+        policy.reset_envs(&ended);
+        obs = step.obs;
+        if let (Some(cmd), false) = (fixed, ended.is_empty()) {
+            // A reset draws a new random command; keep the requested one.
+            for &i in &ended {
+                env.set_command(i, cmd, HOLD_FOREVER);
+            }
+            obs = env.observations()?;
+        }
+        if (k + 1) % every == 0 {
+            record(&env, (k + 1) as f64 * cdt, falls)?;
+        }
+        if (k + 1) % 25 == 0 {
+            let (mut lv, mut av, mut ee, mut fs) = (0.0, 0.0, 0.0, 0);
+            for i in 0..num_envs {
+                let r = env.sim().readout(i);
+                let (el, ea) = velocity_errors(r, &env.command(i));
+                lv += el;
+                av += ea;
+                let (t, f) = env.ee_target(i);
+                ee += (t.translation.vector - r.ee_pose.translation.vector).norm();
+                fs += usize::from(f);
+            }
+            let m = num_envs as f64;
+            let r = env.sim().readout(0);
+            on_row(&PlayRow {
+                time: (k + 1) as f64 * cdt,
+                command: env.command(0),
+                velocity: [
+                    r.trunk_lin_vel_body.x,
+                    r.trunk_lin_vel_body.y,
+                    r.trunk_ang_vel_body.z,
+                ],
+                linear_error: lv / m,
+                angular_error: av / m,
+                ee_error: ee / m,
+                feasible: fs,
+                falls,
+            });
+        }
+    }
+    let gif_frames = match gif {
+        Some(g) => g.finish()?,
+        None => 0,
+    };
+    Ok(PlaySummary {
+        iteration: saved.iteration,
+        env_steps: saved.env_steps,
+        steps,
+        control_dt: cdt,
+        falls,
+        gif_frames,
+        frame_every: every,
+        png_frames: if recording.frames.is_some() {
+            frame_index
+        } else {
+            0
+        },
+        frame_size: view.size,
+    })
+}
