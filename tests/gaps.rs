@@ -1229,16 +1229,14 @@ fn learner_state_round_trips_and_a_bad_field_is_named() {
     bad["rng"] = serde_json::json!("not an rng");
     let err = other
         .load_state(&dir.join("a.safetensors"), &bad)
-        .err()
-        .expect("a corrupted rng state must not load")
+        .expect_err("a corrupted rng state must not load")
         .to_string();
     assert!(err.contains("'rng'"), "{err}");
     let mut missing = state;
     missing.as_object_mut().unwrap().remove("episode_acc");
     let err = other
         .load_state(&dir.join("a.safetensors"), &missing)
-        .err()
-        .unwrap()
+        .expect_err("a state without episode_acc must not load")
         .to_string();
     assert!(err.contains("episode_acc"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);

@@ -174,9 +174,12 @@ struct LogRow<'a> {
     update_seconds: f64,
 }
 
+/// A `log.csv` cell of a row.
+type LogCell = fn(&LogRow<'_>) -> String;
+
 /// The `log.csv` columns after `iteration,env_steps,return_<stream>…`, each with its cell's
 /// formatting: the header and every row come from this one list, so they cannot drift apart.
-const LOG_COLUMNS: &[(&str, fn(&LogRow<'_>) -> String)] = &[
+const LOG_COLUMNS: &[(&str, LogCell)] = &[
     ("episodes", |r| r.rec.episodes.to_string()),
     ("surrogate", |r| r.rec.surrogate.to_string()),
     ("value_loss", |r| r.rec.value_loss.to_string()),
