@@ -17,12 +17,15 @@ mod env;
 pub mod envs;
 pub mod fused;
 mod gae;
+mod init;
+mod learner_state;
 pub mod loss;
 mod normalizer;
 pub mod onnx;
 pub mod optim;
 mod policy;
 mod ppo;
+mod ppo_config;
 pub mod roa;
 mod runner;
 pub mod storage;
@@ -32,12 +35,13 @@ pub use self::deploy::DeployedPolicy;
 pub use self::device::ComputeDevice;
 pub use self::env::{EnvSpec, Observations, Step, VecEnv};
 pub use self::gae::{GaeInputs, gae};
+pub use self::init::deterministic_init;
+pub use self::learner_state::LearnerState;
 pub use self::normalizer::{RunningNormalizer, replace_bad_rows, rows_except};
 pub use self::onnx::{OnnxOptions, OnnxSummary, export_onnx, onnx_bytes};
 pub use self::policy::{ActorCritic, Mlp, MlpKernels, PolicyConfig};
-pub use self::ppo::{
-    AdvantageMixing, LearnerState, LrSchedule, Ppo, PpoConfig, UpdateStats, deterministic_init,
-};
+pub use self::ppo::{Ppo, UpdateStats};
+pub use self::ppo_config::{AdvantageMixing, LrSchedule, PpoConfig};
 pub use self::roa::{HistoryBuffer, RoaConfig, RoaNets};
 pub use self::runner::{
     IterationRecord, Runner, RunnerConfig, SavedRun, collect_rollout, load_run,

@@ -2,13 +2,19 @@
 //! GAE with proper time-out bootstrapping, clipped surrogate and value losses, advantage
 //! normalisation, entropy bonus, global-norm gradient clipping, AdamW, a fixed or KL-adaptive
 //! learning rate, epochs × minibatches, running observation normalisers, and NaN guards.
+//!
+//! This file is the learner: building it, acting and storing steps (the halves of the rollout
+//! loop [`crate::rl::collect_rollout`] runs), the update and deployment. Its configuration is
+//! `ppo_config.rs`, its checkpoint `learner_state.rs`, the rollout buffer and GAE assembly
+//! `storage.rs`, the initial weights `init.rs`.
 
-use super::device::ComputeDevice;
 use super::env::{EnvSpec, Observations, Step};
+use super::init::deterministic_init;
 use super::loss;
 use super::normalizer::{RunningNormalizer, replace_bad_rows, rows_except};
 use super::optim::Adam;
 use super::policy::{ActorCritic, PolicyConfig};
+use super::ppo_config::{LrSchedule, PpoConfig};
 use super::roa::{HistoryBuffer, RoaConfig, RoaNets};
 use super::storage::{
     FinalObservation, PendingStep, Rollout, RolloutBuffer, bootstrap_values, gather_rows,
@@ -20,186 +26,10 @@ use candle_core::{DType, Device, Tensor};
 use candle_nn::{Module, VarBuilder, VarMap};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 /// Salt of the action-sampling RNG's seed (`seed ^ salt`), apart from the env's streams.
 const SAMPLING_SEED_SALT: u64 = 0x5eed;
-
-/// How the learning rate evolves.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
-pub enum LrSchedule {
-    /// Constant learning rate.
-    Fixed,
-    /// rsl_rl's rule after every minibatch: `lr /= factor` if `KL > 2·target`, `lr *= factor` if
-    /// `KL < target/2`, clamped to `[min, max]`.
-    Adaptive {
-        /// KL target. rsl_rl: 0.01.
-        kl_target: f64,
-        /// Multiplicative factor. rsl_rl: 1.5.
-        factor: f64,
-        /// Lower bound. rsl_rl: 1e-5.
-        min: f64,
-        /// Upper bound. rsl_rl: 1e-2.
-        max: f64,
-    },
-}
-
-impl LrSchedule {
-    /// The learning rate after a minibatch step that measured `kl` = KL(old ‖ new):
-    /// `Fixed` keeps `lr`; `Adaptive` gives `max(lr / factor, min)` if `kl > 2·target`,
-    /// `min(lr · factor, max)` if `0 < kl < target / 2`, else `lr` (rsl_rl's rule; a KL of
-    /// exactly 0, e.g. a step that changed nothing, does not raise the rate).
-    pub fn next(&self, lr: f64, kl: f64) -> f64 {
-        match *self {
-            LrSchedule::Fixed => lr,
-            LrSchedule::Adaptive {
-                kl_target,
-                factor,
-                min,
-                max,
-            } => {
-                if kl > 2.0 * kl_target {
-                    (lr / factor).max(min)
-                } else if kl < 0.5 * kl_target && kl > 0.0 {
-                    (lr * factor).min(max)
-                } else {
-                    lr
-                }
-            }
-        }
-    }
-}
-
-/// Advantage mixing across two reward streams (Fu et al., *Deep Whole-Body Control*, CoRL 2022):
-/// the actions split into a leg group (the first `leg_actions` dims) and an arm group, each with
-/// its own log-probability, and `A_leg' = A_leg + β A_arm`, `A_arm' = A_arm + β A_leg` with
-/// `β = min(1, iteration / ramp_iterations)`; the surrogate is the sum of the two groups'.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct AdvantageMixing {
-    /// Number of leading action dims that belong to the legs. Default 12.
-    pub leg_actions: usize,
-    /// Reward stream of the legs. Default 0.
-    pub leg_stream: usize,
-    /// Reward stream of the arm. Default 1.
-    pub arm_stream: usize,
-    /// Iterations over which β ramps from 0 to 1. Default 3000 (DWBC).
-    pub ramp_iterations: usize,
-}
-
-impl Default for AdvantageMixing {
-    fn default() -> Self {
-        AdvantageMixing {
-            leg_actions: 12,
-            leg_stream: 0,
-            arm_stream: 1,
-            ramp_iterations: 3000,
-        }
-    }
-}
-
-impl AdvantageMixing {
-    /// `β` at `iteration`.
-    pub fn beta(&self, iteration: u64) -> f64 {
-        if self.ramp_iterations == 0 {
-            1.0
-        } else {
-            (iteration as f64 / self.ramp_iterations as f64).min(1.0)
-        }
-    }
-}
-
-/// PPO hyperparameters; defaults as rsl_rl / legged_gym.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct PpoConfig {
-    /// Discount γ. Default 0.99.
-    pub gamma: f64,
-    /// GAE λ. Default 0.95.
-    pub lambda: f64,
-    /// Surrogate clip ε. Default 0.2.
-    pub clip: f64,
-    /// Value clip (same as ε in rsl_rl). Default 0.2.
-    pub value_clip: f64,
-    /// Value-loss coefficient. Default 1.0.
-    pub value_coef: f64,
-    /// Entropy coefficient. Default 0.01.
-    pub entropy_coef: f64,
-    /// Entropy coefficient of each action dim, overriding `entropy_coef` when not empty (its
-    /// length must be the action count): the bonus is `Σ_j c_j (½ + ½ log 2π + log σ_j)`, so
-    /// one group of actions can keep exploring while another's noise is left to fall (on the
-    /// loco-manipulation task the last six dims are the arm's; the reaching experiments give
-    /// the legs 0.01 and the arm 0). `log.csv`'s `entropy` stays the plain entropy. Default
-    /// empty.
-    pub entropy_coef_per_action: Vec<f64>,
-    /// Initial learning rate. Default 1e-3.
-    pub learning_rate: f64,
-    /// Learning-rate schedule. Default adaptive (0.01, ×/÷1.5, [1e-5, 1e-2]).
-    pub schedule: LrSchedule,
-    /// Passes over each rollout. Default 5.
-    pub epochs: usize,
-    /// Minibatches per pass. Default 4.
-    pub minibatches: usize,
-    /// Steps per env per rollout. Default 24.
-    pub steps_per_env: usize,
-    /// Global gradient-norm clip. Default 1.0.
-    pub max_grad_norm: f64,
-    /// AdamW weight decay. Default 0 (plain Adam).
-    pub weight_decay: f64,
-    /// Normalise observations with running statistics. Default true.
-    pub normalize_observations: bool,
-    /// Scale each reward stream by the running standard deviation of its discounted return,
-    /// as SB3's `VecNormalize(norm_reward=True)`: per env `R ← γR + r` (reset where an episode
-    /// ends), the statistics updated with every step's `R`, and the stored reward
-    /// `clip(r / √(Var[R] + 1e-8), ±10)` (no mean subtracted, so the sign of a reward is kept).
-    /// The advantages and value targets see the scaled rewards; `log.csv`'s episode returns
-    /// and `terms.csv` stay raw. Default false.
-    pub reward_scaling: bool,
-    /// An observation row with a NaN, an infinity or an entry beyond this magnitude is
-    /// replaced by the normaliser's mean before it is used or counted in the statistics, and
-    /// reported (`bad_observations` in `log.csv`). Default 1e6.
-    pub observation_limit: f64,
-    /// Advantage mixing between a leg and an arm reward stream. Default off (advantages of all
-    /// streams are summed).
-    pub advantage_mixing: Option<AdvantageMixing>,
-    /// Regularized online adaptation (privileged and history encoders). Default off.
-    pub roa: Option<RoaConfig>,
-    /// Where the networks and the update run. Default the CPU.
-    pub device: ComputeDevice,
-}
-
-impl Default for PpoConfig {
-    fn default() -> Self {
-        PpoConfig {
-            gamma: 0.99,
-            lambda: 0.95,
-            clip: 0.2,
-            value_clip: 0.2,
-            value_coef: 1.0,
-            entropy_coef: 0.01,
-            entropy_coef_per_action: Vec::new(),
-            learning_rate: 1e-3,
-            schedule: LrSchedule::Adaptive {
-                kl_target: 0.01,
-                factor: 1.5,
-                min: 1e-5,
-                max: 1e-2,
-            },
-            epochs: 5,
-            minibatches: 4,
-            steps_per_env: 24,
-            max_grad_norm: 1.0,
-            weight_decay: 0.0,
-            normalize_observations: true,
-            reward_scaling: false,
-            observation_limit: 1e6,
-            advantage_mixing: None,
-            roa: None,
-            device: ComputeDevice::Cpu,
-        }
-    }
-}
 
 /// Statistics of one update.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
@@ -229,115 +59,43 @@ pub struct UpdateStats {
     pub grad_norm: f64,
 }
 
-/// The learner's state besides its tensors (parameters and Adam moments, in the safetensors
-/// file): what `checkpoint.json` stores under `learner`. Field names are the JSON keys, in
-/// the order the earlier hand-written JSON had (alphabetical).
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct LearnerState {
-    /// The actor observations' running normaliser.
-    pub actor_normalizer: RunningNormalizer,
-    /// Adam's step count.
-    pub adam_step: u64,
-    /// The critic observations' running normaliser.
-    pub critic_normalizer: RunningNormalizer,
-    /// The discounted return of every env and stream `(N, heads)` (`reward_scaling`; absent in
-    /// checkpoints written before it existed).
-    #[serde(default)]
-    pub discounted_return: Option<Vec<f64>>,
-    /// Running episode return of every env and stream `(N, heads)`.
-    pub episode_acc: Vec<f64>,
-    /// Updates done.
-    pub iterations: u64,
-    /// The current learning rate.
-    pub learning_rate: f64,
-    /// Statistics of the discounted returns per stream (absent in older checkpoints).
-    #[serde(default)]
-    pub return_normalizer: Option<RunningNormalizer>,
-    /// The action-sampling RNG.
-    pub rng: ChaCha8Rng,
-    /// The history encoder's Adam step count (ROA; `null` otherwise).
-    pub roa_adam_step: Option<u64>,
-    /// The observation histories (ROA; `null` otherwise).
-    pub roa_history: Option<HistoryBuffer>,
-}
-
 /// The PPO learner: policy, optimiser, normalisers and the sampling RNG.
 pub struct Ppo {
-    cfg: PpoConfig,
+    pub(super) cfg: PpoConfig,
     /// The candle device of `cfg.device`.
-    dev: Device,
-    policy: ActorCritic,
-    varmap: VarMap,
-    opt: Adam,
-    lr: f64,
-    actor_norm: RunningNormalizer,
-    critic_norm: RunningNormalizer,
-    rng: ChaCha8Rng,
-    actions: usize,
-    heads: usize,
+    pub(super) dev: Device,
+    pub(super) policy: ActorCritic,
+    pub(super) varmap: VarMap,
+    pub(super) opt: Adam,
+    pub(super) lr: f64,
+    pub(super) actor_norm: RunningNormalizer,
+    pub(super) critic_norm: RunningNormalizer,
+    pub(super) rng: ChaCha8Rng,
+    pub(super) actions: usize,
+    pub(super) heads: usize,
     /// The parameters the PPO loss trains, in name order (fixed summation order for the norm).
-    vars: Vec<candle_core::Var>,
+    pub(super) vars: Vec<candle_core::Var>,
     /// Their names.
-    names: Vec<String>,
+    pub(super) names: Vec<String>,
     /// ROA encoders, the history encoder's own optimiser and variables, and the histories.
-    roa: Option<RoaState>,
+    pub(super) roa: Option<RoaState>,
     /// Updates done (drives the advantage-mixing ramp).
-    iterations: u64,
+    pub(super) iterations: u64,
     /// Running episode return of every env and stream `(N, heads)`, carried across rollouts.
-    episode_acc: Vec<f64>,
+    pub(super) episode_acc: Vec<f64>,
     /// Statistics of the discounted returns per stream (`PpoConfig::reward_scaling`).
-    return_norm: RunningNormalizer,
+    pub(super) return_norm: RunningNormalizer,
     /// The discounted return `R` of every env and stream `(N, heads)` (`reward_scaling`).
-    discounted_return: Vec<f64>,
+    pub(super) discounted_return: Vec<f64>,
 }
 
-struct RoaState {
-    cfg: RoaConfig,
-    nets: RoaNets,
-    opt: Adam,
-    vars: Vec<candle_core::Var>,
-    names: Vec<String>,
-    history: HistoryBuffer,
-}
-
-/// Re-draws every linear layer's weight and bias from `U(-1/√fan_in, 1/√fan_in)` (candle's
-/// default distribution) with a ChaCha generator seeded by `seed`, visiting parameters in name
-/// order: candle's CPU generator cannot be seeded, and this makes initial weights reproducible.
-/// Returns the variables in that order.
-pub fn deterministic_init(varmap: &VarMap, seed: u64) -> Result<Vec<(String, candle_core::Var)>> {
-    let data = varmap.data().lock().map_err(|_| Error::InvalidArgument {
-        what: "policy parameters".into(),
-        message: "parameter store is poisoned".into(),
-    })?;
-    let mut named: Vec<(String, candle_core::Var)> =
-        data.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
-    named.sort_by(|a, b| a.0.cmp(&b.0));
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let fan_in_of = |name: &str| -> Option<usize> {
-        let w = format!("{}.weight", name.rsplit_once('.')?.0);
-        named
-            .iter()
-            .find(|(k, _)| *k == w)
-            .map(|(_, v)| v.as_tensor().dims()[1])
-    };
-    for (name, var) in &named {
-        if !(name.ends_with(".weight") || name.ends_with(".bias")) {
-            continue;
-        }
-        let Some(fan_in) = fan_in_of(name) else {
-            continue;
-        };
-        let bound = 1.0 / (fan_in as f64).sqrt();
-        let n = var.as_tensor().elem_count();
-        let values: Vec<NnReal> = (0..n)
-            .map(|_| rng.random_range(-bound..bound) as NnReal)
-            .collect();
-        var.set(
-            &Tensor::from_vec(values, var.as_tensor().shape(), var.as_tensor().device())?
-                .to_dtype(var.as_tensor().dtype())?,
-        )?;
-    }
-    Ok(named)
+pub(super) struct RoaState {
+    pub(super) cfg: RoaConfig,
+    pub(super) nets: RoaNets,
+    pub(super) opt: Adam,
+    pub(super) vars: Vec<candle_core::Var>,
+    pub(super) names: Vec<String>,
+    pub(super) history: HistoryBuffer,
 }
 
 /// `v` as a `(len / cols, cols)` tensor on `dev`.
@@ -486,259 +244,6 @@ impl Ppo {
     /// The observation normalisers `(actor, critic)`, exported with the policy.
     pub fn normalizers(&self) -> (&RunningNormalizer, &RunningNormalizer) {
         (&self.actor_norm, &self.critic_norm)
-    }
-
-    /// Writes parameters and Adam moments to `tensors` (safetensors, atomically) and returns the
-    /// rest of the learner state (learning rate, Adam step, RNG, normalisers) as JSON.
-    pub fn save_state(&self, tensors: &std::path::Path) -> Result<serde_json::Value> {
-        let mut map = std::collections::HashMap::new();
-        let mut groups = vec![(&self.names, &self.vars, &self.opt)];
-        if let Some(r) = &self.roa {
-            groups.push((&r.names, &r.vars, &r.opt));
-        }
-        for (names, vars, opt) in groups {
-            let (m, v) = opt.moments();
-            for (i, (name, var)) in names.iter().zip(vars).enumerate() {
-                map.insert(format!("param.{name}"), var.as_tensor().clone());
-                map.insert(format!("adam_m.{name}"), m[i].clone());
-                map.insert(format!("adam_v.{name}"), v[i].clone());
-            }
-        }
-        let tmp = tensors.with_extension("safetensors.tmp");
-        candle_core::safetensors::save(&map, &tmp)?;
-        std::fs::rename(&tmp, tensors).map_err(|source| Error::Io {
-            path: tensors.into(),
-            source,
-        })?;
-        serde_json::to_value(self.learner_state()).map_err(|e| Error::InvalidArgument {
-            what: "learner state".into(),
-            message: e.to_string(),
-        })
-    }
-
-    /// The learner's state besides its tensors, as a checkpoint stores it.
-    pub fn learner_state(&self) -> LearnerState {
-        LearnerState {
-            actor_normalizer: self.actor_norm.clone(),
-            adam_step: self.opt.step,
-            critic_normalizer: self.critic_norm.clone(),
-            discounted_return: Some(self.discounted_return.clone()),
-            episode_acc: self.episode_acc.clone(),
-            iterations: self.iterations,
-            learning_rate: self.lr,
-            return_normalizer: Some(self.return_norm.clone()),
-            rng: self.rng.clone(),
-            roa_adam_step: self.roa.as_ref().map(|r| r.opt.step),
-            roa_history: self.roa.as_ref().map(|r| r.history.clone()),
-        }
-    }
-
-    /// Restores what [`Ppo::save_state`] wrote. The learner must have been built with the same
-    /// configuration (the tensors are checked by name and shape).
-    ///
-    /// For a resume: the per-env state (running episode returns, ROA histories) must match
-    /// this learner's number of envs, else the error names the field.
-    pub fn load_state(
-        &mut self,
-        tensors: &std::path::Path,
-        state: &serde_json::Value,
-    ) -> Result<()> {
-        self.load(tensors, state, true)
-    }
-
-    /// As [`Ppo::load_state`] for a learner built for another number of envs (evaluation,
-    /// deployment): parameters, Adam moments, normalisers, learning rate and RNG are restored;
-    /// the per-env state (running episode returns, ROA histories) starts empty.
-    pub fn load_learner(
-        &mut self,
-        tensors: &std::path::Path,
-        state: &serde_json::Value,
-    ) -> Result<()> {
-        self.load(tensors, state, false)
-    }
-
-    fn load(
-        &mut self,
-        tensors: &std::path::Path,
-        state: &serde_json::Value,
-        per_env: bool,
-    ) -> Result<()> {
-        if !tensors.is_file() {
-            return Err(Error::Io {
-                path: tensors.into(),
-                source: std::io::Error::new(
-                    std::io::ErrorKind::NotFound,
-                    "checkpoint tensors not found",
-                ),
-            });
-        }
-        let map = candle_core::safetensors::load(tensors, &self.dev)?;
-        let get = |key: String| {
-            map.get(&key)
-                .cloned()
-                .ok_or_else(|| Error::InvalidArgument {
-                    what: format!("checkpoint {}", tensors.display()),
-                    message: format!("missing tensor '{key}'"),
-                })
-        };
-        let restore = |names: &[String], vars: &[candle_core::Var], opt: &mut Adam| -> Result<()> {
-            let mut m = Vec::new();
-            let mut v = Vec::new();
-            for (name, var) in names.iter().zip(vars) {
-                let p = get(format!("param.{name}"))?;
-                if p.dims() != var.as_tensor().dims() {
-                    return Err(Error::Shape {
-                        what: format!("checkpoint parameter '{name}'"),
-                        expected: format!("{:?}", var.as_tensor().dims()),
-                        got: format!("{:?}", p.dims()),
-                    });
-                }
-                var.set(&p)?;
-                m.push(get(format!("adam_m.{name}"))?);
-                v.push(get(format!("adam_v.{name}"))?);
-            }
-            opt.set_moments(m, v)
-        };
-        // Decoded and size-checked before anything below is replaced.
-        let LearnerState {
-            actor_normalizer: actor_norm,
-            adam_step,
-            critic_normalizer: critic_norm,
-            discounted_return,
-            episode_acc,
-            iterations,
-            learning_rate: lr,
-            return_normalizer: return_norm,
-            rng,
-            roa_adam_step,
-            roa_history,
-        } = self.decode_state(state)?;
-        let size = |k: &str, got: usize, want: usize, means: &str| -> Result<()> {
-            if got == want {
-                Ok(())
-            } else {
-                Err(Error::InvalidArgument {
-                    what: format!("checkpoint state field '{k}'"),
-                    message: format!(
-                        "has {got} values where this learner has {want} ({means}): the \
-                         checkpoint was written for another configuration"
-                    ),
-                })
-            }
-        };
-        if per_env {
-            size(
-                "episode_acc",
-                episode_acc.len(),
-                self.episode_acc.len(),
-                "num_envs × reward streams",
-            )?;
-        }
-        actor_norm.check("checkpoint state field 'actor_normalizer'")?;
-        critic_norm.check("checkpoint state field 'critic_normalizer'")?;
-        size(
-            "actor_normalizer",
-            actor_norm.dim(),
-            self.actor_norm.dim(),
-            "actor observation size",
-        )?;
-        size(
-            "critic_normalizer",
-            critic_norm.dim(),
-            self.critic_norm.dim(),
-            "critic observation size",
-        )?;
-        if let Some(n) = &return_norm {
-            n.check("checkpoint state field 'return_normalizer'")?;
-            size(
-                "return_normalizer",
-                n.dim(),
-                self.return_norm.dim(),
-                "reward streams",
-            )?;
-        }
-        if let (true, Some(d)) = (per_env, &discounted_return) {
-            size(
-                "discounted_return",
-                d.len(),
-                self.discounted_return.len(),
-                "num_envs × reward streams",
-            )?;
-        }
-        let mut roa_state = None;
-        if let Some(r) = self.roa.as_ref() {
-            let missing = |k: &str| Error::InvalidArgument {
-                what: "checkpoint state".into(),
-                message: format!("missing field '{k}' (the learner has ROA encoders)"),
-            };
-            let step = roa_adam_step.ok_or_else(|| missing("roa_adam_step"))?;
-            let history = roa_history.ok_or_else(|| missing("roa_history"))?;
-            let (got, want) = (history.shape(), r.history.shape());
-            if per_env && got != want {
-                return Err(Error::InvalidArgument {
-                    what: "checkpoint state field 'roa_history'".into(),
-                    message: format!(
-                        "(history length, observation size, values) = {got:?} where this learner \
-                         has {want:?}: the checkpoint was written for another configuration"
-                    ),
-                });
-            }
-            roa_state = Some((step, history));
-        }
-        // The tensors (checked by name and shape), then the state.
-        restore(&self.names, &self.vars, &mut self.opt)?;
-        if let Some(r) = self.roa.as_mut() {
-            restore(&r.names, &r.vars, &mut r.opt)?;
-            if let Some((step, history)) = roa_state {
-                r.opt.step = step;
-                if per_env {
-                    r.history = history;
-                }
-            }
-        }
-        self.lr = lr;
-        self.opt.lr = lr;
-        self.opt.step = adam_step;
-        self.rng = rng;
-        self.iterations = iterations;
-        if per_env {
-            self.episode_acc = episode_acc;
-        }
-        self.actor_norm = actor_norm;
-        self.critic_norm = critic_norm;
-        if let Some(n) = return_norm {
-            self.return_norm = n;
-        }
-        if let (true, Some(d)) = (per_env, discounted_return) {
-            self.discounted_return = d;
-        }
-        Ok(())
-    }
-
-    /// Decodes a checkpoint's learner state; a field that does not decode is named (found by
-    /// swapping the checkpoint's fields one at a time into this learner's own, valid state).
-    fn decode_state(&self, state: &serde_json::Value) -> Result<LearnerState> {
-        let err = match serde_json::from_value::<LearnerState>(state.clone()) {
-            Ok(s) => return Ok(s),
-            Err(e) => e,
-        };
-        let own = serde_json::to_value(self.learner_state()).ok();
-        if let (Some(obj), Some(serde_json::Value::Object(good))) = (state.as_object(), own) {
-            for (k, v) in obj {
-                let mut probe = good.clone();
-                probe.insert(k.clone(), v.clone());
-                if let Err(e) = serde_json::from_value::<LearnerState>(probe.into()) {
-                    return Err(Error::InvalidArgument {
-                        what: format!("checkpoint state field '{k}'"),
-                        message: e.to_string(),
-                    });
-                }
-            }
-        }
-        Err(Error::InvalidArgument {
-            what: "checkpoint state".into(),
-            message: err.to_string(),
-        })
     }
 
     /// `PpoConfig::reward_scaling` for one step's rewards `(N, heads)`: `R ← γR + r`, the

@@ -20,7 +20,8 @@
 
 use super::env::{Observations, VecEnv};
 use super::policy::PolicyConfig;
-use super::ppo::{Ppo, PpoConfig, UpdateStats};
+use super::ppo::{Ppo, UpdateStats};
+use super::ppo_config::PpoConfig;
 use super::storage::Rollout;
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
