@@ -250,11 +250,14 @@ fn run(cli: Cli) -> pfg::Result<()> {
                 &out,
                 &options,
                 &overrides,
-                |m| {
-                    println!(
+                |p| match p {
+                    workflow::AblationProgress::Training(m) => println!(
                         "== {}: {} iterations × {} envs",
                         m.name, m.iterations, m.num_envs
-                    )
+                    ),
+                    workflow::AblationProgress::Evaluated { method, seconds } => {
+                        eprintln!("evaluated {} in {seconds:.0} s", method.name)
+                    }
                 },
             )?;
             print_report(&files);
@@ -265,16 +268,6 @@ fn run(cli: Cli) -> pfg::Result<()> {
             onnx,
             f32_normalizer,
         } => {
-            let cfg = TrainConfig::load(&run.join("config.toml"), &[])?;
-            let spec = match cfg.task.name {
-                TaskName::Pendulum => Pendulum::new(1).spec().clone(),
-                TaskName::LocoManip => {
-                    pfg::task::LocoManip::new(pfg::task::eval::eval_env_config(&cfg.env), 1)?
-                        .spec()
-                        .clone()
-                }
-            };
-            let saved = pfg::rl::load_run(&run, &spec)?;
             let options = pfg::rl::onnx::OnnxOptions {
                 normalizer: if f32_normalizer {
                     pfg::rl::onnx::NormalizerPrecision::F32
@@ -282,7 +275,7 @@ fn run(cli: Cli) -> pfg::Result<()> {
                     pfg::rl::onnx::NormalizerPrecision::F64
                 },
             };
-            let s = pfg::rl::onnx::export_onnx_with(&saved.ppo, spec.actor_obs, &onnx, &options)?;
+            let s = workflow::export_run(&run, &onnx, &options)?;
             println!("wrote {}: {s}", onnx.display());
             Ok(())
         }
@@ -463,19 +456,18 @@ fn play(
     recording: &workflow::Recording,
     table: bool,
 ) -> pfg::Result<()> {
-    let mut header = table;
+    if table {
+        println!(
+            "policy of {}; env 0 every 0.5 s, errors averaged over all envs",
+            run.display()
+        );
+        println!(
+            "   t [s]   cmd vx   vy    wz  |  v_x   v_y   w_z  |  mean LVTE  AVTE  EE pos err  FS  falls"
+        );
+    }
     let summary = workflow::play(run, options, recording, |row| {
         if !table {
             return;
-        }
-        if std::mem::take(&mut header) {
-            println!(
-                "policy of {}; env 0 every 0.5 s, errors averaged over all envs",
-                run.display()
-            );
-            println!(
-                "   t [s]   cmd vx   vy    wz  |  v_x   v_y   w_z  |  mean LVTE  AVTE  EE pos err  FS  falls"
-            );
         }
         println!(
             "{:8.2}  {:6.2} {:5.2} {:5.2} | {:5.2} {:5.2} {:5.2} |  {:9.3} {:5.3} {:10.3} {:3} {:5}",

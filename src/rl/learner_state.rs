@@ -38,8 +38,9 @@ pub struct LearnerState {
     pub rng: ChaCha8Rng,
     /// The history encoder's Adam step count (ROA; `null` otherwise).
     pub roa_adam_step: Option<u64>,
-    /// The observation histories (ROA; `null` otherwise).
-    pub roa_history: Option<HistoryBuffer>,
+    /// The observation histories (ROA; `null` otherwise), as a [`HistoryBuffer`]'s JSON:
+    /// decoded only by a learner with ROA encoders, so a learner without them ignores it.
+    pub roa_history: Option<serde_json::Value>,
 }
 
 impl Ppo {
@@ -84,7 +85,10 @@ impl Ppo {
             return_normalizer: Some(self.return_norm.clone()),
             rng: self.rng.clone(),
             roa_adam_step: self.roa.as_ref().map(|r| r.opt.step),
-            roa_history: self.roa.as_ref().map(|r| r.history.clone()),
+            roa_history: self
+                .roa
+                .as_ref()
+                .and_then(|r| serde_json::to_value(&r.history).ok()),
         }
     }
 
@@ -227,7 +231,12 @@ impl Ppo {
                 message: format!("missing field '{k}' (the learner has ROA encoders)"),
             };
             let step = roa_adam_step.ok_or_else(|| missing("roa_adam_step"))?;
-            let history = roa_history.ok_or_else(|| missing("roa_history"))?;
+            let history: HistoryBuffer =
+                serde_json::from_value(roa_history.ok_or_else(|| missing("roa_history"))?)
+                    .map_err(|e| Error::InvalidArgument {
+                        what: "checkpoint state field 'roa_history'".into(),
+                        message: e.to_string(),
+                    })?;
             let (got, want) = (history.shape(), r.history.shape());
             if per_env && got != want {
                 return Err(Error::InvalidArgument {

@@ -605,6 +605,16 @@ impl Ppo {
         Ok(buf.into_rollout())
     }
 
+    /// Runs `steps_per_env` steps of `env` from `obs` and computes advantages and returns.
+    #[deprecated(note = "the runner owns the rollout loop now: use `pfg::rl::collect_rollout`")]
+    pub fn collect<E: super::VecEnv>(
+        &mut self,
+        env: &mut E,
+        obs: &mut Observations,
+    ) -> Result<Rollout> {
+        super::runner::collect_rollout(self, env, obs)
+    }
+
     /// `epochs × minibatches` gradient steps on a rollout.
     pub fn update(&mut self, r: &Rollout) -> Result<UpdateStats> {
         let total = r.log_probs.len();

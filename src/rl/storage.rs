@@ -44,7 +44,7 @@ pub struct Rollout {
     /// Env steps whose action row the env rejected as non-finite ([`crate::rl::Step::invalid_actions`]).
     pub invalid_actions: usize,
     /// Observation rows (actor, critic or pre-reset critic) replaced for holding a non-finite
-    /// or out-of-limit entry ([`PpoConfig::observation_limit`]).
+    /// or out-of-limit entry ([`super::PpoConfig::observation_limit`]).
     pub bad_observations: usize,
     /// Mean per-term reward sums of the finished episodes, as the environment reports them.
     pub episode_terms: Vec<(String, f64)>,

@@ -5,7 +5,7 @@
 //! Explicit torques are applied as an equal and opposite pair on child and parent (the
 //! multibody projects the pair through `Jᵀ`, so it is exactly `τ` on the DoF).
 
-use super::convert::from_gpose;
+use super::convert::{from_gpose, to_gvec};
 use super::options::{PdIntegration, SimOptions};
 use super::randomization::EnvParams;
 use super::robot::SimRobot;
@@ -165,6 +165,26 @@ impl World {
             mb.damping_mut()[d.assembly] = d.base_damping + kd;
             if let Some(link) = mb.link_mut(d.link) {
                 link.joint.set_spring(d.axis, kp, self.targets[k] as f32);
+            }
+        }
+    }
+
+    /// Applies this substep's explicit torques: `τ_k` about joint `k`'s world axis on its child
+    /// and `−τ_k` on its parent (a force pair along the axis for a prismatic joint).
+    pub(super) fn apply_explicit_torques(&mut self) {
+        let robot = self.robot.clone();
+        for (k, j) in robot.joints.iter().enumerate() {
+            let (ph, ch) = (self.bodies[j.parent], self.bodies[j.child]);
+            let child = &self.physics.bodies[ch];
+            let axis_w = *child.rotation() * to_gvec(&j.axis);
+            let tau = self.explicit[k] as f32;
+            if j.prismatic {
+                let at = child.position().translation;
+                self.physics.bodies[ch].add_force_at_point(axis_w * tau, at, false);
+                self.physics.bodies[ph].add_force_at_point(-axis_w * tau, at, false);
+            } else {
+                self.physics.bodies[ch].add_torque(axis_w * tau, false);
+                self.physics.bodies[ph].add_torque(-axis_w * tau, false);
             }
         }
     }

@@ -239,7 +239,6 @@ impl World {
         self.targets.extend_from_slice(targets);
         let nfeet = self.robot.feet.len();
         let mut impulse = vec![0.0; nfeet];
-        let robot = self.robot.clone();
         self.read_joints();
         for _ in 0..self.options.decimation {
             let mut feedforward = std::mem::take(&mut self.feedforward);
@@ -251,20 +250,7 @@ impl World {
                 b.reset_forces(false);
                 b.reset_torques(false);
             }
-            for (k, j) in robot.joints.iter().enumerate() {
-                let (ph, ch) = (self.bodies[j.parent], self.bodies[j.child]);
-                let child = &self.physics.bodies[ch];
-                let axis_w = *child.rotation() * to_gvec(&j.axis);
-                let tau = self.explicit[k] as f32;
-                if j.prismatic {
-                    let at = child.position().translation;
-                    self.physics.bodies[ch].add_force_at_point(axis_w * tau, at, false);
-                    self.physics.bodies[ph].add_force_at_point(-axis_w * tau, at, false);
-                } else {
-                    self.physics.bodies[ch].add_torque(axis_w * tau, false);
-                    self.physics.bodies[ph].add_torque(-axis_w * tau, false);
-                }
-            }
+            self.apply_explicit_torques();
             self.apply_disturbance(disturbance);
             self.physics.step();
             self.add_foot_impulses(&mut impulse);

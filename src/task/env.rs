@@ -5,8 +5,9 @@
 //! A control step ([`LocoManip`]'s `VecEnv::step`) runs named stages, each in the file of its
 //! concept: actions → PD targets (`actuation.rs`), the simulator, commands and trajectories
 //! (`commands.rs`), planner references and FS (`feasibility.rs`), rewards ([`RewardSet`]) and
-//! terminations (`terminations.rs`), episode statistics and resets (`episode.rs`), and the
-//! observations (`observe.rs`). The per-env task state is `state.rs`.
+//! terminations (`terminations.rs`), the envs that ended (their statistics in `episode.rs`,
+//! final critic observations and resets in `finish_episodes` here), and the observations
+//! (`observe.rs`). The per-env task state is `state.rs`.
 
 use super::actuation::{ActionMap, invalid_action_rows};
 use super::config::{ArmAction, LocoManipConfig, SoftReward};
@@ -55,7 +56,7 @@ pub struct LocoManip {
     pub(super) action_scales: Vec<Real>,
     pub(super) arm: Vec<usize>,
     pub(super) seed: u64,
-    /// Target-distance curriculum level (see [`PlannerOptions::curriculum_iterations`]).
+    /// Target-distance curriculum level (see [`super::planner::PlannerOptions::curriculum_iterations`]).
     pub(super) target_level: Real,
     /// `F_soft` and its minimiser, where a soft feature is on.
     pub(super) soft: Option<SoftFeasibility>,

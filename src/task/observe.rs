@@ -20,6 +20,7 @@ pub(super) const SOFT_LEAN: ObsItem = ObsItem {
     dim: 6,
 };
 
+/// A pose as `(x, y, z, log R)`: translation \[m\], then the rotation vector \[rad\].
 pub(super) fn pose6(p: &Pose) -> [Real; 6] {
     let t = p.translation.vector;
     let w = so3::log(&p.rotation);

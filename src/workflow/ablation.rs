@@ -9,14 +9,28 @@ use crate::error::{Error, Result};
 use crate::task::{EvalOptions, LocoManip};
 use std::path::{Path, PathBuf};
 
-/// One method of the ablation, announced before it trains.
+/// What the ablation reports as it goes.
+#[derive(Clone, Debug, PartialEq)]
+pub enum AblationProgress<'a> {
+    /// A method is about to train.
+    Training(&'a AblationMethod),
+    /// A method was evaluated, in `seconds` of wall time.
+    Evaluated {
+        /// The method.
+        method: &'a AblationMethod,
+        /// Wall-clock seconds of its evaluation.
+        seconds: f64,
+    },
+}
+
+/// One method of the ablation.
 #[derive(Clone, Debug, PartialEq)]
 pub struct AblationMethod {
     /// The config file's stem (`aac_pfg`, …).
     pub name: String,
     /// Its run folder (`<out>/<name>`).
     pub dir: PathBuf,
-    /// Iterations and envs it trains with.
+    /// Iterations it trains.
     pub iterations: usize,
     /// Parallel envs.
     pub num_envs: usize,
@@ -25,7 +39,7 @@ pub struct AblationMethod {
 /// Trains and evaluates every configuration in `configs` (loco_manip only) with `overrides`
 /// (then `iterations` / `num_envs` where given) into `<out>/<method>`, draws
 /// `fig5_ik_solution_rate.png` and `fig5_velocity_tracking_reward.png` and writes the report
-/// into `out`. `on_method` hears of each method before it trains.
+/// into `out`. `on_progress` hears of each method before it trains and after its evaluation.
 pub fn ablate(
     configs: &[PathBuf],
     iterations: Option<usize>,
@@ -33,7 +47,7 @@ pub fn ablate(
     out: &Path,
     options: &EvalOptions,
     overrides: &[String],
-    mut on_method: impl FnMut(&AblationMethod),
+    mut on_progress: impl FnMut(AblationProgress<'_>),
 ) -> Result<ReportFiles> {
     let mut reports = Vec::new();
     let mut ik_curves = Vec::new();
@@ -61,12 +75,13 @@ pub fn ablate(
             });
         }
         save_config(&cfg)?;
-        on_method(&AblationMethod {
+        let method = AblationMethod {
             name: name.clone(),
             dir: dir.clone(),
             iterations: cfg.task.iterations,
             num_envs: cfg.task.num_envs,
-        });
+        };
+        on_progress(AblationProgress::Training(&method));
         let env = LocoManip::new(cfg.env.clone(), cfg.task.num_envs)?;
         let runner = train(env, &cfg, false)?;
         ik_curves.push((
@@ -77,7 +92,12 @@ pub fn ablate(
             name.clone(),
             term_curve(runner.history(), "velocity_tracking_reward"),
         ));
-        reports.push(evaluate_run(&dir, &name, options, cfg.task.num_envs, true)?.report);
+        let evaluated = evaluate_run(&dir, &name, options, cfg.task.num_envs, true)?;
+        on_progress(AblationProgress::Evaluated {
+            method: &method,
+            seconds: evaluated.seconds,
+        });
+        reports.push(evaluated.report);
     }
     fn series(c: &[(String, Vec<(f64, f64)>)]) -> Vec<(&str, Vec<(f64, f64)>)> {
         c.iter().map(|(n, v)| (n.as_str(), v.clone())).collect()

@@ -1,14 +1,17 @@
 //! What the `pfg` commands do, as library functions (the CLI in `src/main.rs` only parses and
 //! prints): a run folder's configuration and training ([`run_dir`]), its evaluation with the
-//! paper's metrics and the report files ([`report`]), watching a policy ([`play`]), and the
-//! ablation ([`ablation`]). They return what they measured; none prints.
+//! paper's metrics and the report files ([`report`]), watching a policy ([`play`]), the
+//! ablation ([`ablation`]) and the ONNX export ([`export`]). They return what they measured;
+//! none prints (training draws the runner's progress bar when `runner.progress` is on).
 
 pub mod ablation;
+pub mod export;
 pub mod play;
 pub mod report;
 pub mod run_dir;
 
-pub use ablation::{AblationMethod, ablate};
+pub use ablation::{AblationMethod, AblationProgress, ablate};
+pub use export::export_run;
 pub use play::{PlayOptions, PlayRow, PlaySummary, Recording, play};
 pub use report::{ReportFiles, write_report, write_single_report};
 pub use run_dir::{

@@ -23,8 +23,8 @@ pub struct PlayOptions {
     pub seed: Option<u64>,
 }
 
-/// What `play` records of env 0.
-#[derive(Clone, Debug, Default)]
+/// What `play` records of env 0 (default: nothing, at 12.5 fps when asked).
+#[derive(Clone, Debug)]
 pub struct Recording {
     /// An animated GIF (written to `<path>.tmp`, renamed when finished).
     pub gif: Option<PathBuf>,
@@ -32,6 +32,16 @@ pub struct Recording {
     pub frames: Option<PathBuf>,
     /// Frames per second of simulated time, in (0, 100].
     pub fps: f64,
+}
+
+impl Default for Recording {
+    fn default() -> Self {
+        Recording {
+            gif: None,
+            frames: None,
+            fps: 12.5,
+        }
+    }
 }
 
 /// One row of the tracking table, every 0.5 s of simulated time.
@@ -58,7 +68,7 @@ pub struct PlayRow {
 /// What a play did.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PlaySummary {
-    /// Iterations and env steps the policy was trained for.
+    /// Iterations the policy was trained for.
     pub iteration: usize,
     /// Env steps the policy was trained for.
     pub env_steps: usize,
@@ -68,7 +78,7 @@ pub struct PlaySummary {
     pub control_dt: Real,
     /// Falls, all envs.
     pub falls: usize,
-    /// GIF frames written (0 without a GIF) and the control steps between frames.
+    /// GIF frames written (0 without a GIF).
     pub gif_frames: usize,
     /// Control steps between recorded frames.
     pub frame_every: usize,
