@@ -3,14 +3,15 @@
 //! and perturbations on, every joint driven by a slow sinusoid around the stance). One
 //! criterion iteration = one batched control step of N worlds; the throughput column is
 //! control steps/s (N per iteration). `sim_control_step_reference` runs the same workload at
-//! the earlier settings (`SimOptions::reference()`: explicit PD, 5 ms × 4) for the ratio.
+//! the earlier settings (`SimOptions::reference()`: explicit PD, 5 ms × 4) for the ratio, and
+//! `sim_control_step_legs` with each leg in its own multibody (`Articulation::Legs`).
 //! The MuJoCo peer of this workload is `benches/peers/mujoco_sim.py`.
 //!
 //! `cargo bench --bench sim`; `RAYON_NUM_THREADS` sets the thread count (2 on the CI machine).
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use pfg::sim::checks::sinusoid_targets;
-use pfg::sim::{BatchSim, BatchSimOptions, SimOptions, SimRobot};
+use pfg::sim::{Articulation, BatchSim, BatchSimOptions, SimOptions, SimRobot};
 use std::time::Duration;
 
 fn bench_batch(c: &mut Criterion, name: &str, sim_options: SimOptions, sizes: &[usize]) {
@@ -49,6 +50,16 @@ fn sim_benches(c: &mut Criterion) {
         "sim_control_step",
         SimOptions::default(),
         &[1, 64, 256, 1024],
+    );
+    // Each leg its own multibody (`Articulation::Legs`), the rest as the defaults.
+    bench_batch(
+        c,
+        "sim_control_step_legs",
+        SimOptions {
+            articulation: Articulation::Legs,
+            ..SimOptions::default()
+        },
+        &[1, 256],
     );
     // The settings before the implicit drive, for the speed-up measured in the same run.
     bench_batch(

@@ -13,7 +13,7 @@ mod common;
 use pfg::math::Real;
 use pfg::rl::VecEnv;
 use pfg::sim::checks::{self, Outcome};
-use pfg::sim::{BatchSim, BatchSimOptions, PdIntegration, SimOptions, SimRobot};
+use pfg::sim::{Articulation, BatchSim, BatchSimOptions, PdIntegration, SimOptions, SimRobot};
 use pfg::task::{LocoManip, LocoManipConfig};
 use rand::{Rng, SeedableRng};
 use std::time::Instant;
@@ -64,6 +64,55 @@ fn candidates() -> Vec<(&'static str, SimOptions)> {
             SimOptions {
                 leg_soft_ccd: 0.1,
                 ..implicit(0.02, 1, 1, 0.02)
+            },
+        ),
+        (
+            "implicit 10 ms x 2, limb multibodies",
+            SimOptions {
+                articulation: Articulation::Limbs,
+                ..implicit(0.01, 2, 1, 0.02)
+            },
+        ),
+        (
+            "implicit 20 ms x 1, limb multibodies",
+            SimOptions {
+                articulation: Articulation::Limbs,
+                ..implicit(0.02, 1, 1, 0.02)
+            },
+        ),
+        (
+            "implicit 20 ms x 1, limb multibodies, prediction 5 cm",
+            SimOptions {
+                articulation: Articulation::Limbs,
+                ..implicit(0.02, 1, 1, 0.05)
+            },
+        ),
+        (
+            "implicit 20 ms x 1, limb multibodies, prediction 10 cm",
+            SimOptions {
+                articulation: Articulation::Limbs,
+                ..implicit(0.02, 1, 1, 0.1)
+            },
+        ),
+        (
+            "implicit 10 ms x 2, leg multibodies",
+            SimOptions {
+                articulation: Articulation::Legs,
+                ..implicit(0.01, 2, 1, 0.02)
+            },
+        ),
+        (
+            "implicit 20 ms x 1, leg multibodies",
+            SimOptions {
+                articulation: Articulation::Legs,
+                ..implicit(0.02, 1, 1, 0.02)
+            },
+        ),
+        (
+            "implicit 20 ms x 1, leg multibodies, prediction 5 cm",
+            SimOptions {
+                articulation: Articulation::Legs,
+                ..implicit(0.02, 1, 1, 0.05)
             },
         ),
         ("defaults", SimOptions::default()),

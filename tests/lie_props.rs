@@ -183,3 +183,60 @@ proptest! {
         prop_assert!((se3::left_jacobian(&x) * se3::left_jacobian_inverse(&x) - pfg::math::Mat6::identity()).amax() < 1e-9);
     }
 }
+
+fn inertial() -> impl Strategy<Value = pfg::kinematics::Inertial> {
+    // A box of random mass and sides, rotated by a random pose, so the inertia is a general
+    // positive-definite matrix about a general COM.
+    (
+        0.1f64..10.0,
+        vec3(0.5),
+        (0.05f64..1.0, 0.05f64..1.0, 0.05f64..1.0),
+        pose(),
+    )
+        .prop_map(|(m, c, (a, b, h), p)| {
+            let i = pfg::math::Mat3::from_diagonal(&Vec3::new(
+                m * (b * b + h * h) / 12.0,
+                m * (a * a + h * h) / 12.0,
+                m * (a * a + b * b) / 12.0,
+            ));
+            pfg::kinematics::Inertial {
+                mass: m,
+                com: c,
+                inertia: i,
+            }
+            .transformed(&p)
+        })
+}
+
+proptest! {
+    #[test]
+    fn inertial_without_undoes_combine(a in inertial(), b in inertial()) {
+        // (a ∪ b) \ b = a, and (a \ b) ∪ b = a where a \ b is a body.
+        let ab = a.combine(&b);
+        let back = ab.without(&b).expect("a remains");
+        prop_assert!((back.mass - a.mass).abs() < 1e-9);
+        prop_assert!((back.com - a.com).norm() < 1e-9);
+        prop_assert!((back.inertia - a.inertia).amax() < 1e-9 * (1.0 + a.inertia.amax()));
+        if let Some(rest) = ab.without(&a) {
+            let again = rest.combine(&a);
+            prop_assert!((again.inertia - ab.inertia).amax() < 1e-9 * (1.0 + ab.inertia.amax()));
+        }
+    }
+}
+
+#[test]
+fn inertial_without_refuses_what_is_not_a_body() {
+    let a = pfg::kinematics::Inertial {
+        mass: 1.0,
+        com: Vec3::zeros(),
+        inertia: pfg::math::Mat3::identity() * 0.01,
+    };
+    // All the mass, or a part far out whose parallel-axis term exceeds the whole inertia.
+    assert!(a.without(&a).is_none());
+    let far = pfg::kinematics::Inertial {
+        mass: 0.5,
+        com: Vec3::new(2.0, 0.0, 0.0),
+        inertia: pfg::math::Mat3::identity() * 1e-4,
+    };
+    assert!(a.without(&far).is_none());
+}

@@ -798,3 +798,80 @@ fn divergence_check_names_what_went_wrong() {
         })
     ));
 }
+
+#[test]
+fn leg_mounts_keep_the_model_mass_and_hold_to_the_trunk() {
+    // `Articulation::Legs` puts each leg in its own multibody on a mount that a fixed joint
+    // holds to the trunk; the mounts' mass comes out of the trunk, so the simulated bodies
+    // carry the model's mass and centre of mass.
+    assert_eq!(SimOptions::default().articulation, Articulation::Whole);
+    let mut opts = quiet(2);
+    opts.sim.articulation = Articulation::Legs;
+    let mut sim = BatchSim::new(SimRobot::aliengo_z1(), opts).unwrap();
+    let model_mass = sim.robot().total_mass;
+    for i in 0..2 {
+        let (m, c) = sim.world(i).simulated_mass_and_com();
+        let (c_model, _) = sim.world(i).center_of_mass();
+        assert!(
+            (m - model_mass).abs() < 1e-4 * model_mass,
+            "simulated {m} kg vs model {model_mass} kg"
+        );
+        assert!((c - c_model).norm() < 1e-5, "COM {c:?} vs {c_model:?}");
+    }
+    // The fixed joints are solved iteratively: in the stance they give a little under the
+    // legs' load, under 4 s of sinusoids on every joint (the bench's workload) more. These
+    // bounds are the residual measured on 2026-12-16 (1 s stance ~1e-3 rad; sinusoids
+    // 3.6 mm / 0.019 rad) with some margin: what the readout's kinematics do not see.
+    let mut stance = MountResidual::default();
+    let mut moving = MountResidual::default();
+    for k in 0..250 {
+        let t = if k < 50 {
+            (0..2).flat_map(|_| sim.nominal_state().q.clone()).collect()
+        } else {
+            checks::sinusoid_targets(&sim, k)
+        };
+        let rep = sim.step(&t).unwrap();
+        assert!(rep.diverged.is_empty());
+        let worst = if k < 50 { &mut stance } else { &mut moving };
+        for i in 0..2 {
+            let r = sim.world(i).mount_residual();
+            worst.translation = worst.translation.max(r.translation);
+            worst.rotation = worst.rotation.max(r.rotation);
+        }
+    }
+    assert!(
+        stance.translation > 0.0 && stance.translation < 5e-4 && stance.rotation < 3e-3,
+        "stance mount residual {stance:?}"
+    );
+    assert!(
+        moving.translation < 5e-3 && moving.rotation < 3e-2,
+        "mount residual under sinusoids {moving:?}"
+    );
+    // With one multibody there is nothing to hold.
+    let whole = BatchSim::new(SimRobot::aliengo_z1(), quiet(1)).unwrap();
+    assert_eq!(whole.world(0).mount_residual(), MountResidual::default());
+}
+
+#[test]
+fn every_articulation_stands_and_tracks_the_same_stance() {
+    // The same robot, three groupings of its joints into multibodies: the stance is the same
+    // to a millimetre and the feet carry m·g.
+    let mut heights = Vec::new();
+    for a in [Articulation::Whole, Articulation::Legs, Articulation::Limbs] {
+        let mut opts = quiet(1);
+        opts.sim.articulation = a;
+        let mut sim = BatchSim::new(SimRobot::aliengo_z1(), opts).unwrap();
+        let q0 = sim.nominal_state().q.clone();
+        let r = hold(&mut sim, &q0, 2.0).pop().unwrap().1;
+        let force: Real = r.feet.iter().map(|f| f.normal_force).sum();
+        let mg = sim.robot().total_mass * 9.81;
+        assert!(
+            (force - mg).abs() < 0.05 * mg,
+            "{a:?}: Σ foot force {force} vs m·g {mg}"
+        );
+        heights.push(r.trunk_pose.translation.z);
+    }
+    let spread = heights.iter().cloned().fold(Real::MIN, Real::max)
+        - heights.iter().cloned().fold(Real::MAX, Real::min);
+    assert!(spread < 2e-3, "stance heights {heights:?}");
+}

@@ -72,6 +72,32 @@ impl Inertial {
             inertia: shift(self) + shift(other),
         }
     }
+
+    /// The rest of this body once `part` (given in the same frame) is taken out: the inverse
+    /// of [`Inertial::combine`], `rest.combine(part) == self`. Mass `m − m_p`, COM
+    /// `(m c − m_p c_p) / (m − m_p)`, inertia about that COM
+    /// `I + m P(c − c′) − (I_p + m_p P(c_p − c′))` with `P(d) = |d|² I − d dᵀ`. `None` when the
+    /// rest would not be a body: mass not positive or an inertia that is not positive definite.
+    pub fn without(&self, part: &Inertial) -> Option<Inertial> {
+        let m = self.mass - part.mass;
+        if m.is_nan() || m <= 0.0 {
+            return None;
+        }
+        let c = (self.com * self.mass - part.com * part.mass) / m;
+        let p = |d: Vec3| Mat3::identity() * d.norm_squared() - d * d.transpose();
+        let inertia = self.inertia + p(self.com - c) * self.mass
+            - (part.inertia + p(part.com - c) * part.mass);
+        let inertia = (inertia + inertia.transpose()) * 0.5;
+        let positive = inertia
+            .symmetric_eigenvalues()
+            .iter()
+            .all(|&e| e > 0.0 && e.is_finite());
+        positive.then_some(Inertial {
+            mass: m,
+            com: c,
+            inertia,
+        })
+    }
 }
 
 /// A collision primitive. Sizes in metres; cylinders and capsules lie along the local z axis.

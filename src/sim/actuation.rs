@@ -2,8 +2,9 @@
 //! implicit spring-damper and an explicit torque ([`Drive`]), the joint-limit rows, and the arm's
 //! gravity feedforward.
 //!
-//! Explicit torques are applied as an equal and opposite pair on child and parent (the
-//! multibody projects the pair through `Jᵀ`, so it is exactly `τ` on the DoF).
+//! Explicit torques are applied as an equal and opposite pair on child and parent — the
+//! limb's mount for a limb's first joint, so both bodies are in the joint's multibody (it
+//! projects the pair through `Jᵀ`, so it is exactly `τ` on the DoF).
 
 use super::convert::{from_gpose, to_gvec};
 use super::options::{PdIntegration, SimOptions};
@@ -13,9 +14,11 @@ use super::world::World;
 use crate::math::{Real, Vec3};
 use rapier3d::prelude::*;
 
-/// Where one actuated joint lives in the multibody.
+/// Where one actuated joint lives in its multibody.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct JointDof {
+    /// The multibody holding the joint.
+    pub(super) multibody: MultibodyIndex,
     /// Multibody link id of the joint's child body.
     pub(super) link: usize,
     /// Index of the DoF in the multibody's generalized coordinates.
@@ -126,36 +129,28 @@ impl World {
             self.explicit[k] = drive.explicit;
             self.tau[k] = self.explicit[k];
         }
-        let bodies = &mut self.physics.multibody_joints;
-        let Some(mb) = bodies.get_multibody_mut(self.multibody) else {
-            return;
-        };
+        let mbs = &mut self.physics.multibody_joints;
         // rapier's limit row only pushes while the step starts past a limit (its impulse
         // bounds are [0, 0] inside), yet costs a mass-matrix solve every step; so the row is
         // kept only where it can act: same dynamics, far fewer solves. With rapier substeps
         // (`solver_iterations > 1`) the rows are counted once per step but re-evaluated at
         // every substep, so there they all stay.
         let toggle_limits = self.options.solver_iterations == 1;
-        for d in self.dofs.iter().filter(|_| toggle_limits) {
-            let (Some([lo, hi]), Some(link)) = (d.limits, mb.link_mut(d.link)) else {
+        for (k, d) in self.dofs.iter().enumerate() {
+            let Some(mb) = mbs.get_multibody_mut(d.multibody) else {
                 continue;
             };
-            let x = link.joint.coords()[d.axis];
-            let mask = JointAxesMask::from_bits_truncate(1 << d.axis);
-            link.joint.data.limit_axes.set(mask, x < lo || x > hi);
-        }
-        if !toggle_limits {
-            for d in self.dofs.iter().filter(|d| d.limits.is_some()) {
-                if let Some(link) = mb.link_mut(d.link) {
-                    let mask = JointAxesMask::from_bits_truncate(1 << d.axis);
-                    link.joint.data.limit_axes.insert(mask);
-                }
+            if let (Some([lo, hi]), Some(link)) = (d.limits, mb.link_mut(d.link)) {
+                let mask = JointAxesMask::from_bits_truncate(1 << d.axis);
+                let on = !toggle_limits || {
+                    let x = link.joint.coords()[d.axis];
+                    x < lo || x > hi
+                };
+                link.joint.data.limit_axes.set(mask, on);
             }
-        }
-        if !implicit_mode {
-            return;
-        }
-        for (k, d) in self.dofs.iter().enumerate() {
+            if !implicit_mode {
+                continue;
+            }
             let g = self.gains[k];
             let (kp, kd) = if self.implicit[k] {
                 (g.kp as f32, g.kd as f32)
@@ -174,7 +169,7 @@ impl World {
     pub(super) fn apply_explicit_torques(&mut self) {
         let robot = self.robot.clone();
         for (k, j) in robot.joints.iter().enumerate() {
-            let (ph, ch) = (self.bodies[j.parent], self.bodies[j.child]);
+            let (ph, ch) = (self.joint_parents[k], self.bodies[j.child]);
             let child = &self.physics.bodies[ch];
             let axis_w = *child.rotation() * to_gvec(&j.axis);
             let tau = self.explicit[k] as f32;

@@ -3,6 +3,7 @@
 //! prismatic DoF per actuated joint), the gains, and the initial state and readout.
 
 use super::actuation::{JointDof, gravity_subtrees, joint_gains};
+use super::articulation::{Articulated, mount_inertial, mount_plan, trunk_without_mounts};
 use super::contacts::{
     CONTACT_DISTANCE, FootMemory, G_ARM, G_FOOT, G_GROUND, G_LEG, G_TRUNK, TAG_FOOT, TAG_GROUND,
 };
@@ -63,15 +64,41 @@ impl World {
         // applied afterwards (a multibody's coordinates are zero where its bodies start).
         let zero = vec![0.0; robot.dof()];
         let poses0 = robot.body_poses(&zero);
+        let mounts = mount_plan(&robot, options.articulation);
+        // The rapier trunk body's own centre of mass (the mounts' mass taken out).
+        let mut trunk_com = robot.bodies[0].inertial.com;
         let mut bodies = Vec::with_capacity(robot.bodies.len());
         let mut foot_colliders = vec![ColliderHandle::invalid(); robot.feet.len()];
         for (k, b) in robot.bodies.iter().enumerate() {
             let s = params.mass_scale[k];
-            let i = &b.inertial;
+            let scaled = crate::kinematics::Inertial {
+                mass: b.inertial.mass * s,
+                com: b.inertial.com,
+                inertia: b.inertial.inertia * s,
+            };
+            let i = if k == 0 && !mounts.is_empty() {
+                trunk_without_mounts(&scaled, &mounts).ok_or_else(|| {
+                    crate::Error::InvalidModel {
+                        model: robot.name.clone(),
+                        message: format!(
+                            "the trunk ({} kg) cannot give {} limb mounts of {} kg each \
+                             (sim.articulation = \"limbs\"); use \"whole\"",
+                            scaled.mass,
+                            mounts.len(),
+                            super::articulation::MOUNT_MASS
+                        ),
+                    }
+                })?
+            } else {
+                scaled
+            };
+            if k == 0 {
+                trunk_com = i.com;
+            }
             let mprops = MassProperties::with_inertia_matrix(
                 to_gvec(&i.com),
-                (i.mass * s) as f32,
-                to_gmat(&(i.inertia * s)),
+                i.mass as f32,
+                to_gmat(&i.inertia),
             );
             let pose = state.trunk_pose * poses0[k];
             let soft_ccd = match b.class {
@@ -86,11 +113,20 @@ impl World {
                     .can_sleep(false),
             );
             bodies.push(h);
-            let (member, filter) = match b.class {
+            let (member, mut filter) = match b.class {
                 BodyClass::Trunk => (G_TRUNK, G_GROUND | G_ARM),
                 BodyClass::Leg => (G_LEG, G_GROUND | G_ARM),
                 BodyClass::Arm => (G_ARM, G_GROUND | G_TRUNK | G_LEG),
             };
+            // A limb's first link and the trunk are joint neighbours, whose contacts the
+            // multibody joint disables; with the limb in its own multibody they are not
+            // rapier neighbours any more, so the groups keep them apart.
+            let on_mount = b
+                .joint
+                .is_some_and(|ji| mounts.iter().any(|m| m.joint == ji));
+            if on_mount {
+                filter &= !G_TRUNK;
+            }
             for (ci, (c_link, c)) in b.collisions.iter().enumerate() {
                 let foot = robot
                     .feet
@@ -121,13 +157,46 @@ impl World {
             }
         }
 
+        // Limb mounts: a small body at each limb's first joint frame, held to the trunk by a
+        // fixed impulse joint (the root of the limb's multibody).
+        let mut mount_bodies = Vec::with_capacity(mounts.len());
+        for m in &mounts {
+            let mi = mount_inertial();
+            let h = physics.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .pose(to_gpose(&(state.trunk_pose * m.in_trunk)))
+                    .additional_mass_properties(MassProperties::with_inertia_matrix(
+                        to_gvec(&mi.com),
+                        mi.mass as f32,
+                        to_gmat(&mi.inertia),
+                    ))
+                    .can_sleep(false),
+            );
+            physics.insert_impulse_joint(
+                bodies[0],
+                h,
+                FixedJointBuilder::new()
+                    .local_frame1(to_gpose(&m.in_trunk))
+                    .contacts_enabled(false)
+                    .build(),
+            );
+            mount_bodies.push(h);
+        }
+        let mount_of = |ji: usize| mounts.iter().position(|m| m.joint == ji);
+
         // Joints, parents before children.
         let mut joint_handles = vec![None; robot.dof()];
+        let mut joint_parents = vec![RigidBodyHandle::invalid(); robot.dof()];
         for (k, b) in robot.bodies.iter().enumerate().skip(1) {
             let Some(ji) = b.joint else { continue };
             let j = &robot.joints[ji];
             let align = align_x_to(&j.axis);
-            let frame1 = j.origin * align;
+            // On a mount the joint frame is the mount's own frame.
+            let (parent, frame1) = match mount_of(ji) {
+                Some(mi) => (mount_bodies[mi], align),
+                None => (bodies[j.parent], j.origin * align),
+            };
+            joint_parents[ji] = parent;
             let (locked, axis) = if j.prismatic {
                 (JointAxesMask::LOCKED_PRISMATIC_AXES, JointAxis::LinX)
             } else {
@@ -140,7 +209,7 @@ impl World {
             if j.limits.lower.is_finite() && j.limits.upper.is_finite() {
                 builder = builder.limits(axis, [j.limits.lower as f32, j.limits.upper as f32]);
             }
-            let h = physics.insert_multibody_joint(bodies[j.parent], bodies[k], builder.build());
+            let h = physics.insert_multibody_joint(parent, bodies[k], builder.build());
             match h {
                 Some(h) => joint_handles[ji] = Some(h),
                 None => {
@@ -151,15 +220,41 @@ impl World {
                 }
             }
         }
-        let multibody = match physics.multibody_joints.rigid_body_link(bodies[0]) {
-            Some(l) => l.multibody,
-            None => {
-                return Err(crate::Error::InvalidModel {
-                    model: robot.name.clone(),
-                    message: "the robot has no actuated joint; nothing to simulate".into(),
-                });
+        // The trunk roots a multibody when a joint hangs on it directly; the mounts root the
+        // others. The trunk's comes first (`World::trunk_twist` reads it).
+        let trunk_in_multibody = robot
+            .joints
+            .iter()
+            .enumerate()
+            .any(|(k, j)| j.parent == 0 && mount_of(k).is_none());
+        let mut roots: Vec<(RigidBodyHandle, Pose, Vec3)> = Vec::new();
+        if trunk_in_multibody {
+            roots.push((bodies[0], Pose::identity(), trunk_com));
+        }
+        roots.extend(
+            mounts
+                .iter()
+                .zip(&mount_bodies)
+                .map(|(m, &h)| (h, m.in_trunk, mount_inertial().com)),
+        );
+        let mut multibodies = Vec::with_capacity(roots.len());
+        for (root, root_in_trunk, root_com) in roots {
+            match physics.multibody_joints.rigid_body_link(root) {
+                Some(l) => multibodies.push(Articulated {
+                    index: l.multibody,
+                    root,
+                    root_in_trunk,
+                    root_com,
+                }),
+                None => {
+                    return Err(crate::Error::InvalidModel {
+                        model: robot.name.clone(),
+                        message: "the robot has no actuated joint; nothing to simulate".into(),
+                    });
+                }
             }
-        };
+        }
+
         let mut dofs = Vec::with_capacity(robot.dof());
         for j in &robot.joints {
             let found = physics
@@ -170,6 +265,7 @@ impl World {
                     let link = mb.link(l.id)?;
                     let assembly = link.assembly_id();
                     Some(JointDof {
+                        multibody: l.multibody,
                         link: l.id,
                         assembly,
                         axis: if j.prismatic { 0 } else { 3 },
@@ -221,7 +317,11 @@ impl World {
             bodies,
             ground,
             foot_colliders,
-            multibody,
+            multibodies,
+            trunk_in_multibody,
+            trunk_com,
+            mounts: mount_bodies,
+            joint_parents,
             dofs,
             gains,
             targets: state.q.clone(),

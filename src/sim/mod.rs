@@ -2,8 +2,8 @@
 //!
 //! - [`SimRobot`]: a [`crate::kinematics::RobotModel`] prepared for simulation (links merged
 //!   across fixed joints, actuated joints in model order, feet, EE, collision classes);
-//! - [`World`]: one rapier world (floating multibody, implicit or explicit PD, contacts,
-//!   readouts);
+//! - [`World`]: one rapier world (floating trunk, its joints in one multibody or one per leg
+//!   ([`Articulation`]), implicit or explicit PD, contacts, readouts);
 //! - [`BatchSim`]: N independent worlds stepped in parallel with rayon, with domain
 //!   randomization, perturbations, resets and divergence handling;
 //! - options: [`SimOptions`], [`RandomizationOptions`], [`PerturbationOptions`];
@@ -14,6 +14,7 @@
 //! hip, thigh, calf, then the arm's `joint1`…`joint6`).
 
 mod actuation;
+mod articulation;
 mod batch;
 mod build;
 pub mod checks;
@@ -27,11 +28,12 @@ mod state;
 mod world;
 
 pub use actuation::{Drive, JointGains};
+pub use articulation::MountResidual;
 pub use batch::{BatchSim, BatchSimOptions, ResetNoise, StepReport, WorldSnapshot};
 pub use contacts::{CONTACT_DISTANCE, FootMemory, FootStep, advance_foot};
 pub use convert::{from_gpose, to_gpose};
 pub use divergence::{Divergence, check_readout};
-pub use options::{ExplosionLimits, Gains, PdIntegration, PdOptions, SimOptions};
+pub use options::{Articulation, ExplosionLimits, Gains, PdIntegration, PdOptions, SimOptions};
 pub use randomization::{
     Disturbance, EnvParams, PerturbationOptions, PerturbationState, RandomizationOptions, Range,
 };

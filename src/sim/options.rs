@@ -38,6 +38,44 @@ pub enum PdIntegration {
     Implicit,
 }
 
+/// How the robot's joints are grouped into rapier multibodies (reduced coordinates).
+///
+/// rapier rebuilds each multibody's dense mass matrix (`Σ JᵢᵀMᵢJᵢ` over its links, with the
+/// Coriolis terms) and factors it at every step. Measured (`perf`, 2026-12-16), that work is
+/// mostly a fixed cost per link (small dynamic-size products and their allocations) rather
+/// than the DoF² the dense algebra suggests, so splitting the robot saves less than the
+/// DoF count promises: `cargo bench --bench sim`, 256 worlds on 2 threads, 10 ms × 2, this
+/// machine: whole 1.94k control steps/s, legs 2.48k (1.28×).
+///
+/// The split has a price in fidelity: a mount's fixed joint is solved by rapier's iterative
+/// constraint solver, so it gives under load where the single multibody is exact — in the
+/// stance about 1e-3 rad at the hips, under the bench's sinusoids up to 0.02 rad and 4 mm,
+/// with domain randomization and pushes spikes to 0.05 rad and 1.2 cm
+/// ([`super::World::mount_residual`], `leg_mounts_keep_the_model_mass_and_hold_to_the_trunk`).
+/// More PGS iterations shrink the spikes only slowly (16: 0.024 rad, 1.5 mm). Hence the
+/// default stays [`Articulation::Whole`]; `Legs` is the option for throughput-bound
+/// experiments that accept that compliance.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Articulation {
+    /// One multibody: the free-floating trunk with every limb below it (the default). Every
+    /// joint is exact; nothing is solved iteratively but contacts and limits.
+    #[default]
+    Whole,
+    /// Each leg in its own multibody on a mount (as [`Articulation::Limbs`]); the arm stays in
+    /// the trunk's multibody, so the end-effector's kinematics stay exact in rapier (EE vs the
+    /// readout's kinematics within 1e-6).
+    Legs,
+    /// The trunk is a plain rigid body, and each limb (the joints from one trunk joint down:
+    /// each leg, the arm) is its own multibody rooted at a small *mount* body that a fixed
+    /// impulse joint holds to the trunk at the limb's first joint frame. The mounts' mass is
+    /// taken out of the trunk ([`crate::kinematics::Inertial::without`]), so the rigid
+    /// composite has the model's mass, centre of mass and inertia exactly. With the arm on a
+    /// mount the EE is off the readout's kinematics by up to 1e-3 (10 ms × 2; 6e-5 with 8 PGS
+    /// iterations), past the 1e-4 that `tests/sim.rs` holds the default to.
+    Limbs,
+}
+
 /// Joint PD gains: one pair for the legs, one for the arm, per-joint overrides by name.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -109,6 +147,11 @@ impl Default for ExplosionLimits {
 /// in `tests/sim.rs`) and at 10 ms holds the default gains but not stiffer ones (arm Kp 300
 /// keeps oscillating, `stiff_arm_gains_settle_only_with_the_implicit_drive`); the implicit
 /// drive is stable at any step and gain.
+/// Splitting the legs into multibodies of their own ([`Articulation::Legs`]) is 1.28×
+/// faster at these steps but lets the hips give under load (see [`Articulation`]); one 20 ms
+/// step with the legs split (~2× the defaults in `examples/sim_settings`) fails the PD step
+/// response against the finely integrated reference (0.087 vs 0.127 rad at 0.2 s, tolerance
+/// 0.03) and the gravity feedforward's hold of the arm (0.040 rad in 1 s, tolerance 0.03).
 /// One 20 ms step would be faster still, but a policy trained on it learned slower
 /// (`examples/sim_settings` and the README list the candidates with their speed, fidelity
 /// scenarios and learning results). What was checked to stay the same (`tests/sim.rs`): the
@@ -152,6 +195,9 @@ pub struct SimOptions {
     /// against 121 without it and 89 with the wide prediction — at 82–92 % of the plain
     /// 20 ms step's speed.
     pub leg_soft_ccd: Real,
+    /// How the joints are grouped into multibodies (default [`Articulation::Whole`]; see
+    /// [`Articulation`] for the split's speed and its price).
+    pub articulation: Articulation,
     /// Joint PD drive.
     pub pd: PdOptions,
     /// Divergence detection.
@@ -174,6 +220,7 @@ impl Default for SimOptions {
             gravity: 9.81,
             ground: true,
             ground_friction: 1.0,
+            articulation: Articulation::Whole,
             pd: PdOptions::default(),
             explosion: ExplosionLimits::default(),
             collision_depth: 0.0,
@@ -192,6 +239,7 @@ impl SimOptions {
             solver_iterations: 1,
             pgs_iterations: 4,
             contact_prediction: 0.02,
+            articulation: Articulation::Whole,
             pd: PdOptions {
                 integration: PdIntegration::Explicit,
                 ..PdOptions::default()

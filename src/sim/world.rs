@@ -8,8 +8,9 @@
 //! PGS iterations, armature 0.01, contacts between jointed neighbours off.
 
 use super::actuation::{JointDof, JointGains};
+use super::articulation::Articulated;
 use super::contacts::{FootMemory, advance_foot};
-use super::convert::{from_gpose, from_gvec, to_gvec};
+use super::convert::{from_gpose, from_gvec, to_gpose, to_gvec};
 use super::divergence::{Divergence, check_readout};
 use super::options::SimOptions;
 use super::randomization::{Disturbance, EnvParams};
@@ -28,8 +29,17 @@ pub struct World {
     pub(super) bodies: Vec<RigidBodyHandle>,
     pub(super) ground: ColliderHandle,
     pub(super) foot_colliders: Vec<ColliderHandle>,
-    pub(super) multibody: MultibodyIndex,
-    /// Each actuated joint's place in the multibody.
+    /// The multibodies (one, or one per limb: [`super::Articulation`]).
+    pub(super) multibodies: Vec<Articulated>,
+    /// Whether the trunk is a multibody's root (else a plain rigid body).
+    pub(super) trunk_in_multibody: bool,
+    /// The rapier trunk body's centre of mass in the trunk frame \[m\].
+    pub(super) trunk_com: Vec3,
+    /// The limbs' mount bodies (empty for one multibody).
+    pub(super) mounts: Vec<RigidBodyHandle>,
+    /// The body each joint's torque pair reacts on: its parent link, or the limb's mount.
+    pub(super) joint_parents: Vec<RigidBodyHandle>,
+    /// Each actuated joint's place in its multibody.
     pub(super) dofs: Vec<JointDof>,
     /// PD gains per joint.
     pub(super) gains: Vec<JointGains>,
@@ -55,42 +65,54 @@ pub struct World {
 }
 
 impl World {
-    /// Writes joint coordinates and velocities of `state` into the multibody.
+    /// Writes the trunk state and the joint coordinates and velocities of `state` into the
+    /// multibodies (and the trunk body, when it is no multibody's root).
     pub(super) fn set_coordinates(&mut self, state: &EnvState) {
-        let robot = self.robot.clone();
-        let bodies = &mut self.physics.multibody_joints;
-        let Some(mb) = bodies.get_multibody_mut(self.multibody) else {
-            return;
-        };
-        let mut disp = vec![0.0f32; mb.ndofs()];
-        for (k, d) in self.dofs.iter().enumerate() {
-            disp[d.assembly] = state.q[k] as f32;
+        let w = state.trunk_ang_vel;
+        let origin = state.trunk_pose.translation.vector;
+        // The velocity of a point rigidly attached to the trunk.
+        let at = |p: Vec3| state.trunk_lin_vel + w.cross(&(p - origin));
+        if !self.trunk_in_multibody {
+            let com = (state.trunk_pose * nalgebra::Point3::from(self.trunk_com)).coords;
+            let rb = &mut self.physics.bodies[self.bodies[0]];
+            rb.set_position(to_gpose(&state.trunk_pose), true);
+            rb.set_linvel(to_gvec(&at(com)), true);
+            rb.set_angvel(to_gvec(&w), true);
         }
-        mb.apply_displacements(&disp);
-        for i in 6..mb.ndofs() {
-            mb.armature_mut()[i] = self.options.armature as f32;
-        }
-        // Root velocity: rapier's free joint takes the COM's linear velocity.
-        let com = state.trunk_pose * nalgebra::Point3::from(robot.bodies[0].inertial.com);
-        let v_com = state.trunk_lin_vel
-            + state
-                .trunk_ang_vel
-                .cross(&(com.coords - state.trunk_pose.translation.vector));
-        {
-            let mut vel = mb.generalized_velocity_mut();
-            for a in 0..3 {
-                vel[a] = v_com[a] as f32;
-                vel[3 + a] = state.trunk_ang_vel[a] as f32;
-            }
-        }
-        {
-            let mut vel = mb.generalized_velocity_mut();
+        for a in &self.multibodies {
+            let Some(mb) = self.physics.multibody_joints.get_multibody_mut(a.index) else {
+                continue;
+            };
+            let mut disp = vec![0.0f32; mb.ndofs()];
             for (k, d) in self.dofs.iter().enumerate() {
-                vel[d.assembly] = state.qd[k] as f32;
+                if d.multibody == a.index {
+                    disp[d.assembly] = state.q[k] as f32;
+                }
+            }
+            mb.apply_displacements(&disp);
+            for i in 6..mb.ndofs() {
+                mb.armature_mut()[i] = self.options.armature as f32;
+            }
+            // Root velocity: rapier's free joint takes the root COM's linear velocity.
+            let com = state.trunk_pose * a.root_in_trunk * nalgebra::Point3::from(a.root_com);
+            let v_com = at(com.coords);
+            let mut vel = mb.generalized_velocity_mut();
+            for i in 0..3 {
+                vel[i] = v_com[i] as f32;
+                vel[3 + i] = w[i] as f32;
+            }
+            for (k, d) in self.dofs.iter().enumerate() {
+                if d.multibody == a.index {
+                    vel[d.assembly] = state.qd[k] as f32;
+                }
             }
         }
-        mb.forward_kinematics(&self.physics.bodies, true);
-        mb.update_rigid_bodies(&mut self.physics.bodies, true);
+        for a in &self.multibodies {
+            if let Some(mb) = self.physics.multibody_joints.get_multibody_mut(a.index) {
+                mb.forward_kinematics(&self.physics.bodies, true);
+                mb.update_rigid_bodies(&mut self.physics.bodies, true);
+            }
+        }
     }
 
     /// The robot description.
@@ -164,6 +186,23 @@ impl World {
         (c / m, v / m)
     }
 
+    /// Total mass \[kg\] and world centre of mass \[m\] of every body rapier simulates
+    /// (limb mounts included): a check that the simulated bodies carry the model's mass where
+    /// [`World::center_of_mass`] puts it.
+    pub fn simulated_mass_and_com(&self) -> (Real, Vec3) {
+        let (mut m, mut c) = (0.0, Vec3::zeros());
+        for (_, rb) in self.physics.bodies.iter() {
+            // rapier folds a body's mass properties in at the next step; a copy brought up to
+            // date answers from the build on without touching the world.
+            let mut rb = rb.clone();
+            rb.recompute_mass_properties_from_colliders(&self.physics.colliders);
+            let mi = rb.mass() as Real;
+            m += mi;
+            c += from_gvec(rb.center_of_mass()) * mi;
+        }
+        (m, c / m)
+    }
+
     /// Rapier's own EE twist: the angular velocity of the EE body and the velocity of the EE
     /// frame origin, world frame (a check on the kinematic twist of the readout).
     pub fn ee_twist_rapier(&self) -> (Vec3, Vec3) {
@@ -192,31 +231,42 @@ impl World {
         }
     }
 
-    /// The trunk's world twist from the multibody's generalized velocities (current after the
-    /// last substep; rapier's rigid-body velocities lag one substep behind): `(ω, v at the trunk
-    /// origin)`.
+    /// The trunk's world twist `(ω, v at the trunk origin)`: from the multibody's generalized
+    /// velocities when the trunk is its root (current after the last substep; rapier's
+    /// rigid-body velocities of multibody links lag one substep behind), else from the trunk
+    /// body's own velocity.
     fn trunk_twist(&self, trunk_pose: &Pose) -> (Vec3, Vec3) {
-        let Some(mb) = self.physics.multibody_joints.get_multibody(self.multibody) else {
+        let origin = trunk_pose.translation.vector;
+        if !self.trunk_in_multibody {
+            let rb = &self.physics.bodies[self.bodies[0]];
+            let v = rb.velocity_at_point(to_gvec(&origin));
+            return (from_gvec(rb.angvel()), from_gvec(v));
+        }
+        let Some(mb) = self
+            .multibodies
+            .first()
+            .and_then(|a| self.physics.multibody_joints.get_multibody(a.index))
+        else {
             return (Vec3::zeros(), Vec3::zeros());
         };
         let g = mb.generalized_velocity();
         let v_com = Vec3::new(g[0] as Real, g[1] as Real, g[2] as Real);
         let w = Vec3::new(g[3] as Real, g[4] as Real, g[5] as Real);
-        let com = trunk_pose * nalgebra::Point3::from(self.robot.bodies[0].inertial.com);
-        let v = v_com + w.cross(&(trunk_pose.translation.vector - com.coords));
+        let com = trunk_pose * nalgebra::Point3::from(self.trunk_com);
+        let v = v_com + w.cross(&(origin - com.coords));
         (w, v)
     }
 
-    /// Reads the joint positions and velocities of the multibody into `self.q`, `self.qd`.
+    /// Reads the joint positions and velocities of the multibodies into `self.q`, `self.qd`.
     pub(super) fn read_joints(&mut self) {
-        let Some(mb) = self.physics.multibody_joints.get_multibody(self.multibody) else {
-            return;
-        };
-        let vel = mb.generalized_velocity();
+        let mbs = &self.physics.multibody_joints;
         for (k, d) in self.dofs.iter().enumerate() {
+            let Some(mb) = mbs.get_multibody(d.multibody) else {
+                continue;
+            };
             if let Some(link) = mb.link(d.link) {
                 self.q[k] = link.joint.coords()[d.axis] as Real;
-                self.qd[k] = vel[d.assembly] as Real;
+                self.qd[k] = mb.generalized_velocity()[d.assembly] as Real;
             }
         }
     }
@@ -245,7 +295,7 @@ impl World {
             self.gravity_feedforward(&mut feedforward);
             self.feedforward = feedforward;
             self.set_drive();
-            for &h in &self.bodies {
+            for &h in self.bodies.iter().chain(&self.mounts) {
                 let b = &mut self.physics.bodies[h];
                 b.reset_forces(false);
                 b.reset_torques(false);
