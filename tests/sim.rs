@@ -820,8 +820,10 @@ fn leg_mounts_keep_the_model_mass_and_hold_to_the_trunk() {
     }
     // The fixed joints are solved iteratively: in the stance they give a little under the
     // legs' load, under 4 s of sinusoids on every joint (the bench's workload) more. These
-    // bounds are the residual measured on 2026-12-16 (1 s stance ~1e-3 rad; sinusoids
-    // 3.6 mm / 0.019 rad) with some margin: what the readout's kinematics do not see.
+    // bounds are the residual measured on 2026-12-16 with rapier 0.36.1 at the default solver
+    // settings (1 s stance ~1e-3 rad; sinusoids 3.6 mm / 0.019 rad) with some margin: what
+    // the readout's kinematics do not see. Another rapier version or solver setting moves
+    // them; the test then says by how much.
     let mut stance = MountResidual::default();
     let mut moving = MountResidual::default();
     for k in 0..250 {
@@ -856,7 +858,7 @@ fn leg_mounts_keep_the_model_mass_and_hold_to_the_trunk() {
 fn every_articulation_stands_and_tracks_the_same_stance() {
     // The same robot, three groupings of its joints into multibodies: the stance is the same
     // to a millimetre and the feet carry m·g.
-    let mut heights = Vec::new();
+    let (mut heights, mut joints) = (Vec::new(), Vec::<Vec<Real>>::new());
     for a in [Articulation::Whole, Articulation::Legs, Articulation::Limbs] {
         let mut opts = quiet(1);
         opts.sim.articulation = a;
@@ -870,8 +872,22 @@ fn every_articulation_stands_and_tracks_the_same_stance() {
             "{a:?}: Σ foot force {force} vs m·g {mg}"
         );
         heights.push(r.trunk_pose.translation.z);
+        joints.push(r.q.clone());
     }
     let spread = heights.iter().cloned().fold(Real::MIN, Real::max)
         - heights.iter().cloned().fold(Real::MAX, Real::min);
     assert!(spread < 2e-3, "stance heights {heights:?}");
+    // The joints settle near where the single multibody's do (the same PD sag under the
+    // load, less what the mounts give: 8.9e-3 rad at most, measured 2026-12-16).
+    for (q, a) in joints[1..].iter().zip(["legs", "limbs"]) {
+        let d = q
+            .iter()
+            .zip(&joints[0])
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, Real::max);
+        assert!(
+            d < 0.015,
+            "{a}: joints {d} rad from the whole multibody's stance"
+        );
+    }
 }

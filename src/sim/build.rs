@@ -82,10 +82,11 @@ impl World {
                         model: robot.name.clone(),
                         message: format!(
                             "the trunk ({} kg) cannot give {} limb mounts of {} kg each \
-                             (sim.articulation = \"limbs\"); use \"whole\"",
+                             (sim.articulation = {:?}); use \"whole\"",
                             scaled.mass,
                             mounts.len(),
-                            super::articulation::MOUNT_MASS
+                            super::articulation::MOUNT_MASS,
+                            options.articulation
                         ),
                     }
                 })?

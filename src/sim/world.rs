@@ -237,10 +237,13 @@ impl World {
     /// body's own velocity.
     fn trunk_twist(&self, trunk_pose: &Pose) -> (Vec3, Vec3) {
         let origin = trunk_pose.translation.vector;
+        let com = (trunk_pose * nalgebra::Point3::from(self.trunk_com)).coords;
         if !self.trunk_in_multibody {
+            // From the COM velocity and our own COM: rapier's cached world COM (which
+            // `velocity_at_point` uses) is stale until the first step after a build.
             let rb = &self.physics.bodies[self.bodies[0]];
-            let v = rb.velocity_at_point(to_gvec(&origin));
-            return (from_gvec(rb.angvel()), from_gvec(v));
+            let w = from_gvec(rb.angvel());
+            return (w, from_gvec(rb.linvel()) + w.cross(&(origin - com)));
         }
         let Some(mb) = self
             .multibodies
@@ -252,8 +255,7 @@ impl World {
         let g = mb.generalized_velocity();
         let v_com = Vec3::new(g[0] as Real, g[1] as Real, g[2] as Real);
         let w = Vec3::new(g[3] as Real, g[4] as Real, g[5] as Real);
-        let com = trunk_pose * nalgebra::Point3::from(self.trunk_com);
-        let v = v_com + w.cross(&(origin - com.coords));
+        let v = v_com + w.cross(&(origin - com));
         (w, v)
     }
 
