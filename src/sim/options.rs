@@ -52,9 +52,14 @@ pub enum PdIntegration {
 /// stance about 1e-3 rad at the hips, under the bench's sinusoids up to 0.02 rad and 4 mm,
 /// with domain randomization and pushes spikes to 0.05 rad and 1.2 cm
 /// ([`super::World::mount_residual`], `leg_mounts_keep_the_model_mass_and_hold_to_the_trunk`).
-/// More PGS iterations shrink the spikes only slowly (16: 0.024 rad, 1.5 mm). Hence the
-/// default stays [`Articulation::Whole`]; `Legs` is the option for throughput-bound
-/// experiments that accept that compliance.
+/// More PGS iterations shrink the spikes only slowly (16: 0.024 rad, 1.5 mm, same speed).
+/// Learning (300 iterations of `configs/aac_pfg.toml`, `pfg eval --targets 1000 --commands
+/// 200`; README, Performance): with 4 PGS iterations the policy learned to fall (779 of 1000
+/// targets against 34 and 56 for `Whole`, seeds 1 and 2); with 16, 139 and 43 — one seed
+/// inside `Whole`'s figures, one not — at 1.32× less simulation time. The split's foot-slip
+/// penalty is about twice `Whole`'s from the first iteration on (cause not pinned down). So
+/// the default stays [`Articulation::Whole`], and the split variants are experimental; if you
+/// try `Legs`, set `pgs_iterations = 16`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Articulation {
