@@ -31,6 +31,13 @@ fn candidates() -> Vec<(&'static str, SimOptions)> {
         },
         ..r.clone()
     };
+    // The implicit drive with the joints grouped into multibodies per limb (`Articulation`).
+    let split =
+        |articulation: Articulation, dt: Real, decimation: usize, prediction: Real| SimOptions {
+            articulation,
+            ..implicit(dt, decimation, 1, prediction)
+        };
+    use Articulation::{Legs, Limbs};
     vec![
         ("reference: explicit 5 ms x 4", r.clone()),
         (
@@ -68,52 +75,31 @@ fn candidates() -> Vec<(&'static str, SimOptions)> {
         ),
         (
             "implicit 10 ms x 2, limb multibodies",
-            SimOptions {
-                articulation: Articulation::Limbs,
-                ..implicit(0.01, 2, 1, 0.02)
-            },
+            split(Limbs, 0.01, 2, 0.02),
         ),
         (
             "implicit 20 ms x 1, limb multibodies",
-            SimOptions {
-                articulation: Articulation::Limbs,
-                ..implicit(0.02, 1, 1, 0.02)
-            },
+            split(Limbs, 0.02, 1, 0.02),
         ),
         (
             "implicit 20 ms x 1, limb multibodies, prediction 5 cm",
-            SimOptions {
-                articulation: Articulation::Limbs,
-                ..implicit(0.02, 1, 1, 0.05)
-            },
+            split(Limbs, 0.02, 1, 0.05),
         ),
         (
             "implicit 20 ms x 1, limb multibodies, prediction 10 cm",
-            SimOptions {
-                articulation: Articulation::Limbs,
-                ..implicit(0.02, 1, 1, 0.1)
-            },
+            split(Limbs, 0.02, 1, 0.1),
         ),
         (
             "implicit 10 ms x 2, leg multibodies",
-            SimOptions {
-                articulation: Articulation::Legs,
-                ..implicit(0.01, 2, 1, 0.02)
-            },
+            split(Legs, 0.01, 2, 0.02),
         ),
         (
             "implicit 20 ms x 1, leg multibodies",
-            SimOptions {
-                articulation: Articulation::Legs,
-                ..implicit(0.02, 1, 1, 0.02)
-            },
+            split(Legs, 0.02, 1, 0.02),
         ),
         (
             "implicit 20 ms x 1, leg multibodies, prediction 5 cm",
-            SimOptions {
-                articulation: Articulation::Legs,
-                ..implicit(0.02, 1, 1, 0.05)
-            },
+            split(Legs, 0.02, 1, 0.05),
         ),
         ("defaults", SimOptions::default()),
     ]
