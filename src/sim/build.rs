@@ -65,6 +65,7 @@ impl World {
         let zero = vec![0.0; robot.dof()];
         let poses0 = robot.body_poses(&zero);
         let mounts = mount_plan(&robot, options.articulation);
+        let mount_of = |ji: usize| mounts.iter().position(|m| m.joint == ji);
         // The rapier trunk body's own centre of mass (the mounts' mass taken out).
         let mut trunk_com = robot.bodies[0].inertial.com;
         let mut bodies = Vec::with_capacity(robot.bodies.len());
@@ -96,11 +97,7 @@ impl World {
             if k == 0 {
                 trunk_com = i.com;
             }
-            let mprops = MassProperties::with_inertia_matrix(
-                to_gvec(&i.com),
-                i.mass as f32,
-                to_gmat(&i.inertia),
-            );
+            let mprops = mass_properties(&i);
             let pose = state.trunk_pose * poses0[k];
             let soft_ccd = match b.class {
                 BodyClass::Leg => options.leg_soft_ccd as f32,
@@ -122,9 +119,7 @@ impl World {
             // A limb's first link and the trunk are joint neighbours, whose contacts the
             // multibody joint disables; with the limb in its own multibody they are not
             // rapier neighbours any more, so the groups keep them apart.
-            let on_mount = b
-                .joint
-                .is_some_and(|ji| mounts.iter().any(|m| m.joint == ji));
+            let on_mount = b.joint.is_some_and(|ji| mount_of(ji).is_some());
             if on_mount {
                 filter &= !G_TRUNK;
             }
@@ -162,15 +157,10 @@ impl World {
         // fixed impulse joint (the root of the limb's multibody).
         let mut mount_bodies = Vec::with_capacity(mounts.len());
         for m in &mounts {
-            let mi = mount_inertial();
             let h = physics.insert_body(
                 RigidBodyBuilder::dynamic()
                     .pose(to_gpose(&(state.trunk_pose * m.in_trunk)))
-                    .additional_mass_properties(MassProperties::with_inertia_matrix(
-                        to_gvec(&mi.com),
-                        mi.mass as f32,
-                        to_gmat(&mi.inertia),
-                    ))
+                    .additional_mass_properties(mass_properties(&mount_inertial()))
                     .can_sleep(false),
             );
             physics.insert_impulse_joint(
@@ -183,7 +173,6 @@ impl World {
             );
             mount_bodies.push(h);
         }
-        let mount_of = |ji: usize| mounts.iter().position(|m| m.joint == ji);
 
         // Joints, parents before children.
         let mut joint_handles = vec![None; robot.dof()];
@@ -346,6 +335,11 @@ impl World {
             .collect();
         Ok(world)
     }
+}
+
+/// rapier's mass properties of an inertial (given in the body frame).
+fn mass_properties(i: &crate::kinematics::Inertial) -> MassProperties {
+    MassProperties::with_inertia_matrix(to_gvec(&i.com), i.mass as f32, to_gmat(&i.inertia))
 }
 
 /// A rapier collider for a primitive and the pose correction to compose on the right of the
