@@ -1,9 +1,12 @@
 //! GEMM rate of faer's matmul and candle's CPU matmul at the MLP's shapes (f32, row-major,
 //! `C (m, n) = A (m, k) · B (k, n)`), medians of 15 runs, GFLOP/s = 2mnk / time:
-//! `cargo run --release --example gemm_rate`.
+//! `cargo run --release --example gemm_rate`. Columns: faer on its own rayon split, faer on one
+//! thread, `pfg::rl::fused::split_product` (sequential faer blocks side by side, one per
+//! thread: what the fused layers run), candle.
 use candle_core::{Device, Tensor};
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
+use pfg::rl::fused::split_product;
 use std::time::Instant;
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -25,11 +28,13 @@ fn main() -> candle_core::Result<()> {
         (768, 64, 128),
         (256, 230, 768),
         (128, 256, 768),
+        (768, 256, 77),
+        (256, 77, 768),
     ];
     println!("threads {}", rayon::current_num_threads());
     println!(
-        "{:>18} {:>10} {:>10} {:>10}",
-        "m×n×k", "faer", "faer seq", "candle"
+        "{:>18} {:>10} {:>10} {:>10} {:>10}",
+        "m×n×k", "faer", "faer seq", "split", "candle"
     );
     for (m, n, k) in shapes {
         let a: Vec<f32> = (0..m * k)
@@ -40,24 +45,32 @@ fn main() -> candle_core::Result<()> {
             .collect();
         let mut c = vec![0f32; m * n];
         let flops = 2.0 * (m * n * k) as f64;
-        let mut rate = |par: Par| {
+        // `None`: split_product with one block per thread.
+        let mut rate = |par: Option<Par>| {
             let t: Vec<f64> = (0..15)
                 .map(|_| {
                     let s = Instant::now();
-                    matmul(
+                    let (out, lhs, rhs) = (
                         MatMut::from_row_major_slice_mut(&mut c, m, n),
-                        Accum::Replace,
                         MatRef::from_row_major_slice(&a, m, k),
                         MatRef::from_row_major_slice(&b, k, n),
-                        1.0f32,
-                        par,
                     );
+                    match par {
+                        Some(par) => matmul(out, Accum::Replace, lhs, rhs, 1.0f32, par),
+                        None => split_product(
+                            out,
+                            Accum::Replace,
+                            lhs,
+                            rhs,
+                            rayon::current_num_threads(),
+                        ),
+                    }
                     s.elapsed().as_secs_f64()
                 })
                 .collect();
             flops / median(t) / 1e9
         };
-        let (f, fs) = (rate(Par::rayon(0)), rate(Par::Seq));
+        let (f, fs, sp) = (rate(Some(Par::rayon(0))), rate(Some(Par::Seq)), rate(None));
         let ta = Tensor::from_vec(a.clone(), (m, k), &Device::Cpu)?;
         let tb = Tensor::from_vec(b.clone(), (k, n), &Device::Cpu)?;
         let mut t = Vec::new();
@@ -68,7 +81,7 @@ fn main() -> candle_core::Result<()> {
         }
         let cr = flops / median(t) / 1e9;
         println!(
-            "{:>18} {f:>10.1} {fs:>10.1} {cr:>10.1}",
+            "{:>18} {f:>10.1} {fs:>10.1} {sp:>10.1} {cr:>10.1}",
             format!("{m}×{n}×{k}")
         );
     }

@@ -7,6 +7,9 @@
 //! ```text
 //! cargo run --release --example pendulum_samples                       # 3 seeds × 2 variants, 200k steps (~4–6 min)
 //! cargo run --release --example pendulum_samples -- --seeds 1,2,3,4,5 --max-steps 300000 --variants all
+//! # any learner variant as config overrides (`NAME: KEY=VALUE; KEY=VALUE`), without recompiling:
+//! cargo run --release --example pendulum_samples -- --variants none \
+//!     --variant 'scaled, fixed lr: ppo.reward_scaling=true; ppo.schedule="fixed"'
 //! ```
 //!
 //! Columns: steps to −250 (the first score ≥ −250), the lowest score after that (does it stay
@@ -26,18 +29,53 @@ struct Args {
     /// Environment steps per run.
     #[arg(long, default_value_t = 200_000)]
     max_steps: usize,
-    /// `default` (the config and `+ reward scaling`) or `all` (also 64 minibatches).
+    /// `default` (the config and `+ reward scaling`), `all` (also 64 minibatches) or `none`
+    /// (only the `--variant`s).
     #[arg(long, default_value = "default")]
     variants: String,
+    /// A further variant, `NAME: KEY=VALUE; KEY=VALUE` (overrides of the config, as `pfg train
+    /// --set`, e.g. `ppo.reward_scaling=true` or `task.num_envs=4`); repeatable.
+    #[arg(long)]
+    variant: Vec<String>,
     /// The Pendulum training configuration whose learner is varied.
     #[arg(long, default_value = "configs/pendulum.toml")]
     config: std::path::PathBuf,
 }
 
 /// The learner of `--config` (default `configs/pendulum.toml`: 16 envs × 256 steps, γ = 0.9,
-/// 10 epochs × 8 minibatches, no entropy bonus, 64-64 networks).
-fn base(path: &std::path::Path) -> pfg::Result<pfg::config::TrainConfig> {
-    pfg::config::TrainConfig::load(path, &[])
+/// 10 epochs × 8 minibatches, no entropy bonus, 64-64 networks) with `overrides`.
+fn base(path: &std::path::Path, overrides: &[String]) -> pfg::Result<pfg::config::TrainConfig> {
+    pfg::config::TrainConfig::load(path, overrides)
+}
+
+/// One variant of the command line: `NAME: KEY=VALUE; KEY=VALUE`.
+struct Variant {
+    name: String,
+    ppo: PpoConfig,
+    policy: PolicyConfig,
+    num_envs: usize,
+}
+
+fn parse_variant(path: &std::path::Path, text: &str) -> pfg::Result<Variant> {
+    let Some((name, sets)) = text.split_once(':') else {
+        return Err(pfg::Error::InvalidArgument {
+            what: format!("--variant '{text}'"),
+            message: "expected 'NAME: KEY=VALUE; KEY=VALUE'".into(),
+        });
+    };
+    let overrides: Vec<String> = sets
+        .split(';')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(String::from)
+        .collect();
+    let t = base(path, &overrides)?;
+    Ok(Variant {
+        name: name.trim().to_string(),
+        ppo: t.ppo,
+        policy: t.policy,
+        num_envs: t.task.num_envs,
+    })
 }
 
 /// Mean return of 10 deterministic episodes from fresh starts (seeded by `seed`).
@@ -100,40 +138,60 @@ fn run_one(
 
 fn run() -> pfg::Result<()> {
     let args = Args::parse();
-    let train = base(&args.config)?;
+    let train = base(&args.config, &[])?;
     let (cfg, pol, num_envs) = (train.ppo, train.policy, train.task.num_envs);
-    let mut variants = vec![
-        ("the config", cfg.clone()),
-        (
-            "+ reward scaling",
-            PpoConfig {
-                reward_scaling: true,
-                ..cfg.clone()
-            },
-        ),
-    ];
-    if args.variants == "all" {
-        variants.push((
-            "+ reward scaling, 64 minibatches",
-            PpoConfig {
-                reward_scaling: true,
-                minibatches: 64,
-                ..cfg.clone()
-            },
-        ));
+    let preset = |name: &str, ppo: PpoConfig| Variant {
+        name: name.into(),
+        ppo,
+        policy: pol.clone(),
+        num_envs,
+    };
+    let mut variants = Vec::new();
+    match args.variants.as_str() {
+        "default" | "all" => {
+            variants.push(preset("the config", cfg.clone()));
+            variants.push(preset(
+                "+ reward scaling",
+                PpoConfig {
+                    reward_scaling: true,
+                    ..cfg.clone()
+                },
+            ));
+            if args.variants == "all" {
+                variants.push(preset(
+                    "+ reward scaling, 64 minibatches",
+                    PpoConfig {
+                        reward_scaling: true,
+                        minibatches: 64,
+                        ..cfg.clone()
+                    },
+                ));
+            }
+        }
+        "none" => {}
+        other => {
+            return Err(pfg::Error::InvalidArgument {
+                what: format!("--variants '{other}'"),
+                message: "expected default, all or none".into(),
+            });
+        }
+    }
+    for v in &args.variant {
+        variants.push(parse_variant(&args.config, v)?);
     }
     println!(
-        "Pendulum-v1, SB3 protocol (deterministic 10-episode score after each {}-step rollout), {} steps, {} rayon threads",
+        "Pendulum-v1, SB3 protocol (deterministic 10-episode score after each rollout; the config's is {} steps), {} steps, {} rayon threads",
         num_envs * cfg.steps_per_env,
         args.max_steps,
         rayon::current_num_threads()
     );
     println!("| variant | seed | steps to −250 | lowest score after | final score | wall [s] |");
     println!("|---|---|---|---|---|---|");
-    for (name, c) in &variants {
+    for v in &variants {
+        let name = &v.name;
         let mut reached = Vec::new();
         for &seed in &args.seeds {
-            let r = run_one(c, &pol, num_envs, seed, args.max_steps)?;
+            let r = run_one(&v.ppo, &v.policy, v.num_envs, seed, args.max_steps)?;
             println!(
                 "| {name} | {seed} | {} | {} | {:.1} | {:.1} |",
                 r.reached

@@ -352,6 +352,124 @@ mod fused {
         }
     }
 
+    /// `split_product` (sequential faer blocks side by side) gives bit for bit the one
+    /// sequential product for every block count, both accumulation modes and a transposed
+    /// left factor (the weight gradient `dᵀ x`); and the fused MLP's output and gradients are
+    /// the same bits on pools of 1, 2 and 3 threads (what makes a seeded run independent of
+    /// the split).
+    #[test]
+    fn split_products_are_bit_identical_to_one_product() {
+        use faer::linalg::matmul::matmul;
+        use faer::{Accum, MatMut, MatRef, Par};
+        use pfg::rl::fused::split_product;
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+        };
+        for (m, n, k) in [(768, 256, 230), (300, 7, 5), (17, 130, 33), (256, 77, 768)] {
+            let a: Vec<f32> = (0..m * k).map(|_| next()).collect();
+            let at: Vec<f32> = (0..k * m).map(|i| a[(i % m) * k + i / m]).collect();
+            let b: Vec<f32> = (0..k * n).map(|_| next()).collect();
+            let c0: Vec<f32> = (0..m * n).map(|_| next()).collect();
+            for accum in [Accum::Replace, Accum::Add] {
+                let mut want = c0.clone();
+                matmul(
+                    MatMut::from_row_major_slice_mut(&mut want, m, n),
+                    accum,
+                    MatRef::from_row_major_slice(&a, m, k),
+                    MatRef::from_row_major_slice(&b, k, n),
+                    1.0f32,
+                    Par::Seq,
+                );
+                for blocks in 1..=5 {
+                    for transposed in [false, true] {
+                        let mut got = c0.clone();
+                        let lhs = if transposed {
+                            MatRef::from_row_major_slice(&at, k, m).transpose()
+                        } else {
+                            MatRef::from_row_major_slice(&a, m, k)
+                        };
+                        split_product(
+                            MatMut::from_row_major_slice_mut(&mut got, m, n),
+                            accum,
+                            lhs,
+                            MatRef::from_row_major_slice(&b, k, n),
+                            blocks,
+                        );
+                        let same = got
+                            .iter()
+                            .zip(&want)
+                            .all(|(x, y)| x.to_bits() == y.to_bits());
+                        assert!(
+                            same,
+                            "{m}×{n}×{k}, {blocks} blocks, transposed {transposed}"
+                        );
+                    }
+                }
+            }
+        }
+        // The fused MLP end to end on pools of different sizes.
+        let dev = Device::Cpu;
+        let run = |threads: usize| -> Vec<Vec<u32>> {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let vm = VarMap::new();
+                let mlp = Mlp::new(
+                    230,
+                    &[256, 128],
+                    18,
+                    VarBuilder::from_varmap(&vm, DType::F32, &dev),
+                )
+                .unwrap();
+                let params = vm.data().lock().unwrap().clone();
+                let mut names: Vec<&String> = params.keys().collect();
+                names.sort();
+                let mut seed = 7u64;
+                for name in &names {
+                    let t = params[*name].as_tensor();
+                    let v: Vec<f32> = (0..t.elem_count())
+                        .map(|_| {
+                            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
+                            ((seed >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 0.2
+                        })
+                        .collect();
+                    params[*name]
+                        .set(&Tensor::from_vec(v, t.shape(), &dev).unwrap())
+                        .unwrap();
+                }
+                let xs: Vec<f32> = (0..768 * 230)
+                    .map(|i| ((i * 37) % 101) as f32 * 0.02 - 1.0)
+                    .collect();
+                let x = Var::from_tensor(&Tensor::from_vec(xs, (768, 230), &dev).unwrap()).unwrap();
+                let y = mlp.forward(x.as_tensor()).unwrap();
+                let g = y.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+                let bits = |t: &Tensor| -> Vec<u32> {
+                    t.flatten_all()
+                        .unwrap()
+                        .to_vec1::<f32>()
+                        .unwrap()
+                        .iter()
+                        .map(|v| v.to_bits())
+                        .collect()
+                };
+                let mut out = vec![bits(&y), bits(g.get(x.as_tensor()).unwrap())];
+                for name in &names {
+                    out.push(bits(g.get(params[*name].as_tensor()).unwrap()));
+                }
+                out
+            })
+        };
+        let one = run(1);
+        assert_eq!(one, run(2), "1 vs 2 threads");
+        assert_eq!(one, run(3), "1 vs 3 threads");
+    }
+
     /// The MLP (one fused faer dense op per layer on CPU f32) against the same layers written
     /// with candle's ops: values, parameter gradients and the input gradient, at a size that
     /// runs single-threaded and one above the parallel threshold.

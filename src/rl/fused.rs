@@ -58,11 +58,59 @@ const ROWS_PER_TASK: usize = 64;
 /// spawning costs more than it saves there.
 const PARALLEL_MIN_FLOPS: usize = 1 << 20;
 
-fn par_for(m: usize, n: usize, k: usize) -> Par {
-    if m.saturating_mul(n).saturating_mul(k) >= PARALLEL_MIN_FLOPS {
-        Par::rayon(0)
+/// Blocks of a split product keep at least this many rows or columns (faer's micro-kernels
+/// lose their rate on thinner blocks).
+const MIN_BLOCK: usize = 16;
+
+/// How many blocks a product `(m × n) = (m × k)(k × n)` is split into on the current rayon
+/// pool: one below [`PARALLEL_MIN_FLOPS`] or on a one-thread pool, else the thread count (at
+/// most as many as keep [`MIN_BLOCK`] along the output's longer side).
+fn blocks_for(m: usize, n: usize, k: usize) -> usize {
+    if m.saturating_mul(n).saturating_mul(k) < PARALLEL_MIN_FLOPS {
+        return 1;
+    }
+    rayon::current_num_threads().min((m.max(n) / MIN_BLOCK).max(1))
+}
+
+/// `out = a b` (`Accum::Replace`) or `out += a b` (`Accum::Add`) as `blocks` sequential faer
+/// products side by side: the output is halved along its longer side (rows of `a` or columns
+/// of `b`) until each part has one block, and the halves run under `rayon::join`.
+///
+/// Why not faer's own `Par::rayon`: at the MLP's shapes (768-row minibatches, widths 64–256)
+/// it often keeps one thread busy or splits unevenly; two sequential halves run 1.1–1.9× its
+/// rate on 2 threads (768×256×77: 156 against 88 GFLOP/s; `examples/gemm_rate`). faer sums
+/// every output element over `k` in the same order whatever block it lands in, so the result
+/// is bit for bit that of one sequential product, for every block count and thread count
+/// (test `split_products_are_bit_identical_to_one_product`).
+pub fn split_product(
+    out: MatMut<'_, f32>,
+    accum: Accum,
+    a: MatRef<'_, f32>,
+    b: MatRef<'_, f32>,
+    blocks: usize,
+) {
+    if blocks <= 1 {
+        matmul(out, accum, a, b, 1.0f32, Par::Seq);
+        return;
+    }
+    let half = blocks / 2;
+    let (m, n) = (out.nrows(), out.ncols());
+    if m >= n {
+        let at = m * half / blocks;
+        let (o1, o2) = out.split_at_row_mut(at);
+        let (a1, a2) = a.split_at_row(at);
+        rayon::join(
+            || split_product(o1, accum, a1, b, half),
+            || split_product(o2, accum, a2, b, blocks - half),
+        );
     } else {
-        Par::Seq
+        let at = n * half / blocks;
+        let (o1, o2) = out.split_at_col_mut(at);
+        let (b1, b2) = b.split_at_col(at);
+        rayon::join(
+            || split_product(o1, accum, a, b1, half),
+            || split_product(o2, accum, a, b2, blocks - half),
+        );
     }
 }
 
@@ -200,13 +248,12 @@ impl CustomOp3 for Dense {
             out.extend_from_slice(b);
         }
         if rows > 0 && n > 0 && k > 0 {
-            matmul(
+            split_product(
                 MatMut::from_row_major_slice_mut(&mut out, rows, n),
                 Accum::Add,
                 MatRef::from_row_major_slice(x, rows, k),
                 MatRef::from_row_major_slice(w, n, k).transpose(),
-                1.0f32,
-                par_for(rows, n, k),
+                blocks_for(rows, n, k),
             );
         }
         if self.act == Activation::Elu && n > 0 {
@@ -253,53 +300,55 @@ impl CustomOp3 for Dense {
         let d_ref = MatRef::from_row_major_slice(&d, rows, n);
 
         // ∂L/∂x = d W and ∂L/∂W = dᵀ x have the same multiply-add count: when both are wanted
-        // they run side by side, one thread each, rather than one after the other on a split
-        // pool (one fork-join instead of two parallel products).
+        // they run side by side, each on half the pool, rather than one after the other (one
+        // fork-join instead of two split products).
         let want_x = x.track_op();
         let want_w = w.track_op();
-        let dx = |par: Par| -> candle_core::Result<Vec<f32>> {
+        let dx = |blocks: usize| -> candle_core::Result<Vec<f32>> {
             let mut gx = vec![0f32; rows * k];
             with_data(w, "weight", |wv| {
-                matmul(
+                split_product(
                     MatMut::from_row_major_slice_mut(&mut gx, rows, k),
                     Accum::Replace,
                     d_ref,
                     MatRef::from_row_major_slice(wv, n, k),
-                    1.0f32,
-                    par,
+                    blocks,
                 );
                 Ok(())
             })?;
             Ok(gx)
         };
-        let dw = |par: Par| -> candle_core::Result<Vec<f32>> {
+        let dw = |blocks: usize| -> candle_core::Result<Vec<f32>> {
             let mut gw = vec![0f32; n * k];
             with_data(x, "x", |xv| {
-                matmul(
+                split_product(
                     MatMut::from_row_major_slice_mut(&mut gw, n, k),
                     Accum::Replace,
                     d_ref.transpose(),
                     MatRef::from_row_major_slice(xv, rows, k),
-                    1.0f32,
-                    par,
+                    blocks,
                 );
                 Ok(())
             })?;
             Ok(gw)
         };
+        let threads = rayon::current_num_threads();
         let (gx, gw) = match (want_x, want_w) {
-            (true, true) if rayon::current_num_threads() > 1 => {
-                let (a, b) = rayon::join(|| dx(Par::Seq), || dw(Par::Seq));
+            (true, true) if threads > 1 => {
+                let (a, b) = rayon::join(
+                    || dx((threads / 2).min(blocks_for(rows, k, n))),
+                    || dw((threads - threads / 2).min(blocks_for(n, k, rows))),
+                );
                 (Some(a?), Some(b?))
             }
             (wx, ww) => (
                 if wx {
-                    Some(dx(par_for(rows, k, n))?)
+                    Some(dx(blocks_for(rows, k, n))?)
                 } else {
                     None
                 },
                 if ww {
-                    Some(dw(par_for(n, k, rows))?)
+                    Some(dw(blocks_for(n, k, rows))?)
                 } else {
                     None
                 },

@@ -616,7 +616,17 @@ impl Ppo {
     }
 
     /// `epochs × minibatches` gradient steps on a rollout.
+    ///
+    /// The steps run on a thread of rayon's pool (`rayon::scope`; inline when the caller is one
+    /// already), so the split products of the fused layers fork and join between the pool's
+    /// own threads rather than each being sent to the pool from outside and waited for: on 2
+    /// threads this takes 15 % off the update of `configs/aac_pfg.toml` (README, Performance).
+    /// Where the steps run changes no value.
     pub fn update(&mut self, r: &Rollout) -> Result<UpdateStats> {
+        rayon::scope(|_| self.update_steps(r))
+    }
+
+    fn update_steps(&mut self, r: &Rollout) -> Result<UpdateStats> {
         let total = r.log_probs.len();
         let mb = (total / self.cfg.minibatches).max(1);
         let (da, dc, na, k) = (
