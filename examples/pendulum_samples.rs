@@ -7,9 +7,10 @@
 //! ```text
 //! cargo run --release --example pendulum_samples                       # 3 seeds × 2 variants, 200k steps (~4–6 min)
 //! cargo run --release --example pendulum_samples -- --seeds 1,2,3,4,5 --max-steps 300000 --variants all
-//! # any learner variant as config overrides (`NAME: KEY=VALUE; KEY=VALUE`), without recompiling:
+//! # any learner variant as config overrides (`NAME: KEY=VALUE; KEY=VALUE`), without recompiling
+//! # (`configs/pendulum_sb3.toml`: 70–86k steps on seeds 1–6):
 //! cargo run --release --example pendulum_samples -- --variants none \
-//!     --variant 'scaled, fixed lr: ppo.reward_scaling=true; ppo.schedule="fixed"'
+//!     --variant 'scaled, fixed lr: ppo.reward_scaling=true; ppo.schedule={kind="fixed"}'
 //! ```
 //!
 //! Columns: steps to −250 (the first score ≥ −250), the lowest score after that (does it stay
