@@ -3,7 +3,8 @@
 //! - [`linear`]: one dense layer `y = act(x Wᵀ + b)` as a single candle op, forward and backward,
 //!   whose matrix products run on faer's matmul and whose bias and ELU are one parallel pass;
 //!   the backward skips the input gradient of untracked inputs (the observations) and runs the
-//!   input and weight gradients side by side, one thread each. The default
+//!   input and weight gradients side by side, each on half the pool; every product is
+//!   [`split_product`] (sequential faer blocks, one per thread). The default
 //!   ([`crate::rl::MlpKernels::Faer`]).
 //! - [`bias_elu`]: only the bias and ELU fused, after candle's matmul
 //!   ([`crate::rl::MlpKernels::Candle`], the kernels of earlier releases, kept so their seeded
@@ -21,9 +22,10 @@
 //! Numerics: faer sums the products in its own order, and [`linear`]'s ELU takes `eᵛ` from a
 //! polynomial ([`exp_nonpositive`], ≤ 3e-7 relative) rather than libm (the scalar `expf` was
 //! a fifth of the update's time), so values differ from candle's ops by float rounding (≤ 1e-5
-//! relative in `tests/rl_math.rs`). For one thread count a run is reproducible (faer splits
-//! the output, not the sum, across threads; the bias gradient is reduced in a fixed chunk
-//! order; the vectorised passes do the same IEEE operations on every CPU).
+//! relative in `tests/rl_math.rs`). For one thread count a run is reproducible, and the
+//! products are the same bits for any thread count ([`split_product`] splits the output, not
+//! the sum); the bias gradient is reduced in a fixed chunk order; the vectorised passes do
+//! the same IEEE operations on every CPU.
 
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Storage, Tensor};
