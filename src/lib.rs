@@ -4,6 +4,7 @@
 pub mod config;
 pub mod diffsim;
 pub mod error;
+pub mod json_real;
 pub mod kinematics;
 pub mod laps;
 pub mod math;

@@ -6,6 +6,7 @@
 //! pfg eval --run runs/aac_pfg [--targets 5000 --commands 1000]   # the paper's metrics
 //! pfg play --run runs/aac_pfg [--command 0.5,0,0]                # watch the tracking errors
 //! pfg ablate --configs configs/aac.toml,configs/aac_pfg.toml,configs/roa.toml,configs/roa_am.toml
+//! pfg ablate --configs configs/aac_pfg.toml --method 'ik: configs/aac_pfg.toml; env.arm_action="ik_residual"' --seeds 1,2,3
 //! ```
 
 use clap::{Parser, Subcommand};
@@ -35,7 +36,10 @@ enum Command {
         /// Override a field, e.g. `--set ppo.gamma=0.95` (repeatable).
         #[arg(long = "set", value_name = "KEY=VALUE")]
         overrides: Vec<String>,
-        /// Continue the run in the configured `runner.dir` from its checkpoint.
+        /// Continue the run in the configured `runner.dir` from its checkpoint, for
+        /// `task.iterations` *more* iterations (a run stopped at 3000 with `task.iterations =
+        /// 1000` ends at 4000). Only `task.iterations`, `runner.checkpoint_every` and
+        /// `runner.progress` may differ from the run's saved `config.toml`.
         #[arg(long)]
         resume: bool,
     },
@@ -131,25 +135,36 @@ enum Command {
         #[arg(long)]
         f32_normalizer: bool,
     },
-    /// Train and evaluate several configurations with the same budget and seed (the paper's
-    /// ablation: AAC, AAC+PFG, ROA, ROA+AM); writes the Fig. 5 curves and the Table III table.
+    /// Train and evaluate several configurations with the same budget and seeds (the paper's
+    /// ablation: AAC, AAC+PFG, ROA, ROA+AM); writes the Fig. 5 curves and the Table III table
+    /// (with --seeds: mean ± std over the seeds and seed bands). Run again with the same
+    /// arguments, it reuses the runs and evaluations already done.
     Ablate {
         /// Configuration files, one per method (the file stem names the method).
-        #[arg(long, value_delimiter = ',', required = true)]
+        #[arg(long, value_delimiter = ',')]
         configs: Vec<PathBuf>,
+        /// A method as a configuration with overrides: `NAME: CONFIG.toml; KEY=VALUE; …`
+        /// (repeatable; after the --configs methods), e.g.
+        /// `--method 'ik: configs/aac_pfg.toml; env.arm_action="ik_residual"'`.
+        #[arg(long = "method", value_name = "NAME: CONFIG; KEY=VALUE; …")]
+        methods: Vec<pfg::workflow::MethodSpec>,
+        /// Seeds, e.g. `1,2,3`: every method trains once per seed into <out>/<method>/seed<S>
+        /// (default: once with each config's runner.seed, into <out>/<method>).
+        #[arg(long, value_delimiter = ',')]
+        seeds: Vec<u64>,
         /// Training iterations of every method.
         #[arg(long)]
         iterations: Option<usize>,
-        /// Parallel envs of every method (default: each config's).
+        /// Parallel envs of every method (default: each config's); the evaluation uses as many.
         #[arg(long)]
         num_envs: Option<usize>,
-        /// Output folder (runs go to <out>/<method>).
+        /// Output folder.
         #[arg(long, default_value = "runs/ablation")]
         out: PathBuf,
-        /// Evaluation targets per method.
+        /// Evaluation targets per run (the paper: 5000).
         #[arg(long, default_value_t = 1000)]
         targets: usize,
-        /// Evaluation commands per method.
+        /// Evaluation commands per run (the paper: 1000).
         #[arg(long, default_value_t = 200)]
         commands: usize,
         /// Extra overrides applied to every configuration (`KEY=VALUE`, repeatable).
@@ -231,6 +246,8 @@ fn run(cli: Cli) -> pfg::Result<()> {
         ),
         Command::Ablate {
             configs,
+            methods,
+            seeds,
             iterations,
             num_envs,
             out,
@@ -243,24 +260,63 @@ fn run(cli: Cli) -> pfg::Result<()> {
                 commands,
                 ..Default::default()
             };
-            let files = workflow::ablate(
-                &configs,
+            let mut all: Vec<workflow::MethodSpec> = configs
+                .iter()
+                .map(|c| workflow::MethodSpec::from_config(c))
+                .collect();
+            all.extend(methods);
+            let plan = workflow::AblationPlan {
+                methods: all,
+                seeds,
                 iterations,
                 num_envs,
-                &out,
-                &options,
-                &overrides,
-                |p| match p {
-                    workflow::AblationProgress::Training(m) => println!(
-                        "== {}: {} iterations × {} envs",
-                        m.name, m.iterations, m.num_envs
-                    ),
-                    workflow::AblationProgress::Evaluated { method, seconds } => {
-                        eprintln!("evaluated {} in {seconds:.0} s", method.name)
+                out,
+                overrides,
+            };
+            let files = workflow::ablate(&plan, &options, |p| match p {
+                workflow::AblationProgress::Training { run, from } => println!(
+                    "== {} seed {}: {} iterations × {} envs{}",
+                    run.method,
+                    run.seed,
+                    run.iterations,
+                    run.num_envs,
+                    if from > 0 {
+                        format!(" (resumed at {from})")
+                    } else {
+                        String::new()
                     }
-                },
-            )?;
-            print_report(&files);
+                ),
+                workflow::AblationProgress::Trained(run) => println!(
+                    "== {} seed {}: trained already ({})",
+                    run.method,
+                    run.seed,
+                    run.dir.display()
+                ),
+                workflow::AblationProgress::Evaluated {
+                    run,
+                    seconds,
+                    reused,
+                } => {
+                    if reused {
+                        eprintln!(
+                            "{} seed {}: evaluation on file reused",
+                            run.method, run.seed
+                        )
+                    } else {
+                        eprintln!(
+                            "evaluated {} seed {} in {seconds:.0} s",
+                            run.method, run.seed
+                        )
+                    }
+                }
+            })?;
+            if !files.summary_table.is_empty() {
+                print!("{}", files.summary_table);
+            }
+            print_report(&files.report);
+            if let Some((md, js)) = &files.summary {
+                println!("wrote {} and {}", md.display(), js.display());
+            }
             Ok(())
         }
         Command::Export {

@@ -424,6 +424,26 @@ fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
         cm.zero_probability,
         I::UNIT,
     );
+    let cc = &cm.curriculum;
+    c.int(
+        "env.commands.curriculum.start_iteration",
+        cc.start_iteration as u64,
+        I::NON_NEGATIVE,
+    );
+    c.int(
+        "env.commands.curriculum.end_iteration",
+        cc.end_iteration as u64,
+        I::NON_NEGATIVE,
+    );
+    c.require(cc.end_iteration >= cc.start_iteration, || {
+        format!(
+            "env.commands.curriculum.end_iteration = {} is before start_iteration = {}",
+            cc.end_iteration, cc.start_iteration
+        )
+    });
+    c.real_pair("env.commands.curriculum.vx", cc.vx, I::FINITE);
+    c.real_pair("env.commands.curriculum.vy", cc.vy, I::FINITE);
+    c.real_pair("env.commands.curriculum.wz", cc.wz, I::FINITE);
 
     let pl = &e.planner;
     c.real("env.planner.radius", pl.radius, I::POSITIVE);

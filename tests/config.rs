@@ -54,6 +54,42 @@ fn overrides_apply_and_are_validated() {
 /// Every file in configs/ (read from the directory) parses, round-trips through TOML, and
 /// builds its environment and learner (so e.g. advantage mixing names streams the env has).
 #[test]
+fn a_command_curriculum_that_ends_before_it_starts_is_an_error() {
+    let text =
+        "[env.commands.curriculum]\nenabled = true\nstart_iteration = 300\nend_iteration = 100\n";
+    let e = TrainConfig::from_toml_str(text, "cur.toml", &[])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("env.commands.curriculum.end_iteration") && e.contains("start_iteration"),
+        "{e}"
+    );
+    let e = TrainConfig::from_toml_str(
+        text,
+        "cur.toml",
+        &["env.commands.curriculum.vx=[1.0, -1.0]".into()],
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("env.commands.curriculum.vx"), "{e}");
+    let e = TrainConfig::from_toml_str(
+        "[env.commands.curriculum]\nenable = true\n",
+        "cur.toml",
+        &[],
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("enable"), "{e}");
+    let ok = TrainConfig::from_toml_str(
+        "[env.commands.curriculum]\nenabled = true\nstart_iteration = 100\nend_iteration = 100\n",
+        "cur.toml",
+        &[],
+    )
+    .unwrap();
+    assert!(ok.env.commands.curriculum.enabled);
+}
+
+#[test]
 fn shipped_configs_parse() {
     use pfg::config::TaskName;
     use pfg::rl::{Ppo, VecEnv};

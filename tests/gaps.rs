@@ -1155,6 +1155,145 @@ fn cli_ablate_two_tiny_configs() {
     let _ = std::fs::remove_dir_all(&root);
 }
 
+/// `pfg ablate --seeds` with a method given as config + overrides: one run per method and seed
+/// in `<out>/<method>/seed<S>`, the seed table (mean ± std of the runs' own reports) and seed
+/// bands; run again it reuses every run and evaluation, with more iterations it resumes them.
+#[test]
+fn cli_ablate_with_seeds_reuses_and_resumes_its_runs() {
+    let root = temp_dir("cli-ablate-seeds");
+    let cfg = root.join("plain.toml");
+    std::fs::write(
+        &cfg,
+        "[task]\nname = \"loco_manip\"\nnum_envs = 4\niterations = 1\n\n[ppo]\n\
+         steps_per_env = 8\nepochs = 1\nminibatches = 2\n\n[policy]\nactor_hidden = [16]\n\
+         critic_hidden = [16]\n\n[runner]\nprogress = false\n",
+    )
+    .unwrap();
+    let out = root.join("out");
+    let args = |iterations: &str| {
+        let mut a = strings(&["ablate", "--configs"]);
+        a.push(cfg.display().to_string());
+        a.push("--method".into());
+        a.push(format!(
+            "ik: {}; env.arm_action=\"ik_residual\"",
+            cfg.display()
+        ));
+        a.extend(strings(&[
+            "--seeds",
+            "1,2",
+            "--iterations",
+            iterations,
+            "--targets",
+            "4",
+            "--commands",
+            "3",
+            "--out",
+        ]));
+        a.push(out.display().to_string());
+        a
+    };
+    let first = pfg_ok(&args("2"));
+    assert_files(
+        &out,
+        &[
+            "eval.json",
+            "eval.md",
+            "summary.md",
+            "summary.json",
+            "fig5_ik_solution_rate.png",
+            "fig5_velocity_tracking_reward.png",
+        ],
+    );
+    for (m, arm) in [("plain", "joint_offset"), ("ik", "ik_residual")] {
+        for seed in [1u64, 2] {
+            let run = out.join(m).join(format!("seed{seed}"));
+            assert_files(
+                &run,
+                &["config.toml", "checkpoint.json", "eval.json", "eval.md"],
+            );
+            let c = TrainConfig::load(&run.join("config.toml"), &[]).unwrap();
+            assert_eq!(c.runner.seed, seed);
+            assert_eq!(c.runner.dir, run);
+            assert_eq!(
+                serde_json::to_value(c.env.arm_action).unwrap(),
+                serde_json::json!(arm)
+            );
+        }
+    }
+    // The summary is the mean ± std of the per-run reports.
+    let summary = read_json(&out.join("summary.json"));
+    let rows = summary.as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    assert_eq!(rows[1]["method"], "ik");
+    assert_eq!(rows[1]["seeds"], serde_json::json!([1, 2]));
+    let lvte = |seed: u64| {
+        let r = read_json(&out.join("ik").join(format!("seed{seed}")).join("eval.json"));
+        r[0]["velocity"]["lvte_mean"].as_f64().unwrap()
+    };
+    let (a, b) = (lvte(1), lvte(2));
+    let mean = rows[1]["lvte"]["mean"].as_f64().unwrap();
+    let std = rows[1]["lvte"]["std"].as_f64().unwrap();
+    assert!((mean - (a + b) / 2.0).abs() < 1e-12, "{mean} vs {a}, {b}");
+    assert!(
+        (std - (a - b).abs() / 2f64.sqrt()).abs() < 1e-12,
+        "{std} vs {a}, {b}"
+    );
+    let md = std::fs::read_to_string(out.join("eval.md")).unwrap();
+    assert!(
+        md.contains("| ik | 1, 2 |") && md.contains("| ik (seed 2) |"),
+        "{md}"
+    );
+    assert_eq!(first.matches("iterations × 4 envs").count(), 4, "{first}");
+    // The same command again: nothing is retrained or re-evaluated, the table is the same.
+    let eval_before = std::fs::read(out.join("eval.json")).unwrap();
+    let second = pfg_cli(&args("2"));
+    let stdout = String::from_utf8_lossy(&second.stdout);
+    let stderr = String::from_utf8_lossy(&second.stderr);
+    assert!(second.status.success(), "{stderr}");
+    assert_eq!(stdout.matches("trained already").count(), 4, "{stdout}");
+    assert_eq!(
+        stderr.matches("evaluation on file reused").count(),
+        4,
+        "{stderr}"
+    );
+    assert_eq!(std::fs::read(out.join("eval.json")).unwrap(), eval_before);
+    // One more iteration: every run resumes from its checkpoint and is evaluated anew.
+    let third = pfg_ok(&args("3"));
+    assert_eq!(third.matches("(resumed at 2)").count(), 4, "{third}");
+    let r = read_json(&out.join("plain").join("seed1").join("eval.json"));
+    assert_eq!(r[0]["iterations"], 3);
+    // Bad method specs are errors naming them.
+    for (bad, says) in [
+        (format!("x: {}; nokey", cfg.display()), "nokey"),
+        ("x:".to_string(), "no configuration file"),
+        (format!("plain: {}", cfg.display()), "share"),
+    ] {
+        let mut a = args("2");
+        a.push("--method".into());
+        a.push(bad.clone());
+        let o = pfg_cli(&a);
+        assert!(!o.status.success(), "{bad}");
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(e.contains(says), "{bad}: {e}");
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// Mean and sample standard deviation over seeds, non-finite seeds counted apart.
+#[test]
+fn seed_stats_are_the_sample_mean_and_std_of_the_finite_seeds() {
+    use pfg::workflow::SeedStat;
+    let s = SeedStat::of(&[1.0, 2.0, 3.0]);
+    assert_eq!((s.mean, s.std, s.non_finite), (2.0, 1.0, 0));
+    let s = SeedStat::of(&[0.5, f64::INFINITY, 1.5]);
+    assert_eq!((s.mean, s.non_finite), (1.0, 1));
+    assert!((s.std - 0.5f64.sqrt()).abs() < 1e-15);
+    let s = SeedStat::of(&[4.0]);
+    assert_eq!((s.mean, s.std), (4.0, 0.0));
+    let s = SeedStat::of(&[f64::INFINITY]);
+    assert!(s.mean.is_nan() && s.non_finite == 1);
+}
+
 /// `pfg quickstart` on a tiny budget trains AAC+PFG and writes the run, its evaluation next to
 /// the committed documented policy's on the same targets, a GIF, and says what to run next.
 #[test]

@@ -329,6 +329,52 @@ mod resume {
         let _ = std::fs::remove_dir_all(&db);
     }
 
+    /// A run folder copied elsewhere and resumed there continues in the copy: its log and
+    /// checkpoints grow, the original's stay as they were, and the continued run is the
+    /// uninterrupted one.
+    #[test]
+    fn a_copied_run_folder_resumes_into_the_copy() {
+        let (da, db, dc) = (dir("copy-a"), dir("copy-b"), dir("copy-c"));
+        let mut a = runner(da.clone());
+        a.train(6).unwrap();
+        let mut b = runner(db.clone());
+        b.train(3).unwrap();
+        drop(b);
+        std::fs::create_dir_all(&dc).unwrap();
+        for e in std::fs::read_dir(&db).unwrap() {
+            let p = e.unwrap().path();
+            std::fs::copy(&p, dc.join(p.file_name().unwrap())).unwrap();
+        }
+        let listing = |d: &PathBuf| {
+            let mut v: Vec<(String, Vec<u8>)> = std::fs::read_dir(d)
+                .unwrap()
+                .map(|e| {
+                    let p = e.unwrap().path();
+                    let name = p.file_name().unwrap().to_string_lossy().into_owned();
+                    (name, std::fs::read(&p).unwrap())
+                })
+                .collect();
+            v.sort();
+            v
+        };
+        let original = listing(&db);
+        let mut c = Runner::resume(&dc, Pendulum::new(4)).unwrap();
+        c.train(3).unwrap();
+        assert_eq!(listing(&db), original, "the original folder was written to");
+        assert_eq!(a.history(), c.history());
+        let csv = std::fs::read_to_string(dc.join("log.csv")).unwrap();
+        assert_eq!(csv.lines().count(), 7, "{csv}");
+        let meta = std::fs::read_to_string(dc.join("checkpoint.json")).unwrap();
+        let meta: serde_json::Value = serde_json::from_str(&meta).unwrap();
+        assert_eq!(
+            meta["iteration"], 6,
+            "the copy's checkpoint is the continued run's"
+        );
+        for d in [&da, &db, &dc] {
+            let _ = std::fs::remove_dir_all(d);
+        }
+    }
+
     /// Reward scaling: the return statistics and per-env discounted returns are checkpoint
     /// state, so a resumed run matches the uninterrupted one exactly; the episode returns in
     /// the log stay raw (Pendulum's are in the hundreds) while the value targets are scaled.

@@ -171,6 +171,80 @@ fn curriculum_pulls_targets_along_the_geodesic_and_ends_at_the_paper_distributio
 }
 
 #[test]
+fn command_curriculum_widens_the_ranges_on_its_schedule() {
+    use pfg::task::{CommandCurriculum, CommandOptions, command_ranges};
+    let mut o = CommandOptions::default();
+    let base = command_ranges(&o, 0);
+    assert_eq!((base.vx, base.vy, base.wz), (o.vx, o.vy, o.wz));
+    // Off (the default): the ranges never move.
+    assert_eq!(command_ranges(&o, 1_000_000), base);
+    o.curriculum = CommandCurriculum {
+        enabled: true,
+        start_iteration: 100,
+        end_iteration: 300,
+        vx: [-1.4, 1.2],
+        vy: [-1.3, 1.3],
+        wz: [-2.0, 2.0],
+    };
+    assert_eq!(command_ranges(&o, 99), base);
+    assert_eq!(command_ranges(&o, 100), base);
+    // Halfway each end is halfway: vx [−1, 1] → [−1.4, 1.2] gives [−1.2, 1.1].
+    let mid = command_ranges(&o, 200);
+    assert!((mid.vx[0] + 1.2).abs() < 1e-12 && (mid.vx[1] - 1.1).abs() < 1e-12);
+    assert!((mid.vy[0] + 0.9).abs() < 1e-12 && (mid.vy[1] - 0.9).abs() < 1e-12);
+    assert!((mid.wz[0] + 1.5).abs() < 1e-12 && (mid.wz[1] - 1.5).abs() < 1e-12);
+    for it in [300, 301, 10_000] {
+        let r = command_ranges(&o, it);
+        assert_eq!((r.vx, r.vy, r.wz), ([-1.4, 1.2], [-1.3, 1.3], [-2.0, 2.0]));
+    }
+    // A step: start = end jumps from the base to the final ranges.
+    o.curriculum.start_iteration = 300;
+    assert_eq!(command_ranges(&o, 299), base);
+    assert_eq!(command_ranges(&o, 300).vx, [-1.4, 1.2]);
+
+    // In the env: degenerate ranges make every draw the range's value, so the commands show
+    // which ranges the env drew from. Commands resample every control step.
+    let mut cfg = quiet_cfg();
+    cfg.commands = CommandOptions {
+        vx: [0.0, 0.0],
+        vy: [0.0, 0.0],
+        wz: [0.0, 0.0],
+        resample_s: 0.01,
+        zero_probability: 0.0,
+        curriculum: CommandCurriculum {
+            enabled: true,
+            start_iteration: 10,
+            end_iteration: 20,
+            vx: [1.0, 1.0],
+            vy: [-0.5, -0.5],
+            wz: [0.4, 0.4],
+        },
+    };
+    let mut env = LocoManip::new(cfg, 2).unwrap();
+    env.reset(1).unwrap();
+    let zeros = vec![0.0; 2 * env.spec().actions];
+    let drawn = |env: &mut LocoManip| {
+        env.step(&zeros).unwrap();
+        (0..2).map(|i| env.command(i)).collect::<Vec<_>>()
+    };
+    assert!(
+        drawn(&mut env)
+            .iter()
+            .all(|c| *c == VelocityCommand::default())
+    );
+    env.set_training_progress(15);
+    assert_eq!(env.command_ranges().vx, [0.5, 0.5]);
+    for c in drawn(&mut env) {
+        assert!((c.vx - 0.5).abs() < 1e-12 && (c.vy + 0.25).abs() < 1e-12);
+        assert!((c.wz - 0.2).abs() < 1e-12);
+    }
+    env.set_training_progress(20);
+    for c in drawn(&mut env) {
+        assert_eq!((c.vx, c.vy, c.wz), (1.0, -0.5, 0.4));
+    }
+}
+
+#[test]
 fn observation_layout_matches_table_one() {
     let dims =
         |items: &[pfg::task::ObsItem]| items.iter().map(|i| (i.name, i.dim)).collect::<Vec<_>>();
@@ -654,19 +728,42 @@ fn pose_eval_start_errors_are_measured_like_the_final_ones() {
         velocity_reward: 0.0,
         falls: 0,
     };
-    let report = EvalReport {
+    let mut report = EvalReport {
         name: "probe".into(),
         iterations: 0,
         env_steps: 0,
+        eval_envs: 4,
         pose,
         velocity: v,
         options,
     };
-    let table = EvalReport::markdown_table(&[report]);
+    let table = EvalReport::markdown_table(std::slice::from_ref(&report));
     assert!(
         table.contains("(at start)") && table.contains("closer"),
         "{table}"
     );
+    // A fallen target's infinite errors survive the JSON round trip (as "inf"), as do a
+    // NaN and −∞; a file of the older format, with `null` there, reads as infinite.
+    report.pose.samples[0].position_error = Real::INFINITY;
+    report.pose.samples[0].rotation_error = Real::INFINITY;
+    report.pose.position_p60 = Real::INFINITY;
+    report.velocity.lvte_std = Real::NEG_INFINITY;
+    report.velocity.avte_mean = Real::NAN;
+    let json = serde_json::to_string(&report).unwrap();
+    assert!(json.contains("\"position_p60\":\"inf\"") && json.contains("\"-inf\""));
+    let back: EvalReport = serde_json::from_str(&json).unwrap();
+    assert!(back.velocity.avte_mean.is_nan());
+    report.velocity.avte_mean = 0.0;
+    let mut back = back;
+    back.velocity.avte_mean = 0.0;
+    assert_eq!(back, report);
+    let old = json.replace("\"position_p60\":\"inf\"", "\"position_p60\":null");
+    let back: EvalReport = serde_json::from_str(&old).unwrap();
+    assert_eq!(back.pose.position_p60, Real::INFINITY);
+    let e = serde_json::from_str::<EvalReport>(&json.replace("\"inf\"", "\"lots\""))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("lots"), "{e}");
 }
 
 #[test]

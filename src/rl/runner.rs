@@ -266,7 +266,9 @@ impl<E: VecEnv> Runner<E> {
     }
 
     /// Continues the run saved in `dir` (its `checkpoint.json` and the tensors file it names) on
-    /// `env`, which must be built like the original (same number of envs).
+    /// `env`, which must be built like the original (same number of envs). The continued run
+    /// writes into `dir`, whatever folder the checkpoint was first written in: a copied run
+    /// folder continues in the copy and leaves the original alone.
     pub fn resume(dir: &Path, mut env: E) -> Result<Self> {
         let meta = read_meta(dir)?;
         let mut ppo = Ppo::new(meta.ppo.clone(), &meta.policy, env.spec(), meta.runner.seed)?;
@@ -282,7 +284,10 @@ impl<E: VecEnv> Runner<E> {
             obs,
             ppo_cfg: meta.ppo,
             policy_cfg: meta.policy,
-            cfg: meta.runner,
+            cfg: RunnerConfig {
+                dir: dir.to_path_buf(),
+                ..meta.runner
+            },
             iteration: meta.iteration,
             env_steps: meta.env_steps,
             history: meta.history,

@@ -23,6 +23,8 @@ pub struct CommandOptions {
     pub resample_s: Real,
     /// Probability that a draw is the zero command (standing; default 0.2).
     pub zero_probability: Real,
+    /// Widening of the three ranges over training (default: off).
+    pub curriculum: CommandCurriculum,
 }
 
 impl Default for CommandOptions {
@@ -33,6 +35,43 @@ impl Default for CommandOptions {
             wz: [-1.0, 1.0],
             resample_s: 10.0,
             zero_probability: 0.2,
+            curriculum: CommandCurriculum::default(),
+        }
+    }
+}
+
+/// A velocity-command curriculum on a schedule of training iterations: the ranges of
+/// [`CommandOptions`] until `start_iteration`, then each end moved linearly toward this
+/// struct's ranges, reached at `end_iteration` and kept from then on
+/// ([`super::commands::command_ranges`]). `start_iteration == end_iteration` is a step. Only
+/// new draws use the widened ranges (a command runs until its `resample_s` is up). The level
+/// follows from the iterations done, so a resumed run continues the schedule exactly.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CommandCurriculum {
+    /// Master switch (default false).
+    pub enabled: bool,
+    /// Iterations done before the ranges start to widen (default 0).
+    pub start_iteration: usize,
+    /// Iterations done when the final ranges are reached (default 0; ≥ `start_iteration`).
+    pub end_iteration: usize,
+    /// Final forward speed range \[m/s\] (default [−1.3, 1.3], the evaluation's).
+    pub vx: [Real; 2],
+    /// Final lateral speed range \[m/s\] (default [−1.3, 1.3]).
+    pub vy: [Real; 2],
+    /// Final yaw-rate range \[rad/s\] (default [−1.3, 1.3]).
+    pub wz: [Real; 2],
+}
+
+impl Default for CommandCurriculum {
+    fn default() -> Self {
+        CommandCurriculum {
+            enabled: false,
+            start_iteration: 0,
+            end_iteration: 0,
+            vx: [-1.3, 1.3],
+            vy: [-1.3, 1.3],
+            wz: [-1.3, 1.3],
         }
     }
 }

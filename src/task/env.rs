@@ -10,6 +10,7 @@
 //! (`observe.rs`). The per-env task state is `state.rs`.
 
 use super::actuation::{ActionMap, invalid_action_rows};
+use super::commands::{CommandRanges, DrawLevels};
 use super::config::{ArmAction, LocoManipConfig, SoftReward};
 use super::episode::episode_terms;
 use super::observations::{ACTOR_ITEMS, CRITIC_ITEMS, ObsItem, layout_dim};
@@ -56,8 +57,10 @@ pub struct LocoManip {
     pub(super) action_scales: Vec<Real>,
     pub(super) arm: Vec<usize>,
     pub(super) seed: u64,
-    /// Target-distance curriculum level (see [`super::planner::PlannerOptions::curriculum_iterations`]).
-    pub(super) target_level: Real,
+    /// The curricula's levels for new draws: target distance (see
+    /// [`super::planner::PlannerOptions::curriculum_iterations`]) and command ranges (see
+    /// [`super::config::CommandCurriculum`]).
+    pub(super) levels: DrawLevels,
     /// `F_soft` and its minimiser, where a soft feature is on.
     pub(super) soft: Option<SoftFeasibility>,
     /// Observation layouts: Table I plus the optional items.
@@ -214,6 +217,7 @@ impl LocoManip {
             max_episode_steps: max_steps,
         };
         let rewards = RewardSet::new(terms, cfg.rewards.split_streams, cfg.rewards.only_positive)?;
+        let levels = DrawLevels::at(&cfg, 0, 1.0);
         let mut env = LocoManip {
             cfg,
             spec,
@@ -226,7 +230,7 @@ impl LocoManip {
             action_scales,
             arm,
             seed: 0,
-            target_level: 1.0,
+            levels,
             soft,
             actor_layout,
             critic_layout,
@@ -330,7 +334,12 @@ impl LocoManip {
 
     /// The target-distance curriculum level in use (1: the paper's target distribution).
     pub fn target_level(&self) -> Real {
-        self.target_level
+        self.levels.target
+    }
+
+    /// The ranges new velocity commands are drawn from (the command curriculum's, where on).
+    pub fn command_ranges(&self) -> CommandRanges {
+        self.levels.commands
     }
 
     /// Overrides env `i`'s velocity command; `hold_s` keeps it for that long.
@@ -390,7 +399,7 @@ impl LocoManip {
         EnvTask::fresh(
             self.sim.readout(i),
             &self.cfg,
-            self.target_level,
+            &self.levels,
             &self.arm,
             self.rewards.terms().len(),
             rng,
@@ -417,9 +426,10 @@ impl VecEnv for LocoManip {
         r
     }
 
-    /// Sets the target-distance curriculum level from the iterations done.
+    /// Sets the curricula's levels (target distance, command ranges) from the iterations done.
     fn set_training_progress(&mut self, iteration: usize) {
-        self.target_level = curriculum_level(&self.cfg.planner, iteration);
+        let target = curriculum_level(&self.cfg.planner, iteration);
+        self.levels = DrawLevels::at(&self.cfg, iteration, target);
     }
 
     /// Adds the force to env `env`'s trunk during the next control step (world frame, on top
@@ -466,7 +476,7 @@ impl VecEnv for LocoManip {
         // Commands, planner references, FS (and the soft term, timed apart).
         let cdt = self.sim.options().sim.control_dt();
         for (i, t) in self.tasks.iter_mut().enumerate() {
-            t.advance_commands(self.sim.readout(i), &self.cfg, self.target_level, cdt);
+            t.advance_commands(self.sim.readout(i), &self.cfg, &self.levels, cdt);
         }
         // Φ(s) of the potential form, before the update below overwrites it.
         let soft_prev: Vec<Real> = if self.cfg.soft_feasibility.reward == SoftReward::Potential {

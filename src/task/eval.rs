@@ -80,13 +80,17 @@ pub struct TargetResult {
     /// Target position in the nominal trunk frame \[m\].
     pub position_body: [Real; 3],
     /// Final position error \[m\] (infinite if the robot fell).
+    #[serde(with = "crate::json_real")]
     pub position_error: Real,
     /// Final rotation error (SO(3) geodesic) \[rad\] (infinite if the robot fell).
+    #[serde(with = "crate::json_real")]
     pub rotation_error: Real,
     /// Position error when the trajectory to this target started \[m\]: what an arm that
     /// stayed put would score.
+    #[serde(with = "crate::json_real")]
     pub start_position_error: Real,
     /// Rotation error when the trajectory started \[rad\].
+    #[serde(with = "crate::json_real")]
     pub start_rotation_error: Real,
 }
 
@@ -96,20 +100,27 @@ pub struct PoseTracking {
     /// Targets evaluated.
     pub targets: usize,
     /// 60th-percentile position error \[m\].
+    #[serde(with = "crate::json_real")]
     pub position_p60: Real,
     /// 60th-percentile rotation error \[rad\].
+    #[serde(with = "crate::json_real")]
     pub rotation_p60: Real,
     /// 60th-percentile position error at the trajectories' starts \[m\] (the arm-stays-put
     /// baseline).
+    #[serde(with = "crate::json_real")]
     pub start_position_p60: Real,
     /// 60th-percentile rotation error at the starts \[rad\].
+    #[serde(with = "crate::json_real")]
     pub start_rotation_p60: Real,
     /// Fraction of targets whose final position error is below the start error (a fall counts
     /// as not closer).
+    #[serde(with = "crate::json_real")]
     pub position_closer_fraction: Real,
     /// Fraction of targets whose final rotation error is below the start error.
+    #[serde(with = "crate::json_real")]
     pub rotation_closer_fraction: Real,
     /// Fraction of control steps with FS = 1 for the current target.
+    #[serde(with = "crate::json_real")]
     pub ik_solution_rate: Real,
     /// Episodes that ended (falls) during a target.
     pub falls: usize,
@@ -133,14 +144,19 @@ pub struct VelocityTracking {
     /// Commands evaluated (falls excluded from the errors).
     pub commands: usize,
     /// Mean linear velocity tracking error ‖v_xy − v_cmd‖ [m/s].
+    #[serde(with = "crate::json_real")]
     pub lvte_mean: Real,
     /// Its standard deviation.
+    #[serde(with = "crate::json_real")]
     pub lvte_std: Real,
     /// Mean angular velocity tracking error |ω_z − ω_cmd| [rad/s].
+    #[serde(with = "crate::json_real")]
     pub avte_mean: Real,
     /// Its standard deviation.
+    #[serde(with = "crate::json_real")]
     pub avte_std: Real,
     /// Mean linear-velocity reward term value `exp(−‖e‖/σ)` over the measured steps.
+    #[serde(with = "crate::json_real")]
     pub velocity_reward: Real,
     /// Commands during which the robot fell.
     pub falls: usize,
@@ -155,6 +171,10 @@ pub struct EvalReport {
     pub iterations: usize,
     /// Environment steps it was trained.
     pub env_steps: usize,
+    /// Parallel envs the evaluation ran on (its results depend on it: each env meets its
+    /// targets in turn); 0 in reports written before this field.
+    #[serde(default)]
+    pub eval_envs: usize,
     /// Target pose tracking.
     pub pose: PoseTracking,
     /// Velocity tracking.

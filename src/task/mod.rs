@@ -22,10 +22,10 @@ mod state;
 pub mod terminations;
 
 pub use actuation::invalid_action_rows;
-pub use commands::HOLD_FOREVER;
+pub use commands::{CommandRanges, DrawLevels, HOLD_FOREVER, command_ranges};
 pub use config::{
-    ArmAction, CommandOptions, LocoManipConfig, NoiseOptions, RewardOptions, SoftFeasibilityTerm,
-    SoftReward, TerminationOptions,
+    ArmAction, CommandCurriculum, CommandOptions, LocoManipConfig, NoiseOptions, RewardOptions,
+    SoftFeasibilityTerm, SoftReward, TerminationOptions,
 };
 pub use env::{LocoManip, StageTimes};
 pub use eval::{EvalOptions, EvalReport, evaluate_pose_tracking, evaluate_velocity_tracking};

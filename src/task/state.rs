@@ -1,7 +1,7 @@
 //! The task state of one env: its command, EE trajectory, FS result, soft-feasibility
 //! minimiser, last actions, latency buffer and episode sums. Part of a checkpoint (serde).
 
-use super::commands::{next_trajectory, sample_command};
+use super::commands::{DrawLevels, next_trajectory, sample_command};
 use super::config::LocoManipConfig;
 use super::planner::EeTrajectory;
 use super::rewards::VelocityCommand;
@@ -84,13 +84,13 @@ impl EnvTask {
     pub(super) fn fresh(
         r: &Readout,
         cfg: &LocoManipConfig,
-        target_level: Real,
+        levels: &DrawLevels,
         arm: &[usize],
         terms: usize,
         mut rng: ChaCha8Rng,
     ) -> EnvTask {
-        let command = sample_command(cfg, &mut rng);
-        let (trajectory, hold_s) = next_trajectory(r, &cfg.planner, target_level, &mut rng);
+        let command = sample_command(&levels.commands, cfg.commands.zero_probability, &mut rng);
+        let (trajectory, hold_s) = next_trajectory(r, &cfg.planner, levels.target, &mut rng);
         let latency = if cfg.latency_steps[1] > cfg.latency_steps[0] {
             rng.random_range(cfg.latency_steps[0]..=cfg.latency_steps[1])
         } else {

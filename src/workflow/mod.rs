@@ -10,7 +10,10 @@ pub mod play;
 pub mod report;
 pub mod run_dir;
 
-pub use ablation::{AblationMethod, AblationProgress, ablate};
+pub use ablation::{
+    AblationFiles, AblationPlan, AblationProgress, AblationRun, MethodSpec, MethodSummary,
+    SeedStat, ablate,
+};
 pub use export::export_run;
 pub use play::{PlayOptions, PlayRow, PlaySummary, Recording, play};
 pub use report::{ReportFiles, write_report, write_single_report};

@@ -38,8 +38,10 @@ pub fn save_config(cfg: &TrainConfig) -> Result<()> {
 }
 
 /// Trains `cfg.task.iterations` iterations on `env` into `cfg.runner.dir`: a fresh run, or with
-/// `resume` the checkpointed one continued (its checkpoint interval and progress bar from
-/// `cfg`). Returns the runner (its history, returns and env).
+/// `resume` the checkpointed one continued for `cfg.task.iterations` *more* iterations (its
+/// checkpoint interval and progress bar from `cfg`), written into `cfg.runner.dir` even if
+/// the checkpoint was copied there from another folder. Returns the runner (its history,
+/// returns and env).
 pub fn train<E: VecEnv>(env: E, cfg: &TrainConfig, resume: bool) -> Result<Runner<E>> {
     let mut runner = if resume {
         let mut r = Runner::resume(&cfg.runner.dir, env)?;
@@ -112,6 +114,7 @@ pub fn evaluate_run(
             name: name.to_string(),
             iterations: saved.iteration,
             env_steps: saved.env_steps,
+            eval_envs: num_envs,
             pose,
             velocity,
             options: options.clone(),
