@@ -170,6 +170,88 @@ fn curriculum_pulls_targets_along_the_geodesic_and_ends_at_the_paper_distributio
     assert!((env.target_level() - 0.4).abs() < 1e-12);
 }
 
+/// The arm-FK target distribution is the evaluation's: drawn on the nominal trunk whatever
+/// the trunk's pose, with the eval targets' mean and spread, each the FK of an in-limit arm
+/// configuration (reachable by construction), where many of the paper's ball targets lie
+/// beyond the arm's reach.
+#[test]
+fn arm_fk_targets_follow_the_evaluation_distribution_and_are_reachable() {
+    use pfg::kinematics::ArmFeasibility;
+    use pfg::task::eval::{EvalOptions, pose_targets};
+    use pfg::task::planner::{TargetDistribution, TargetSampler};
+    let fs = ArmFeasibility::aliengo_z1();
+    let env = LocoManip::new(quiet_cfg(), 1).unwrap();
+    let nominal = env.sim().nominal_state().trunk_pose;
+    let opts = PlannerOptions::default();
+    let draw = |d: TargetDistribution, trunk: &Pose, n: usize, seed: u64| {
+        let s = TargetSampler::new(d, fs.chain(), fs.mount(), &nominal);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        (0..n)
+            .map(|_| s.sample(&mut rng, trunk, &opts))
+            .collect::<Vec<Pose>>()
+    };
+    // Independent of where the trunk is: the targets sit on the nominal trunk.
+    let moved = pose_from_xyz_rpy([3.0, -2.0, 0.3], [0.2, -0.1, 1.0]);
+    let a = draw(TargetDistribution::ArmFk, &nominal, 50, 9);
+    let b = draw(TargetDistribution::ArmFk, &moved, 50, 9);
+    assert!(a.iter().zip(&b).all(|(x, y)| close(x, y) == 0.0));
+    // Same distribution as the evaluation's 5000 targets: mean position within a few
+    // standard errors, per axis.
+    let n = 3000;
+    let ours = draw(TargetDistribution::ArmFk, &nominal, n, 1);
+    let eval = pose_targets(
+        &nominal,
+        &EvalOptions {
+            targets: n,
+            ..EvalOptions::default()
+        },
+    );
+    for axis in 0..3 {
+        let stats = |v: &[Pose]| {
+            let x: Vec<Real> = v.iter().map(|p| p.translation.vector[axis]).collect();
+            let m = x.iter().sum::<Real>() / x.len() as Real;
+            let sd = (x.iter().map(|y| (y - m).powi(2)).sum::<Real>() / x.len() as Real).sqrt();
+            (m, sd)
+        };
+        let ((m1, s1), (m2, s2)) = (stats(&ours), stats(&eval));
+        let se = (s1 * s1 / n as Real + s2 * s2 / n as Real).sqrt();
+        assert!(
+            (m1 - m2).abs() < 4.0 * se,
+            "axis {axis}: {m1} vs {m2} (se {se})"
+        );
+        assert!(
+            (s1 / s2 - 1.0).abs() < 0.1,
+            "axis {axis}: spread {s1} vs {s2}"
+        );
+    }
+    // Each target is FK of a configuration inside the joint limits, seen from the nominal
+    // trunk's arm base (replaying the draws); the ball's positions reach beyond any of them.
+    let proj = pfg::task::planner::proj_frame(&nominal);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let mut reach: Real = 0.0;
+    for t in &ours[..200] {
+        let q = fs.chain().sample_uniform(&mut rng);
+        let in_base = fs.target_in_arm_base(&nominal, &(proj * *t));
+        assert!(close(&in_base, &fs.chain().forward_unchecked(&q)) < 1e-9);
+        reach = reach.max(in_base.translation.vector.norm());
+    }
+    let ball = draw(TargetDistribution::Ball, &nominal, 500, 3);
+    let beyond = ball
+        .iter()
+        .filter(|t| {
+            fs.target_in_arm_base(&nominal, &(proj * **t))
+                .translation
+                .vector
+                .norm()
+                > reach
+        })
+        .count();
+    assert!(
+        beyond > 100,
+        "{beyond} of 500 ball targets beyond the arm-FK reach {reach} m"
+    );
+}
+
 #[test]
 fn command_curriculum_widens_the_ranges_on_its_schedule() {
     use pfg::task::{CommandCurriculum, CommandOptions, command_ranges};

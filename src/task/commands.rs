@@ -4,8 +4,7 @@
 
 use super::config::{CommandOptions, LocoManipConfig};
 use super::planner::{
-    EeTrajectory, PlannerOptions, proj_frame, sample_end_pose, toward_init, trunk_origin_in_proj,
-    uniform_in,
+    EeTrajectory, PlannerOptions, TargetSampler, proj_frame, toward_init, uniform_in,
 };
 use super::rewards::VelocityCommand;
 use super::state::EnvTask;
@@ -98,16 +97,18 @@ pub(super) fn sample_command<R: Rng + ?Sized>(
     }
 }
 
-/// The next EE reference: from the current EE pose in {Proj} to a pose drawn in the ball around
-/// the trunk, with its duration and the hold after it (draws in that order).
+/// The next EE reference: from the current EE pose in {Proj} to a pose drawn by `targets`
+/// (pulled toward the start at curriculum `level`), with its duration and the hold after it
+/// (draws in that order).
 pub(super) fn next_trajectory<R: Rng + ?Sized>(
     r: &Readout,
     planner: &PlannerOptions,
+    targets: &TargetSampler,
     level: Real,
     rng: &mut R,
 ) -> (EeTrajectory, Real) {
     let init = proj_frame(&r.trunk_pose).inverse() * r.ee_pose;
-    let drawn = sample_end_pose(rng, &trunk_origin_in_proj(&r.trunk_pose), planner);
+    let drawn = targets.sample(rng, &r.trunk_pose, planner);
     let end = toward_init(&init, &drawn, level);
     let duration = uniform_in(rng, planner.duration_s);
     let hold_s = uniform_in(rng, planner.hold_s);
@@ -123,6 +124,7 @@ impl EnvTask {
         r: &Readout,
         cfg: &LocoManipConfig,
         levels: &DrawLevels,
+        targets: &TargetSampler,
         cdt: Real,
     ) {
         self.command_timer -= cdt;
@@ -137,7 +139,7 @@ impl EnvTask {
         self.trajectory_t += cdt;
         if self.trajectory_t >= self.trajectory.duration + self.hold_s {
             (self.trajectory, self.hold_s) =
-                next_trajectory(r, &cfg.planner, levels.target, &mut self.rng);
+                next_trajectory(r, &cfg.planner, targets, levels.target, &mut self.rng);
             self.trajectory_t = 0.0;
         }
     }

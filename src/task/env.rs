@@ -15,7 +15,7 @@ use super::config::{ArmAction, LocoManipConfig, SoftReward};
 use super::episode::episode_terms;
 use super::observations::{ACTOR_ITEMS, CRITIC_ITEMS, ObsItem, layout_dim};
 use super::observe::{SOFT_LEAN, critic_one};
-use super::planner::{EeTrajectory, curriculum_level, proj_frame};
+use super::planner::{EeTrajectory, TargetSampler, curriculum_level, proj_frame};
 use super::rewards::{
     RewardContext, RewardSet, Stream, Term, VelocityCommand, builtin_terms, soft_feasibility,
     soft_feasibility_value,
@@ -61,6 +61,8 @@ pub struct LocoManip {
     /// [`super::planner::PlannerOptions::curriculum_iterations`]) and command ranges (see
     /// [`super::config::CommandCurriculum`]).
     pub(super) levels: DrawLevels,
+    /// Where training's EE targets come from ([`super::planner::PlannerOptions::targets`]).
+    pub(super) targets: TargetSampler,
     /// `F_soft` and its minimiser, where a soft feature is on.
     pub(super) soft: Option<SoftFeasibility>,
     /// Observation layouts: Table I plus the optional items.
@@ -218,6 +220,12 @@ impl LocoManip {
         };
         let rewards = RewardSet::new(terms, cfg.rewards.split_streams, cfg.rewards.only_positive)?;
         let levels = DrawLevels::at(&cfg, 0, 1.0);
+        let targets = TargetSampler::new(
+            cfg.planner.targets,
+            fs.chain(),
+            fs.mount(),
+            &sim.nominal_state().trunk_pose,
+        );
         let mut env = LocoManip {
             cfg,
             spec,
@@ -231,6 +239,7 @@ impl LocoManip {
             arm,
             seed: 0,
             levels,
+            targets,
             soft,
             actor_layout,
             critic_layout,
@@ -400,6 +409,7 @@ impl LocoManip {
             self.sim.readout(i),
             &self.cfg,
             &self.levels,
+            &self.targets,
             &self.arm,
             self.rewards.terms().len(),
             rng,
@@ -476,7 +486,13 @@ impl VecEnv for LocoManip {
         // Commands, planner references, FS (and the soft term, timed apart).
         let cdt = self.sim.options().sim.control_dt();
         for (i, t) in self.tasks.iter_mut().enumerate() {
-            t.advance_commands(self.sim.readout(i), &self.cfg, &self.levels, cdt);
+            t.advance_commands(
+                self.sim.readout(i),
+                &self.cfg,
+                &self.levels,
+                &self.targets,
+                cdt,
+            );
         }
         // Φ(s) of the potential form, before the update below overwrites it.
         let soft_prev: Vec<Real> = if self.cfg.soft_feasibility.reward == SoftReward::Potential {

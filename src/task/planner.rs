@@ -14,7 +14,7 @@
 //! and its body twist (in the frame of `T_ref(t)`) is `ṡ(t) ΔT`, since `exp(sΔ)` commutes
 //! with `Δ`.
 
-use crate::kinematics::{se3, so3};
+use crate::kinematics::{Chain, se3, so3};
 use crate::math::{Pose, Real, Rot3, Twist, Vec3};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -127,6 +127,72 @@ pub struct PlannerOptions {
     pub curriculum_iterations: usize,
     /// The level at iteration 0 (default 0.25).
     pub curriculum_start: Real,
+    /// Where training's `T_end` come from (default [`TargetDistribution::Ball`], the paper's).
+    pub targets: TargetDistribution,
+}
+
+/// The distribution of the EE targets `T_end` drawn during training.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TargetDistribution {
+    /// The paper's: position uniform in the ball of `radius` around the trunk origin (redrawn
+    /// below `min_height`), orientation uniform on SO(3) ([`sample_end_pose`]). Most of these
+    /// poses are out of the Z1's reach from a nominal trunk.
+    #[default]
+    Ball,
+    /// The evaluation's: FK of a uniform random arm configuration with the trunk at its
+    /// nominal pose, in {Proj} (as [`crate::task::eval::pose_targets`] draws the 5000 targets):
+    /// reachable from the nominal stance by construction, though some fold the arm into the
+    /// trunk or the ground. Not in the paper (an option of this library).
+    ArmFk,
+}
+
+/// Draws training's `T_end` in {Proj} from a [`TargetDistribution`].
+#[derive(Clone, Debug)]
+pub struct TargetSampler {
+    distribution: TargetDistribution,
+    chain: Chain,
+    /// Arm base in the trunk frame.
+    mount: Pose,
+    /// The nominal trunk pose in its own {Proj} (its height and tilt).
+    nominal_in_proj: Pose,
+}
+
+impl TargetSampler {
+    /// A sampler for `distribution`, with the arm `chain` mounted at `mount` (trunk frame) on
+    /// a trunk whose nominal world pose is `nominal_trunk`.
+    pub fn new(
+        distribution: TargetDistribution,
+        chain: &Chain,
+        mount: &Pose,
+        nominal_trunk: &Pose,
+    ) -> TargetSampler {
+        TargetSampler {
+            distribution,
+            chain: chain.clone(),
+            mount: *mount,
+            nominal_in_proj: proj_frame(nominal_trunk).inverse() * nominal_trunk,
+        }
+    }
+
+    /// One `T_end` in {Proj} for a trunk at `trunk_world` (the ball is centred on it; the
+    /// arm-FK targets sit on the nominal trunk, as the evaluation's do).
+    pub fn sample<R: Rng + ?Sized>(
+        &self,
+        rng: &mut R,
+        trunk_world: &Pose,
+        options: &PlannerOptions,
+    ) -> Pose {
+        match self.distribution {
+            TargetDistribution::Ball => {
+                sample_end_pose(rng, &trunk_origin_in_proj(trunk_world), options)
+            }
+            TargetDistribution::ArmFk => {
+                let q = self.chain.sample_uniform(rng);
+                self.nominal_in_proj * self.mount * self.chain.forward_unchecked(&q)
+            }
+        }
+    }
 }
 
 impl Default for PlannerOptions {
@@ -138,6 +204,7 @@ impl Default for PlannerOptions {
             hold_s: [0.5, 1.5],
             curriculum_iterations: 0,
             curriculum_start: 0.25,
+            targets: TargetDistribution::Ball,
         }
     }
 }

@@ -4,6 +4,7 @@
 use super::commands::{DrawLevels, next_trajectory, sample_command};
 use super::config::LocoManipConfig;
 use super::planner::EeTrajectory;
+use super::planner::TargetSampler;
 use super::rewards::VelocityCommand;
 use crate::math::{Pose, Real};
 use crate::sim::Readout;
@@ -85,12 +86,14 @@ impl EnvTask {
         r: &Readout,
         cfg: &LocoManipConfig,
         levels: &DrawLevels,
+        targets: &TargetSampler,
         arm: &[usize],
         terms: usize,
         mut rng: ChaCha8Rng,
     ) -> EnvTask {
         let command = sample_command(&levels.commands, cfg.commands.zero_probability, &mut rng);
-        let (trajectory, hold_s) = next_trajectory(r, &cfg.planner, levels.target, &mut rng);
+        let (trajectory, hold_s) =
+            next_trajectory(r, &cfg.planner, targets, levels.target, &mut rng);
         let latency = if cfg.latency_steps[1] > cfg.latency_steps[0] {
             rng.random_range(cfg.latency_steps[0]..=cfg.latency_steps[1])
         } else {
