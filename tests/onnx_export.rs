@@ -96,11 +96,23 @@ fn record(ppo: &Ppo) -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
                 *v *= 60.0;
             }
         }
+        // Env 2's sensors fail now and then: a NaN, an infinity, an entry beyond the limit.
+        match t % 5 {
+            1 => obs[2 * D] = f32::NAN,
+            2 => obs[2 * D + 1] = f32::NEG_INFINITY,
+            3 => obs[2 * D + 2] = 1e7,
+            _ => {}
+        }
         let a = policy.act(&obs).unwrap();
+        assert!(a.iter().all(|v| v.is_finite()), "step {t}: {a:?}");
         all_obs.push(obs.clone());
         all_actions.push(a.clone());
         obs = env.step(&a).unwrap().obs.actor;
     }
+    assert_eq!(
+        policy.replaced_rows(),
+        (0..STEPS).filter(|t| (1..=3).contains(&(t % 5))).count()
+    );
     (all_obs, all_actions)
 }
 
@@ -178,7 +190,11 @@ fn max_err(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
     a.iter()
         .zip(b)
-        .map(|(x, y)| (x - y).abs())
+        .map(|(x, y)| {
+            let e = (x - y).abs();
+            // f32::max would drop a NaN difference: count it as the largest error.
+            if e.is_nan() { f32::INFINITY } else { e }
+        })
         .fold(0.0, f32::max)
 }
 
@@ -220,7 +236,24 @@ fn round_trip(ppo: &Ppo, d: &Path, history: Option<usize>) {
             assert!(e <= 1e-5, "{precision:?} step {t}: {a:?} vs {want:?}");
             worst = worst.max(e);
             if history.is_some() {
-                let norm = ppo.normalize_actor(&obs[t]).unwrap();
+                let mut sane = obs[t].clone();
+                let mean: Vec<f32> = ppo
+                    .normalizers()
+                    .0
+                    .mean()
+                    .iter()
+                    .map(|m| *m as f32)
+                    .collect();
+                for row in sane.chunks_mut(D) {
+                    let limit = ppo.config().observation_limit;
+                    if row
+                        .iter()
+                        .any(|v| !v.is_finite() || (*v as f64).abs() > limit)
+                    {
+                        row.copy_from_slice(&mean);
+                    }
+                }
+                let norm = ppo.normalize_actor(&sane).unwrap();
                 if precision == NormalizerPrecision::F64 {
                     // The f64 normaliser reproduces the crate's arithmetic bit for bit.
                     assert_eq!(newest, &norm, "step {t}");

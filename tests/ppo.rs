@@ -490,3 +490,41 @@ mod resume {
         );
     }
 }
+
+/// A deployed policy handles a bad observation row as training does: replaced by the
+/// normaliser's mean (the actions of that row are those of the mean observation), counted,
+/// and the other rows untouched.
+#[test]
+fn deployed_policy_replaces_bad_observation_rows_like_training() {
+    use pfg::rl::DeployedPolicy;
+    let (cfg, pol) = small();
+    let mut env = Pendulum::new(4);
+    let mut ppo = Ppo::new(cfg, &pol, env.spec(), 2).unwrap();
+    let mut obs = env.reset(2).unwrap();
+    // One rollout and update so the normaliser's mean is not zero.
+    let r = pfg::rl::collect_rollout(&mut ppo, &mut env, &mut obs).unwrap();
+    ppo.update(&r).unwrap();
+    let mean: Vec<f32> = ppo
+        .normalizers()
+        .0
+        .mean()
+        .iter()
+        .map(|m| *m as f32)
+        .collect();
+    assert!(mean.iter().any(|m| *m != 0.0));
+    let good = [0.5f32, -0.3, 1.2];
+    let mut policy = DeployedPolicy::new(&ppo, 3, 3);
+    let mut rows = Vec::new();
+    rows.extend_from_slice(&good);
+    rows.extend_from_slice(&[f32::NAN, 0.0, 0.0]);
+    rows.extend_from_slice(&[0.0, 1e9, 0.0]);
+    let a = policy.act(&rows).unwrap();
+    assert!(a.iter().all(|v| v.is_finite()), "{a:?}");
+    assert_eq!(policy.replaced_rows(), 2);
+    let reference = ppo
+        .act_deterministic(&[good.as_slice(), &mean, &mean].concat())
+        .unwrap();
+    assert_eq!(a, reference);
+    // Wrong sizes stay errors naming the shape.
+    assert!(policy.act(&[0.0; 4]).is_err());
+}

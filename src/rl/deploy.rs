@@ -1,7 +1,13 @@
 //! A trained policy as deployed: deterministic actions (the Gaussian means) from raw actor
 //! observations, through the saved observation normaliser, and for ROA policies through the
 //! history encoder on the last `H` observations (the paper's and DWBC's deployment).
+//!
+//! An observation row with a NaN, an infinity or an entry beyond `ppo.observation_limit` is
+//! handled as in training: replaced by the normaliser's mean (which normalises to zero) before
+//! the policy sees it, and counted ([`DeployedPolicy::replaced_rows`]), so one bad sensor
+//! reading gives the actions of an average observation instead of NaN joint targets.
 
+use super::normalizer::replace_bad_rows;
 use super::ppo::Ppo;
 use super::roa::HistoryBuffer;
 use crate::error::Result;
@@ -12,6 +18,7 @@ pub struct DeployedPolicy<'a> {
     ppo: &'a Ppo,
     history: Option<HistoryBuffer>,
     actor_dim: usize,
+    replaced_rows: usize,
 }
 
 impl<'a> DeployedPolicy<'a> {
@@ -26,18 +33,32 @@ impl<'a> DeployedPolicy<'a> {
             ppo,
             history,
             actor_dim,
+            replaced_rows: 0,
         }
     }
 
-    /// Actions `(N, actions)` for raw actor observations `(N, actor_dim)`.
+    /// Actions `(N, actions)` for raw actor observations `(N, actor_dim)`; bad rows are
+    /// replaced first (see the module docs).
     pub fn act(&mut self, actor_obs: &[NnReal]) -> Result<Vec<NnReal>> {
+        let mut obs = actor_obs.to_vec();
+        let (norm, _) = self.ppo.normalizers();
+        if norm.dim() == self.actor_dim && obs.len() % self.actor_dim.max(1) == 0 {
+            let limit = self.ppo.config().observation_limit;
+            self.replaced_rows += replace_bad_rows(&mut obs, limit, norm.mean()).len();
+        }
         match self.history.as_mut() {
-            None => self.ppo.act_deterministic(actor_obs),
+            None => self.ppo.act_deterministic(&obs),
             Some(h) => {
-                h.push(&self.ppo.normalize_actor(actor_obs)?)?;
-                self.ppo.act_with_history(actor_obs, h.flat())
+                h.push(&self.ppo.normalize_actor(&obs)?)?;
+                self.ppo.act_with_history(&obs, h.flat())
             }
         }
+    }
+
+    /// Observation rows replaced so far because they held a NaN, an infinity or an entry
+    /// beyond the observation limit.
+    pub fn replaced_rows(&self) -> usize {
+        self.replaced_rows
     }
 
     /// Forgets the history of the listed envs (after their episodes ended).

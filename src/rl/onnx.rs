@@ -20,6 +20,10 @@
 //!
 //! # What the graph computes
 //!
+//! 0. Bad rows replaced as in training and in [`DeployedPolicy::act`](super::DeployedPolicy::act):
+//!    a row with a NaN, an infinity or an entry beyond `ppo.observation_limit` in magnitude
+//!    becomes `μ` (the normaliser's mean, as float), the rest pass unchanged
+//!    (`IsInf`, `Abs`, `LessOrEqual`, `ReduceSum` over the row, `Where`).
 //! 1. `x̂ = clip((obs - μ) · 1/√(σ² + ε), -c, c)` with the saved actor normaliser's mean `μ`,
 //!    population variance `σ²`, `ε` and clip `c` ([`RunningNormalizer::normalize`]); by default
 //!    ([`NormalizerPrecision::F64`]) in double precision, cast back to float, which reproduces the
@@ -191,10 +195,11 @@ pub fn onnx_model(
 
     let mut g = Graph::default();
     let normalized = ppo.config().normalize_observations;
+    let sane = g.replace_bad_rows(norm, ppo.config().observation_limit, "obs");
     let x = if normalized {
-        g.normalizer(norm, "obs", options.normalizer)?
+        g.normalizer(norm, &sane, options.normalizer)?
     } else {
-        "obs".to_string()
+        sane
     };
     let mut inputs = vec![("obs".to_string(), actor_dim)];
     let mut outputs = vec![("actions".to_string(), actions)];
@@ -465,6 +470,62 @@ impl Graph {
     fn init_i64(&mut self, name: &str, v: &[i64]) {
         let raw = v.iter().flat_map(|x| x.to_le_bytes()).collect();
         self.init(name, &[v.len()], INT64, raw);
+    }
+
+    /// `input` with every row holding a NaN, an infinity or an entry beyond `limit` in
+    /// magnitude replaced by the normaliser's mean (float), as
+    /// [`replace_bad_rows`](super::normalizer::replace_bad_rows); returns the output's name.
+    fn replace_bad_rows(&mut self, norm: &RunningNormalizer, limit: f64, input: &str) -> String {
+        let mean: Vec<f32> = norm.mean().iter().map(|m| *m as f32).collect();
+        self.init_f32("sanitize.mean", &[norm.dim()], &mean);
+        // An f32 limit at or above the f64 one accepts what training accepts (|v| as f64 ≤
+        // limit), up to the f32 rounding of the limit itself.
+        self.init_f32("sanitize.limit", &[], &[limit as f32]);
+        self.init_f32("sanitize.zero", &[], &[0.0]);
+        self.init_i64("sanitize.axes", &[1]);
+        self.node("Abs", &[input], "sanitize.abs", &[]);
+        // NaN compares false, so a NaN entry is not "within".
+        self.node(
+            "LessOrEqual",
+            &["sanitize.abs", "sanitize.limit"],
+            "sanitize.within",
+            &[],
+        );
+        self.node("IsInf", &[input], "sanitize.inf", &[]);
+        self.node("Not", &["sanitize.inf"], "sanitize.not_inf", &[]);
+        self.node(
+            "And",
+            &["sanitize.within", "sanitize.not_inf"],
+            "sanitize.good",
+            &[],
+        );
+        self.node("Not", &["sanitize.good"], "sanitize.bad", &[]);
+        self.node(
+            "Cast",
+            &["sanitize.bad"],
+            "sanitize.bad_f",
+            &[Attr::Int("to", FLOAT)],
+        );
+        self.node(
+            "ReduceSum",
+            &["sanitize.bad_f", "sanitize.axes"],
+            "sanitize.bad_count",
+            &[Attr::Int("keepdims", 1)],
+        );
+        self.node(
+            "Greater",
+            &["sanitize.bad_count", "sanitize.zero"],
+            "sanitize.bad_row",
+            &[],
+        );
+        let out = "obs_sanitized".to_string();
+        self.node(
+            "Where",
+            &["sanitize.bad_row", "sanitize.mean", input],
+            &out,
+            &[],
+        );
+        out
     }
 
     /// The normaliser on `input`; returns the name of the normalised float tensor.
