@@ -121,6 +121,8 @@ fn every_range_refuses_a_value_outside_it() {
                 "reg_end",
                 "ramp_iterations",
                 "curriculum_iterations",
+                "start_iteration",
+                "end_iteration",
                 "checkpoint_every"
             ]
             .iter()
