@@ -382,10 +382,9 @@ pub fn ablate(
     })?;
     io(&js, std::fs::write(&js, text))?;
     // eval.md: the seed table first, then one row per run.
-    let per_run = std::fs::read_to_string(&report.markdown).unwrap_or_default();
     io(
         &report.markdown,
-        std::fs::write(&report.markdown, format!("{table}\n{per_run}")),
+        std::fs::write(&report.markdown, format!("{table}\n{}", report.table)),
     )?;
     Ok(AblationFiles {
         report,
@@ -449,10 +448,10 @@ fn toml_string(p: &Path) -> String {
     format!("\"{}\"", s.replace('\\', "\\\\").replace('"', "\\\""))
 }
 
-/// How far the run folder of `cfg` already is: the checkpoint's iteration when its
-/// `config.toml` is `cfg` (up to the iteration count, checkpoint interval and progress bar);
-/// `None` for a fresh folder or another run's.
-fn done_iterations(cfg: &TrainConfig, spec: &crate::rl::EnvSpec) -> Option<usize> {
+/// The run already in the folder of `cfg`, when its `config.toml` is `cfg` (up to the
+/// iteration count, checkpoint interval and progress bar) and its checkpoint loads; `None`
+/// for a fresh folder or another run's.
+fn saved_run(cfg: &TrainConfig, spec: &crate::rl::EnvSpec) -> Option<crate::rl::SavedRun> {
     let dir = &cfg.runner.dir;
     let saved = TrainConfig::load(&dir.join("config.toml"), &[]).ok()?;
     let mut same = saved.clone();
@@ -462,7 +461,7 @@ fn done_iterations(cfg: &TrainConfig, spec: &crate::rl::EnvSpec) -> Option<usize
     if !same.differences(cfg).ok()?.is_empty() {
         return None;
     }
-    load_run(dir, spec).ok().map(|s| s.iteration)
+    load_run(dir, spec).ok()
 }
 
 fn train_or_reuse(
@@ -471,7 +470,8 @@ fn train_or_reuse(
     on_progress: &mut impl FnMut(AblationProgress<'_>),
 ) -> Result<Vec<IterationRecord>> {
     let env = LocoManip::new(cfg.env.clone(), cfg.task.num_envs)?;
-    let done = done_iterations(cfg, env.spec());
+    let saved = saved_run(cfg, env.spec());
+    let done = saved.as_ref().map(|s| s.iteration);
     if done != Some(cfg.task.iterations) {
         // An evaluation on file is of the checkpoint about to change.
         for stale in ["eval.json", "eval.md"] {
@@ -481,12 +481,12 @@ fn train_or_reuse(
             }
         }
     }
-    match done {
-        Some(d) if d == cfg.task.iterations => {
+    match (done, saved) {
+        (Some(d), Some(s)) if d == cfg.task.iterations => {
             on_progress(AblationProgress::Trained(run));
-            Ok(load_run(&cfg.runner.dir, env.spec())?.history)
+            Ok(s.history)
         }
-        Some(d) if d > 0 && d < cfg.task.iterations => {
+        (Some(d), _) if d > 0 && d < cfg.task.iterations => {
             on_progress(AblationProgress::Training { run, from: d });
             save_config(cfg)?;
             let mut rest = cfg.clone();
