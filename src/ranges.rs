@@ -483,6 +483,7 @@ fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
         ("pose_sigma", rp.pose_sigma),
         ("pose_position_sigma", rp.pose_position_sigma),
         ("pose_rotation_sigma", rp.pose_rotation_sigma),
+        ("pose_position_fine_sigma", rp.pose_position_fine_sigma),
         ("clearance_target", rp.clearance_target),
     ] {
         c.real(&format!("env.rewards.params.{name}"), v, I::POSITIVE);

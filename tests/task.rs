@@ -486,6 +486,60 @@ fn reward_terms_on_hand_cases() {
     );
 }
 
+/// `position_fine` is an extension term: absent from the paper's reward, in it (last, on the
+/// arm stream) once `rewards.weights` names it, with the analytic value `exp(−‖Δp‖/σ_f)`; a
+/// config whose fine scale is not positive is refused by name.
+#[test]
+fn position_fine_joins_the_reward_only_when_named() {
+    let names = |w: &std::collections::BTreeMap<String, Real>| -> Vec<(String, Real, Stream)> {
+        rewards::builtin_terms(w)
+            .unwrap()
+            .into_iter()
+            .map(|t| (t.name, t.weight, t.stream))
+            .collect()
+    };
+    let paper = names(&rewards::default_weights());
+    assert_eq!(paper.len(), 12);
+    assert!(paper.iter().all(|(n, _, _)| n != "position_fine"));
+    let mut w = rewards::default_weights();
+    w.insert("position_fine".into(), 0.4);
+    let with = names(&w);
+    assert_eq!(with.len(), 13);
+    assert_eq!(with[..12], paper[..]);
+    assert_eq!(with[12], ("position_fine".to_string(), 0.4, Stream::Arm));
+
+    let (r, robot) = standing_readout();
+    let arm = robot.arm_joint_indices();
+    let params = RewardParams::default();
+    let q_arm: Vec<Real> = arm.iter().map(|&j| r.q[j]).collect();
+    let cmd = VelocityCommand::default();
+    let target = r.ee_pose * pose_from_xyz_rpy([0.03, -0.04, 0.0], [0.0, 0.0, 0.7]);
+    let c = feasible_context(&r, &robot, &cmd, &target, &q_arm, &arm, &params);
+    // 5 cm away (3-4-5 in the EE frame; the rotation does not count): e^{-1}.
+    assert!((rewards::position_fine(&c) - (-1.0f64).exp()).abs() < 1e-9);
+    // Steeper than the coarse part of pose_tracking near the target, flatter far from it.
+    let slope = |sigma: Real, d: Real| (-d / sigma).exp() / sigma;
+    assert!(
+        slope(params.pose_position_fine_sigma, 0.02)
+            > 4.0 * slope(params.pose_position_sigma, 0.02)
+    );
+    assert!(
+        slope(params.pose_position_fine_sigma, 0.4) < 0.1 * slope(params.pose_position_sigma, 0.4)
+    );
+
+    let e = pfg::config::TrainConfig::from_toml_str(
+        "[env.rewards.weights]\nposition_fine = 0.4\n[env.rewards.params]\npose_position_fine_sigma = 0.0\n",
+        "fine.toml",
+        &[],
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("env.rewards.params.pose_position_fine_sigma"),
+        "{e}"
+    );
+}
+
 #[test]
 fn env_steps_deterministically_with_named_errors() {
     let mut cfg = LocoManipConfig::default();

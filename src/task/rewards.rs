@@ -21,6 +21,13 @@
 //!   `h = clearance_target`, so a foot is not rewarded for going arbitrarily high), and **lift
 //!   time** `Σ_i (t_air,i − t_target)` on each touchdown (legged_gym's `feet_air_time` form of
 //!   the paper's `Σ t_i`); both only while the velocity command is non-zero.
+//! - **Extension terms** ([`EXTENSION_TERMS`], not in Table II): off unless named in
+//!   `rewards.weights`. `position_fine` = `exp(−‖Δp‖/σ_f)` with a small `σ_f` (default 5 cm),
+//!   next to the coarse position part `½ exp(−‖Δp‖/σ_p)` of `pose_tracking` (`σ_p` = 0.3 m).
+//!   The coarse part still pulls at 0.4 m (slope 0.44 m⁻¹ there) but pays little for the last
+//!   centimetres (5 cm against 15 cm: 0.12 more); the fine kernel is six times steeper at the
+//!   target (20 against 3.3 m⁻¹; 5 cm against 15 cm: 0.32 more) and flat beyond ~0.2 m: the
+//!   coarse-plus-fine pair of legged reaching works.
 //! - **Joint limit** counts joints outside the central 96 % of their range (`0.96 q_min/max`
 //!   of the table read as the soft limits of legged_gym, which also work for asymmetric ranges).
 
@@ -85,6 +92,8 @@ pub struct RewardParams {
     pub pose_position_sigma: Real,
     /// `σ_θ` of the rotation part in the [`PoseError::Split`] form \[rad\] (default 1.0).
     pub pose_rotation_sigma: Real,
+    /// `σ_f` of the `position_fine` extension term `exp(−‖Δp‖/σ_f)` \[m\] (default 0.05).
+    pub pose_position_fine_sigma: Real,
     /// Floor of the feasible-state reward (paper: 0.2).
     pub kinematics_floor: Real,
     /// Clearance cap `h` \[m\] (default 0.08).
@@ -104,6 +113,7 @@ impl Default for RewardParams {
             pose_sigma: 0.5,
             pose_position_sigma: 0.3,
             pose_rotation_sigma: 1.0,
+            pose_position_fine_sigma: 0.05,
             kinematics_floor: 0.2,
             clearance_target: 0.08,
             air_time_target: 0.3,
@@ -191,6 +201,12 @@ pub fn pose_tracking(c: &RewardContext) -> Real {
             (-e.norm() / c.params.pose_sigma).exp()
         }
     }
+}
+
+/// `exp(−‖Δp‖/σ_f)`: the EE position error on a fine scale (extension term `position_fine`).
+pub fn position_fine(c: &RewardContext) -> Real {
+    let dp = (c.ee_target.translation.vector - c.readout.ee_pose.translation.vector).norm();
+    (-dp / c.params.pose_position_fine_sigma).exp()
 }
 
 /// `Σ τ_i²` [N²·m²].
@@ -361,6 +377,16 @@ pub const TABLE_II: [BuiltinTerm; 12] = [
     },
 ];
 
+/// The library's terms beyond Table II: in the reward (and the logs) only when their name is
+/// given a weight in `rewards.weights`, so the paper's reward stays the default. `weight` is
+/// unused (the configured one applies).
+pub const EXTENSION_TERMS: [BuiltinTerm; 1] = [BuiltinTerm {
+    name: "position_fine",
+    weight: 0.0,
+    stream: Stream::Arm,
+    f: position_fine,
+}];
+
 /// The Table II weights by name (the `[rewards.weights]` defaults).
 pub fn default_weights() -> BTreeMap<String, Real> {
     TABLE_II
@@ -470,31 +496,36 @@ impl std::fmt::Debug for Term {
     }
 }
 
-/// The built-in terms with weights from `weights` (unknown names are an error naming them and
-/// the known ones). A weight of 0 keeps the term logged but out of the reward.
+/// The built-in terms with weights from `weights`: every Table II term (the paper's weight
+/// where `weights` has none), then the [`EXTENSION_TERMS`] that `weights` names. Unknown names
+/// are an error naming them and the known ones. A weight of 0 keeps a term logged but out of
+/// the reward.
 pub fn builtin_terms(weights: &BTreeMap<String, Real>) -> crate::Result<Vec<Term>> {
+    let known = || TABLE_II.iter().chain(EXTENSION_TERMS.iter());
     for k in weights.keys() {
-        if !TABLE_II.iter().any(|t| t.name == k) {
+        if !known().any(|t| t.name == k) {
             return Err(crate::Error::InvalidArgument {
                 what: format!("rewards.weights.{k}"),
                 message: format!(
                     "unknown reward term; known: {}",
-                    TABLE_II
-                        .iter()
-                        .map(|t| t.name)
-                        .collect::<Vec<_>>()
-                        .join(", ")
+                    known().map(|t| t.name).collect::<Vec<_>>().join(", ")
                 ),
             });
         }
     }
+    let term = |t: &BuiltinTerm, weight: Real| Term {
+        name: t.name.to_string(),
+        weight,
+        stream: t.stream,
+        f: std::sync::Arc::new(t.f),
+    };
     Ok(TABLE_II
         .iter()
-        .map(|t| Term {
-            name: t.name.to_string(),
-            weight: weights.get(t.name).copied().unwrap_or(t.weight),
-            stream: t.stream,
-            f: std::sync::Arc::new(t.f),
-        })
+        .map(|t| term(t, weights.get(t.name).copied().unwrap_or(t.weight)))
+        .chain(
+            EXTENSION_TERMS
+                .iter()
+                .filter_map(|t| weights.get(t.name).map(|&w| term(t, w))),
+        )
         .collect())
 }
