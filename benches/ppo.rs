@@ -6,7 +6,9 @@
 //!   steps = 3072 samples, 5 epochs × 4 minibatches of 768, actor 77→[256,128,64]→18, critic
 //!   230→[256,128,64]→1.
 //!
-//! Each for faer's kernels (the default) and candle's (the reference), in one run.
+//! Each for faer's kernels (the default) and candle's (the reference), and with the actor's
+//! and the critic's losses differentiated at once (the default) or summed into one backward
+//! pass (`*_summed_backward`, the previous update), in one run.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use pfg::rl::{EnvSpec, MlpKernels, PolicyConfig, Ppo, PpoConfig, Rollout};
@@ -57,15 +59,25 @@ fn step(c: &mut Criterion) {
         ..PpoConfig::default()
     };
     let r = rollout(4096, 77, 256);
-    for (name, kernels) in [
-        ("ppo_train_step_4096", MlpKernels::Faer),
-        ("ppo_train_step_4096_candle_kernels", MlpKernels::Candle),
+    for (name, kernels, separate) in [
+        ("ppo_train_step_4096", MlpKernels::Faer, true),
+        (
+            "ppo_train_step_4096_summed_backward",
+            MlpKernels::Faer,
+            false,
+        ),
+        (
+            "ppo_train_step_4096_candle_kernels",
+            MlpKernels::Candle,
+            true,
+        ),
     ] {
         let policy = PolicyConfig {
             kernels,
             ..PolicyConfig::default()
         };
         let mut ppo = Ppo::new(cfg.clone(), &policy, &spec(4096, 77, 256), 0).unwrap();
+        ppo.set_separate_backward(separate);
         c.bench_function(name, |bch| bch.iter(|| ppo.update(&r).unwrap()));
     }
 }
@@ -73,9 +85,18 @@ fn step(c: &mut Criterion) {
 fn update(c: &mut Criterion) {
     // configs/aac_pfg.toml: the default PPO options, networks [256, 128, 64].
     let r = rollout(128 * 24, 77, 230);
-    for (name, kernels) in [
-        ("ppo_update_aac_pfg", MlpKernels::Faer),
-        ("ppo_update_aac_pfg_candle_kernels", MlpKernels::Candle),
+    for (name, kernels, separate) in [
+        ("ppo_update_aac_pfg", MlpKernels::Faer, true),
+        (
+            "ppo_update_aac_pfg_summed_backward",
+            MlpKernels::Faer,
+            false,
+        ),
+        (
+            "ppo_update_aac_pfg_candle_kernels",
+            MlpKernels::Candle,
+            true,
+        ),
     ] {
         let policy = PolicyConfig {
             actor_hidden: vec![256, 128, 64],
@@ -84,6 +105,7 @@ fn update(c: &mut Criterion) {
             ..PolicyConfig::default()
         };
         let mut ppo = Ppo::new(PpoConfig::default(), &policy, &spec(128, 77, 230), 0).unwrap();
+        ppo.set_separate_backward(separate);
         c.bench_function(name, |bch| bch.iter(|| ppo.update(&r).unwrap()));
     }
 }

@@ -528,3 +528,99 @@ fn deployed_policy_replaces_bad_observation_rows_like_training() {
     // Wrong sizes stay errors naming the shape.
     assert!(policy.act(&[0.0; 4]).is_err());
 }
+
+/// Every parameter of `ppo` as bits, by name.
+fn parameter_bits(ppo: &Ppo) -> Vec<(String, Vec<u32>)> {
+    let data = ppo.varmap().data().lock().unwrap();
+    let mut v: Vec<(String, Vec<u32>)> = data
+        .iter()
+        .map(|(k, var)| {
+            let x: Vec<f32> = var.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
+            (k.clone(), x.iter().map(|f| f.to_bits()).collect())
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+/// Three rollouts and updates of a seed-3 learner on `env`, with the separate or the summed
+/// backward: the parameters' bits and the logged statistics.
+fn train_with_backward<E: VecEnv>(
+    mut env: E,
+    cfg: &PpoConfig,
+    pol: &PolicyConfig,
+    separate: bool,
+) -> (Vec<(String, Vec<u32>)>, Vec<String>) {
+    let mut ppo = Ppo::new(cfg.clone(), pol, env.spec(), 3).unwrap();
+    ppo.set_separate_backward(separate);
+    let mut obs = env.reset(3).unwrap();
+    let mut stats = Vec::new();
+    for _ in 0..3 {
+        let r = pfg::rl::collect_rollout(&mut ppo, &mut env, &mut obs).unwrap();
+        stats.push(format!("{:?}", ppo.update(&r).unwrap()));
+    }
+    (parameter_bits(&ppo), stats)
+}
+
+/// The update differentiates the actor's and the critic's losses separately, on two rayon tasks
+/// at once; the summed loss in one backward pass is the reference. On a 2-thread pool, after
+/// three rollouts and updates, every parameter and every logged statistic is bit for bit the
+/// same: on the pendulum (one value head), and on the loco-manipulation task with two reward
+/// streams, advantage mixing and per-action entropy coefficients.
+#[test]
+fn separate_actor_and_critic_backward_gives_the_summed_loss_gradients() {
+    use pfg::rl::AdvantageMixing;
+    use pfg::task::{LocoManip, LocoManipConfig};
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let (cfg, pol) = small();
+    let check = |name: &str,
+                 a: (Vec<(String, Vec<u32>)>, Vec<String>),
+                 b: (Vec<(String, Vec<u32>)>, Vec<String>)| {
+        assert!(a.0.len() >= 5, "{name}");
+        assert_eq!(a.0.len(), b.0.len(), "{name}: parameter count");
+        assert_eq!(a.1, b.1, "{name}: statistics");
+        for ((var, x), (var_b, y)) in a.0.iter().zip(&b.0) {
+            assert_eq!(var, var_b, "{name}");
+            assert!(x == y, "{name}: {var} differs");
+        }
+    };
+    pool.install(|| {
+        check(
+            "pendulum",
+            train_with_backward(Pendulum::new(4), &cfg, &pol, true),
+            train_with_backward(Pendulum::new(4), &cfg, &pol, false),
+        );
+        let mixed = PpoConfig {
+            steps_per_env: 8,
+            advantage_mixing: Some(AdvantageMixing {
+                ramp_iterations: 2,
+                ..AdvantageMixing::default()
+            }),
+            entropy_coef_per_action: [vec![0.01; 12], vec![0.0; 6]].concat(),
+            ..cfg.clone()
+        };
+        let mut task = LocoManipConfig::default();
+        task.rewards.split_streams = true;
+        let env = || LocoManip::new(task.clone(), 2).unwrap();
+        check(
+            "loco_manip, mixed",
+            train_with_backward(env(), &mixed, &pol, true),
+            train_with_backward(env(), &mixed, &pol, false),
+        );
+        // The soft-feasibility configuration at its network sizes (one stream).
+        let file = pfg::config::TrainConfig::load(
+            std::path::Path::new("configs/aac_pfg_soft_legent.toml"),
+            &["ppo.steps_per_env=8".into()],
+        )
+        .unwrap();
+        let env = || LocoManip::new(file.env.clone(), 16).unwrap();
+        check(
+            "aac_pfg_soft_legent",
+            train_with_backward(env(), &file.ppo, &file.policy, true),
+            train_with_backward(env(), &file.ppo, &file.policy, false),
+        );
+    });
+}

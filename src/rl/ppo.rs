@@ -22,6 +22,7 @@ use super::storage::{
 };
 use crate::error::{Error, Result};
 use crate::math::NnReal;
+use candle_core::backprop::GradStore;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{Module, VarBuilder, VarMap};
 use rand::{Rng, SeedableRng};
@@ -87,6 +88,8 @@ pub struct Ppo {
     pub(super) return_norm: RunningNormalizer,
     /// The discounted return `R` of every env and stream `(N, heads)` (`reward_scaling`).
     pub(super) discounted_return: Vec<f64>,
+    /// [`Ppo::set_separate_backward`].
+    pub(super) separate_backward: bool,
 }
 
 pub(super) struct RoaState {
@@ -96,6 +99,42 @@ pub(super) struct RoaState {
     pub(super) vars: Vec<candle_core::Var>,
     pub(super) names: Vec<String>,
     pub(super) history: HistoryBuffer,
+}
+
+/// One minibatch of the rollout as tensors: observations `(B, ·)`, actions, the acting policy's
+/// means and log-probabilities `(B,)`, advantages, values and returns `(B, heads)`, the
+/// per-group log-probabilities `(B, 2)` (advantage mixing) and the histories (ROA).
+struct Minibatch {
+    a_obs: Tensor,
+    c_obs: Tensor,
+    act: Tensor,
+    old_mean: Tensor,
+    old_lp: Tensor,
+    adv_streams: Tensor,
+    old_v: Tensor,
+    ret: Tensor,
+    old_groups: Option<Tensor>,
+    history: Option<Tensor>,
+}
+
+/// The actor's loss terms on a minibatch (scalars but `mean (B, actions)`, `std (actions,)`).
+struct ActorTerms {
+    mean: Tensor,
+    std: Tensor,
+    surrogate: Tensor,
+    clip_fraction: Tensor,
+    entropy: Tensor,
+    /// The entropy bonus (`entropy_coef · H`, or the per-action weighted sum).
+    bonus: Tensor,
+    /// `surrogate − entropy bonus`.
+    loss: Tensor,
+}
+
+/// The critic's loss terms on a minibatch.
+struct CriticTerms {
+    value_loss: Tensor,
+    /// `value_coef · value_loss`.
+    loss: Tensor,
 }
 
 /// `v` as a `(len / cols, cols)` tensor on `dev`.
@@ -218,6 +257,7 @@ impl Ppo {
             episode_acc: vec![0.0; spec.num_envs * heads],
             return_norm: RunningNormalizer::new(heads),
             discounted_return: vec![0.0; spec.num_envs * heads],
+            separate_backward: true,
         })
     }
 
@@ -615,6 +655,107 @@ impl Ppo {
         super::runner::collect_rollout(self, env, obs)
     }
 
+    /// The actor's part of the PPO loss on one minibatch: `L_clip − entropy bonus`.
+    fn actor_terms(&self, b: &Minibatch) -> Result<ActorTerms> {
+        let na = self.actions;
+        let mean = self
+            .policy
+            .action_mean(&self.actor_input(&b.a_obs, &b.c_obs)?)?;
+        let std = self.policy.std()?;
+        let lp = loss::gaussian_log_prob(&b.act, &mean, &std)?;
+        let (surrogate, clip_fraction) = match (&self.cfg.advantage_mixing, &b.old_groups) {
+            (Some(m), Some(old_groups)) => {
+                let beta = m.beta(self.iterations);
+                let stream = |s: usize| -> Result<Tensor> {
+                    Ok(loss::normalize_advantages(
+                        &b.adv_streams.narrow(1, s, 1)?.flatten_all()?,
+                    )?)
+                };
+                let (a_leg, a_arm) =
+                    loss::mix_advantages(&stream(m.leg_stream)?, &stream(m.arm_stream)?, beta)?;
+                let (l, na_arm) = (m.leg_actions, na - m.leg_actions);
+                let lp_leg = loss::gaussian_log_prob(
+                    &b.act.narrow(1, 0, l)?,
+                    &mean.narrow(1, 0, l)?,
+                    &std.narrow(0, 0, l)?,
+                )?;
+                let lp_arm = loss::gaussian_log_prob(
+                    &b.act.narrow(1, l, na_arm)?,
+                    &mean.narrow(1, l, na_arm)?,
+                    &std.narrow(0, l, na_arm)?,
+                )?;
+                let (s_leg, f_leg) = loss::surrogate_loss(
+                    &lp_leg,
+                    &old_groups.narrow(1, 0, 1)?.flatten_all()?,
+                    &a_leg,
+                    self.cfg.clip,
+                )?;
+                let (s_arm, f_arm) = loss::surrogate_loss(
+                    &lp_arm,
+                    &old_groups.narrow(1, 1, 1)?.flatten_all()?,
+                    &a_arm,
+                    self.cfg.clip,
+                )?;
+                ((s_leg + s_arm)?, ((f_leg + f_arm)? * 0.5)?)
+            }
+            _ => {
+                let adv = loss::normalize_advantages(&b.adv_streams.sum(1)?)?;
+                loss::surrogate_loss(&lp, &b.old_lp, &adv, self.cfg.clip)?
+            }
+        };
+        let entropy = loss::gaussian_entropy(&std)?;
+        let bonus = if self.cfg.entropy_coef_per_action.is_empty() {
+            (&entropy * self.cfg.entropy_coef)?
+        } else {
+            loss::weighted_gaussian_entropy(&std, &self.cfg.entropy_coef_per_action)?
+        };
+        let loss = (&surrogate - &bonus)?;
+        Ok(ActorTerms {
+            mean,
+            std,
+            surrogate,
+            clip_fraction,
+            entropy,
+            bonus,
+            loss,
+        })
+    }
+
+    /// The critic's part of the PPO loss on one minibatch: `c_v · L_value`.
+    fn critic_terms(&self, b: &Minibatch) -> Result<CriticTerms> {
+        let v = self.policy.values(&b.c_obs)?;
+        let value_loss = loss::clipped_value_loss(&v, &b.old_v, &b.ret, self.cfg.value_clip)?;
+        let loss = (&value_loss * self.cfg.value_coef)?;
+        Ok(CriticTerms { value_loss, loss })
+    }
+
+    /// ROA's regulariser `coef · ‖μ(critic obs) − sg(φ(history))‖²` and its value, when on.
+    fn roa_regularization(&self, b: &Minibatch) -> Result<Option<(Tensor, f64)>> {
+        let (Some(roa), Some(history)) = (&self.roa, &b.history) else {
+            return Ok(None);
+        };
+        let coef = roa.cfg.reg_coef(self.iterations);
+        if coef <= 0.0 {
+            return Ok(None);
+        }
+        let z = roa.nets.privileged.forward(&b.c_obs)?;
+        let z_hat = roa.nets.history.forward(history)?.detach();
+        let reg = ((z - z_hat)?.sqr()?.sum(1)?.mean_all()? * coef)?;
+        let value = reg.to_scalar::<NnReal>()? as f64;
+        Ok(Some((reg, value)))
+    }
+
+    /// Whether the update differentiates the actor's and the critic's losses separately and at
+    /// once, on two rayon tasks (default), or their sum `(L_clip + c_v L_value) − bonus` in one
+    /// pass (the update before the split). ROA, whose regulariser ties the two, always takes the
+    /// sum. Both give the same gradients bit for bit
+    /// (`separate_actor_and_critic_backward_gives_the_summed_loss_gradients`); this switch is
+    /// that test's reference and the `*_summed_backward` benchmarks'.
+    #[doc(hidden)]
+    pub fn set_separate_backward(&mut self, on: bool) {
+        self.separate_backward = on;
+    }
+
     /// `epochs × minibatches` gradient steps on a rollout.
     ///
     /// The steps run on a thread of rayon's pool (`rayon::scope`; inline when the caller is one
@@ -654,92 +795,79 @@ impl Ppo {
                 let old_v = tensor2(&gather(&r.values, k), k, &self.dev)?;
                 let ret = tensor2(&gather(&r.returns, k), k, &self.dev)?;
 
+                let batch = Minibatch {
+                    a_obs,
+                    c_obs,
+                    act,
+                    old_mean,
+                    old_lp,
+                    adv_streams,
+                    old_v,
+                    ret,
+                    old_groups: match &self.cfg.advantage_mixing {
+                        Some(_) => Some(tensor2(&gather(&r.group_log_probs, 2), 2, &self.dev)?),
+                        None => None,
+                    },
+                    // Only where the regulariser is on this iteration (it reads nothing else).
+                    history: match &self.roa {
+                        Some(roa) if roa.cfg.reg_coef(self.iterations) > 0.0 => {
+                            let h = roa.cfg.history_len * da;
+                            Some(tensor2(&gather(&r.history, h), h, &self.dev)?)
+                        }
+                        _ => None,
+                    },
+                };
                 // The rollout's std: the KL is measured against the policy that acted.
                 let old_std = if r.std.len() == na {
                     Tensor::new(r.std.as_slice(), &self.dev)?
                 } else {
                     self.policy.std()?.detach()
                 };
-                let mean = self
-                    .policy
-                    .action_mean(&self.actor_input(&a_obs, &c_obs)?)?;
-                let std = self.policy.std()?;
-                let lp = loss::gaussian_log_prob(&act, &mean, &std)?;
-                let (surr, clip_frac) = match &self.cfg.advantage_mixing {
-                    None => {
-                        let adv = loss::normalize_advantages(&adv_streams.sum(1)?)?;
-                        loss::surrogate_loss(&lp, &old_lp, &adv, self.cfg.clip)?
-                    }
-                    Some(m) => {
-                        let beta = m.beta(self.iterations);
-                        let stream = |s: usize| -> Result<Tensor> {
-                            Ok(loss::normalize_advantages(
-                                &adv_streams.narrow(1, s, 1)?.flatten_all()?,
-                            )?)
+                let (actor, critic, mut grads, loss_value, roa_reg) =
+                    if self.separate_backward && self.roa.is_none() {
+                        // Actor and critic share no parameter: each loss is differentiated on its
+                        // own, the two at once (each pass's serial bookkeeping overlaps the
+                        // other's products). The gradients are those of the summed loss.
+                        let (a, c) = rayon::join(
+                            || -> Result<(ActorTerms, GradStore)> {
+                                let a = self.actor_terms(&batch)?;
+                                let g = a.loss.backward()?;
+                                Ok((a, g))
+                            },
+                            || -> Result<(CriticTerms, GradStore)> {
+                                let c = self.critic_terms(&batch)?;
+                                let g = c.loss.backward()?;
+                                Ok((c, g))
+                            },
+                        );
+                        let ((a, mut grads), (c, mut critic_grads)) = (a?, c?);
+                        for var in &vars {
+                            if let Some(g) = critic_grads.remove(var) {
+                                let previous = grads.insert(var, g);
+                                debug_assert!(previous.is_none(), "a variable in both networks");
+                            }
+                        }
+                        let loss_value =
+                            a.loss.to_scalar::<NnReal>()? + c.loss.to_scalar::<NnReal>()?;
+                        (a, c, grads, loss_value, 0.0)
+                    } else {
+                        let (a, c) = (self.actor_terms(&batch)?, self.critic_terms(&batch)?);
+                        let total_loss = ((&a.surrogate + &c.loss)? - &a.bonus)?;
+                        let (total_loss, roa_reg) = match self.roa_regularization(&batch)? {
+                            Some((reg, value)) => ((total_loss + reg)?, value),
+                            None => (total_loss, 0.0),
                         };
-                        let (a_leg, a_arm) = loss::mix_advantages(
-                            &stream(m.leg_stream)?,
-                            &stream(m.arm_stream)?,
-                            beta,
-                        )?;
-                        let old_groups = tensor2(&gather(&r.group_log_probs, 2), 2, &self.dev)?;
-                        let (l, na_arm) = (m.leg_actions, na - m.leg_actions);
-                        let lp_leg = loss::gaussian_log_prob(
-                            &act.narrow(1, 0, l)?,
-                            &mean.narrow(1, 0, l)?,
-                            &std.narrow(0, 0, l)?,
-                        )?;
-                        let lp_arm = loss::gaussian_log_prob(
-                            &act.narrow(1, l, na_arm)?,
-                            &mean.narrow(1, l, na_arm)?,
-                            &std.narrow(0, l, na_arm)?,
-                        )?;
-                        let (s_leg, f_leg) = loss::surrogate_loss(
-                            &lp_leg,
-                            &old_groups.narrow(1, 0, 1)?.flatten_all()?,
-                            &a_leg,
-                            self.cfg.clip,
-                        )?;
-                        let (s_arm, f_arm) = loss::surrogate_loss(
-                            &lp_arm,
-                            &old_groups.narrow(1, 1, 1)?.flatten_all()?,
-                            &a_arm,
-                            self.cfg.clip,
-                        )?;
-                        ((s_leg + s_arm)?, ((f_leg + f_arm)? * 0.5)?)
-                    }
-                };
-                let v = self.policy.values(&c_obs)?;
-                let vloss = loss::clipped_value_loss(&v, &old_v, &ret, self.cfg.value_clip)?;
-                let ent = loss::gaussian_entropy(&std)?;
-                let bonus = if self.cfg.entropy_coef_per_action.is_empty() {
-                    (&ent * self.cfg.entropy_coef)?
-                } else {
-                    loss::weighted_gaussian_entropy(&std, &self.cfg.entropy_coef_per_action)?
-                };
-                let mut total_loss = ((&surr + (&vloss * self.cfg.value_coef)?)? - bonus)?;
-                let mut roa_reg = 0.0;
-                if let Some(roa) = &self.roa {
-                    let coef = roa.cfg.reg_coef(self.iterations);
-                    if coef > 0.0 {
-                        let h = roa.cfg.history_len * da;
-                        let z = roa.nets.privileged.forward(&c_obs)?;
-                        let z_hat = roa
-                            .nets
-                            .history
-                            .forward(&tensor2(&gather(&r.history, h), h, &self.dev)?)?
-                            .detach();
-                        let reg = ((z - z_hat)?.sqr()?.sum(1)?.mean_all()? * coef)?;
-                        roa_reg = reg.to_scalar::<NnReal>()? as f64;
-                        total_loss = (total_loss + reg)?;
-                    }
-                }
-                let kl = loss::gaussian_kl(&old_mean, &old_std, &mean.detach(), &std.detach())?
-                    .mean_all()?
-                    .to_scalar::<NnReal>()? as f64;
-
-                let loss_value = total_loss.to_scalar::<NnReal>()?;
-                let mut grads = total_loss.backward()?;
+                        let loss_value = total_loss.to_scalar::<NnReal>()?;
+                        (a, c, total_loss.backward()?, loss_value, roa_reg)
+                    };
+                let kl = loss::gaussian_kl(
+                    &batch.old_mean,
+                    &old_std,
+                    &actor.mean.detach(),
+                    &actor.std.detach(),
+                )?
+                .mean_all()?
+                .to_scalar::<NnReal>()? as f64;
                 let mut sq = 0.0f64;
                 for var in &vars {
                     if let Some(g) = grads.get(var) {
@@ -768,11 +896,11 @@ impl Ppo {
                     self.lr = self.cfg.schedule.next(self.lr, kl);
                     self.opt.lr = self.lr;
                 }
-                stats.surrogate += surr.to_scalar::<NnReal>()? as f64;
-                stats.value += vloss.to_scalar::<NnReal>()? as f64;
-                stats.entropy += ent.to_scalar::<NnReal>()? as f64;
+                stats.surrogate += actor.surrogate.to_scalar::<NnReal>()? as f64;
+                stats.value += critic.value_loss.to_scalar::<NnReal>()? as f64;
+                stats.entropy += actor.entropy.to_scalar::<NnReal>()? as f64;
                 stats.kl += kl;
-                stats.clip_fraction += clip_frac.to_scalar::<NnReal>()? as f64;
+                stats.clip_fraction += actor.clip_fraction.to_scalar::<NnReal>()? as f64;
                 count += 1;
             }
         }
