@@ -1257,6 +1257,21 @@ fn cli_ablate_with_seeds_reuses_and_resumes_its_runs() {
         "{stderr}"
     );
     assert_eq!(std::fs::read(out.join("eval.json")).unwrap(), eval_before);
+    // The folder copied elsewhere: its runs are found there too (their saved `runner.dir` names
+    // the original folder), nothing is retrained, and the original is left as it was.
+    let copy = root.join("copy");
+    copy_tree(&out, &copy);
+    let mut copied = args("2");
+    *copied.last_mut().unwrap() = copy.display().to_string();
+    let fourth = pfg_cli(&copied);
+    let stdout = String::from_utf8_lossy(&fourth.stdout);
+    assert!(
+        fourth.status.success(),
+        "{}",
+        String::from_utf8_lossy(&fourth.stderr)
+    );
+    assert_eq!(stdout.matches("trained already").count(), 4, "{stdout}");
+    assert_eq!(std::fs::read(out.join("eval.json")).unwrap(), eval_before);
     // One more iteration: every run resumes from its checkpoint and is evaluated anew.
     let third = pfg_ok(&args("3"));
     assert_eq!(third.matches("(resumed at 2)").count(), 4, "{third}");
@@ -1277,6 +1292,20 @@ fn cli_ablate_with_seeds_reuses_and_resumes_its_runs() {
         assert!(e.contains(says), "{bad}: {e}");
     }
     let _ = std::fs::remove_dir_all(&root);
+}
+
+/// Copies the folder `from` (files and subfolders) to `to`.
+fn copy_tree(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let dest = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_tree(&e.path(), &dest);
+        } else {
+            std::fs::copy(e.path(), dest).unwrap();
+        }
+    }
 }
 
 /// Mean and sample standard deviation over seeds, non-finite seeds counted apart.

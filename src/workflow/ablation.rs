@@ -449,8 +449,9 @@ fn toml_string(p: &Path) -> String {
 }
 
 /// The run already in the folder of `cfg`, when its `config.toml` is `cfg` (up to the
-/// iteration count, checkpoint interval and progress bar) and its checkpoint loads; `None`
-/// for a fresh folder or another run's.
+/// iteration count, checkpoint interval, progress bar and run folder — a copied ablation
+/// folder still holds the original's `runner.dir`, and a resume writes where it is started)
+/// and its checkpoint loads; `None` for a fresh folder or another run's.
 fn saved_run(cfg: &TrainConfig, spec: &crate::rl::EnvSpec) -> Option<crate::rl::SavedRun> {
     let dir = &cfg.runner.dir;
     let saved = TrainConfig::load(&dir.join("config.toml"), &[]).ok()?;
@@ -458,6 +459,7 @@ fn saved_run(cfg: &TrainConfig, spec: &crate::rl::EnvSpec) -> Option<crate::rl::
     same.task.iterations = cfg.task.iterations;
     same.runner.checkpoint_every = cfg.runner.checkpoint_every;
     same.runner.progress = cfg.runner.progress;
+    same.runner.dir = cfg.runner.dir.clone();
     if !same.differences(cfg).ok()?.is_empty() {
         return None;
     }
