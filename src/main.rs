@@ -67,7 +67,8 @@ enum Command {
         /// Velocity commands of the evaluation.
         #[arg(long, default_value_t = 64)]
         commands: usize,
-        /// The committed documented run to compare with (skipped if the folder is missing).
+        /// The committed AAC+PFG run to compare with, the paper's method at 6.1 M samples
+        /// (skipped if the folder is missing).
         #[arg(long, default_value = "results/aac_pfg")]
         documented: PathBuf,
     },
@@ -366,8 +367,8 @@ fn run(cli: Cli) -> pfg::Result<()> {
     }
 }
 
-/// `pfg quickstart`: a short AAC+PFG run, its evaluation next to the committed documented
-/// policy's on the same targets and commands, a GIF of each, and the next command to run.
+/// `pfg quickstart`: a short AAC+PFG run, its evaluation next to the committed AAC+PFG
+/// policy's on the same targets and commands, a GIF of each, and the next commands to run.
 fn quickstart(
     iterations: usize,
     num_envs: usize,
@@ -386,7 +387,7 @@ fn quickstart(
     workflow::save_config(&cfg)?;
     println!(
         "training AAC+PFG on the built-in Aliengo + Z1: {iterations} iterations × {num_envs} envs × {} steps \
-         ({:.1} % of the documented run's samples; it learns to stand and step, not yet to reach)",
+         ({:.1} % of the committed AAC+PFG run's samples; it learns to stand and step, not yet to reach)",
         cfg.ppo.steps_per_env,
         100.0 * (iterations * num_envs) as f64 / (2000.0 * 128.0)
     );
@@ -416,7 +417,7 @@ fn quickstart(
     if committed {
         reports.push(evaluate(
             documented,
-            &format!("AAC+PFG documented ({})", documented.display()),
+            &format!("AAC+PFG, 6.1 M samples ({})", documented.display()),
             &options,
             num_envs,
             false,
@@ -452,7 +453,7 @@ fn quickstart(
     println!("watch:   {}  (this run)", gif.display());
     if committed {
         println!(
-            "         {}  (the documented policy)",
+            "         {}  (the committed AAC+PFG policy)",
             documented.join("policy.gif").display()
         );
     }
@@ -460,8 +461,12 @@ fn quickstart(
         "next:    cargo run --release -- train --config configs/aac_pfg.toml --set task.iterations=2000 --set runner.dir=runs/final"
     );
     println!(
-        "         (the documented run: 2000 iterations × 128 envs, 48 min here), then \
-         `cargo run --release -- eval --run runs/final`"
+        "         (the paper's method at the committed run's budget: 2000 iterations × 128 envs, \
+         48 min here), then `cargo run --release -- eval --run runs/final`"
+    );
+    println!(
+        "         cargo run --release -- train --config configs/unified.toml  (the documented run: \
+         AAC+PFG with the library's extensions, 4050 iterations, results/unified)"
     );
     Ok(())
 }
