@@ -1355,6 +1355,7 @@ fn cli_quickstart_tiny() {
         ],
     );
     assert!(out.contains("next:") && out.contains("policy.gif"), "{out}");
+    assert!(out.contains("configs/unified.toml"), "{out}");
     assert_eq!(
         std::fs::read_to_string(dir.join("log.csv"))
             .unwrap()
@@ -1366,13 +1367,13 @@ fn cli_quickstart_tiny() {
     assert_eq!(report[0]["iterations"], 2);
     assert_eq!(report[0]["pose"]["targets"], 8);
     assert_eq!(report[0]["velocity"]["commands"], 4);
-    // The committed documented policy (results/aac_pfg, read from the crate root) on the same set.
+    // The committed AAC+PFG policy (results/aac_pfg, read from the crate root) on the same set.
     let documented = Path::new(env!("CARGO_MANIFEST_DIR")).join("results/aac_pfg/checkpoint.json");
     if documented.exists() {
         assert_eq!(report.as_array().unwrap().len(), 2);
         assert_eq!(report[1]["iterations"], 2000);
         assert_eq!(report[1]["pose"]["targets"], 8);
-        assert!(out.contains("AAC+PFG documented"), "{out}");
+        assert!(out.contains("AAC+PFG, 6.1 M samples"), "{out}");
     }
     let _ = std::fs::remove_dir_all(dir.parent().unwrap());
 }
