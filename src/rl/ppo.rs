@@ -662,7 +662,6 @@ impl Ppo {
             .policy
             .action_mean(&self.actor_input(&b.a_obs, &b.c_obs)?)?;
         let std = self.policy.std()?;
-        let lp = loss::gaussian_log_prob(&b.act, &mean, &std)?;
         let (surrogate, clip_fraction) = match (&self.cfg.advantage_mixing, &b.old_groups) {
             (Some(m), Some(old_groups)) => {
                 let beta = m.beta(self.iterations);
@@ -699,6 +698,8 @@ impl Ppo {
                 ((s_leg + s_arm)?, ((f_leg + f_arm)? * 0.5)?)
             }
             _ => {
+                // The whole action's log-probability (under mixing, each group has its own).
+                let lp = loss::gaussian_log_prob(&b.act, &mean, &std)?;
                 let adv = loss::normalize_advantages(&b.adv_streams.sum(1)?)?;
                 loss::surrogate_loss(&lp, &b.old_lp, &adv, self.cfg.clip)?
             }
