@@ -448,6 +448,11 @@ fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
     let pl = &e.planner;
     c.real("env.planner.radius", pl.radius, I::POSITIVE);
     c.real("env.planner.min_height", pl.min_height, I::FINITE);
+    c.real(
+        "env.planner.path_clearance",
+        pl.path_clearance,
+        I::NON_NEGATIVE,
+    );
     c.real_pair("env.planner.duration_s", pl.duration_s, I::POSITIVE);
     c.real_pair("env.planner.hold_s", pl.hold_s, I::NON_NEGATIVE);
     c.int(

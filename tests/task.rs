@@ -252,6 +252,245 @@ fn arm_fk_targets_follow_the_evaluation_distribution_and_are_reachable() {
     );
 }
 
+/// The path check's geometry on hand cases: a slab test of segments against a (rotated) box
+/// grown by the clearance, and the ground.
+#[test]
+fn segments_and_paths_clear_boxes_and_the_ground_on_hand_cases() {
+    use pfg::task::planner::{ObstacleBox, path_is_clear, segment_clears_box};
+    let unit = ObstacleBox {
+        pose: Pose::identity(),
+        half_extents: Vec3::new(0.3, 0.1, 0.05),
+    };
+    let v = Vec3::new;
+    // Through the centre; ending inside; along a face at more / less than the clearance.
+    assert!(!segment_clears_box(
+        &v(-1.0, 0.0, 0.0),
+        &v(1.0, 0.0, 0.0),
+        &unit,
+        0.0
+    ));
+    assert!(!segment_clears_box(
+        &v(0.0, 0.0, 1.0),
+        &v(0.2, 0.0, 0.0),
+        &unit,
+        0.0
+    ));
+    assert!(segment_clears_box(
+        &v(-1.0, 0.0, 0.08),
+        &v(1.0, 0.0, 0.08),
+        &unit,
+        0.02
+    ));
+    assert!(!segment_clears_box(
+        &v(-1.0, 0.0, 0.08),
+        &v(1.0, 0.0, 0.08),
+        &unit,
+        0.04
+    ));
+    // Stopping short of the box, degenerate segments, a diagonal that misses a corner.
+    assert!(segment_clears_box(
+        &v(-1.0, 0.0, 0.0),
+        &v(-0.35, 0.0, 0.0),
+        &unit,
+        0.04
+    ));
+    assert!(!segment_clears_box(
+        &v(-1.0, 0.0, 0.0),
+        &v(-0.35, 0.0, 0.0),
+        &unit,
+        0.06
+    ));
+    assert!(segment_clears_box(
+        &v(0.0, 0.5, 0.0),
+        &v(0.0, 0.5, 0.0),
+        &unit,
+        0.1
+    ));
+    assert!(!segment_clears_box(
+        &v(0.0, 0.05, 0.0),
+        &v(0.0, 0.05, 0.0),
+        &unit,
+        0.0
+    ));
+    assert!(segment_clears_box(
+        &v(0.2, 0.3, 0.0),
+        &v(0.5, 0.0, 0.0),
+        &unit,
+        0.0
+    ));
+    assert!(!segment_clears_box(
+        &v(0.2, 0.25, 0.0),
+        &v(0.3, 0.0, 0.0),
+        &unit,
+        0.0
+    ));
+    // The same box turned 90° about z and moved: its long side now runs along y.
+    let turned = ObstacleBox {
+        pose: pose_from_xyz_rpy([1.0, 0.0, 0.0], [0.0, 0.0, std::f64::consts::FRAC_PI_2]),
+        ..unit
+    };
+    assert!(!segment_clears_box(
+        &v(0.5, 0.25, 0.0),
+        &v(1.5, 0.25, 0.0),
+        &turned,
+        0.0
+    ));
+    assert!(segment_clears_box(
+        &v(0.5, 0.35, 0.0),
+        &v(1.5, 0.35, 0.0),
+        &turned,
+        0.0
+    ));
+    // Paths: the trunk 0.4 m up in {Proj}; a path from in front of it to behind it crosses
+    // it, one over it clears; one that dips under the clearance above ground does not.
+    let trunk = pose_from_xyz_rpy([0.0, 0.0, 0.4], [0.0, 0.0, 0.0]);
+    let at = |x: Real, z: Real| pose_from_xyz_rpy([x, 0.0, z], [0.0, 0.0, 0.0]);
+    let boxes = [unit];
+    assert!(!path_is_clear(
+        &at(0.6, 0.4),
+        &at(-0.6, 0.4),
+        &trunk,
+        &boxes,
+        0.02
+    ));
+    assert!(path_is_clear(
+        &at(0.6, 0.7),
+        &at(-0.6, 0.7),
+        &trunk,
+        &boxes,
+        0.02
+    ));
+    assert!(!path_is_clear(
+        &at(0.6, 0.1),
+        &at(0.6, 0.01),
+        &trunk,
+        &boxes,
+        0.02
+    ));
+    assert!(path_is_clear(
+        &at(0.6, 0.1),
+        &at(0.6, 0.03),
+        &trunk,
+        &boxes,
+        0.02
+    ));
+    // The check follows the planner's screw path, not the chord: a near half turn about z
+    // between two points beside the trunk swings the EE around the vertical axis through their
+    // midpoint, through the box, while the straight chord passes it.
+    let a = pose_from_xyz_rpy([0.3, 0.15, 0.4], [0.0, 0.0, 0.0]);
+    let b = pose_from_xyz_rpy(
+        [-0.3, 0.15, 0.4],
+        [0.0, 0.0, -(std::f64::consts::PI - 1e-3)],
+    );
+    let in_trunk = |p: &Pose| p.translation.vector - trunk.translation.vector;
+    assert!(segment_clears_box(&in_trunk(&a), &in_trunk(&b), &unit, 0.0));
+    let swing = EeTrajectory::new(a, b, 1.0).pose(0.5).translation.vector;
+    assert!(
+        (swing - Vec3::new(0.0, -0.15, 0.4)).norm() < 1e-3,
+        "{swing:?}"
+    );
+    assert!(!path_is_clear(&a, &b, &trunk, &boxes, 0.0));
+}
+
+/// `planner.path_clearance` off draws exactly the targets of the sampler without it; on, every
+/// kept training target's path clears the ground and the robot's trunk box, the kept ones are
+/// the first clear ones of the same draws, and under the target curriculum the pulled pose's
+/// path is the one checked. From the forward, raised start below, about a tenth of the paper's
+/// ball targets and 1 % of the arm-FK ones have paths within 3 cm of the trunk or the ground.
+#[test]
+fn path_clearance_redraws_training_targets_whose_paths_cross_the_trunk_or_the_ground() {
+    use pfg::kinematics::ArmFeasibility;
+    use pfg::task::planner::{
+        TargetDistribution, TargetSampler, path_is_clear, trunk_collision_boxes,
+    };
+    let fs = ArmFeasibility::aliengo_z1();
+    let env = LocoManip::new(quiet_cfg(), 1).unwrap();
+    let nominal = env.sim().nominal_state().trunk_pose;
+    let boxes = trunk_collision_boxes(env.sim().robot());
+    // The Aliengo trunk box (0.647 × 0.15 × 0.112 m); the arm base is a cylinder, left out.
+    assert_eq!(boxes.len(), 1);
+    assert!((boxes[0].half_extents - Vec3::new(0.3235, 0.075, 0.056)).norm() < 1e-9);
+    let trunk_in_proj = proj_frame(&nominal).inverse() * nominal;
+    // The EE at a forward, raised start pose in {Proj}.
+    let init = pose_from_xyz_rpy([0.45, 0.0, 0.75], [0.0, 0.3, 0.0]);
+    let c = 0.03;
+    let count_refused = |d: TargetDistribution| {
+        let sampler = TargetSampler::new(d, fs.chain(), fs.mount(), &nominal);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        (0..400)
+            .map(|_| sampler.sample(&mut rng, &nominal, &PlannerOptions::default()))
+            .filter(|t| !path_is_clear(&init, t, &trunk_in_proj, &boxes, c))
+            .count()
+    };
+    let (ball, arm_fk) = (
+        count_refused(TargetDistribution::Ball),
+        count_refused(TargetDistribution::ArmFk),
+    );
+    assert!(
+        (20..150).contains(&ball),
+        "{ball} of 400 ball targets refused"
+    );
+    assert!(
+        (1..20).contains(&arm_fk),
+        "{arm_fk} of 400 arm-FK targets refused"
+    );
+
+    let sampler = TargetSampler::new(TargetDistribution::Ball, fs.chain(), fs.mount(), &nominal)
+        .with_trunk_boxes(boxes.clone());
+    let opts = |clearance: Real| PlannerOptions {
+        path_clearance: clearance,
+        ..PlannerOptions::default()
+    };
+    let draw = |clearance: Real, level: Real, seed: u64, n: usize| {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        (0..n)
+            .map(|_| sampler.sample_for_path(&mut rng, &init, &nominal, &opts(clearance), level))
+            .collect::<Vec<Pose>>()
+    };
+    let plain = {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        (0..400)
+            .map(|_| sampler.sample(&mut rng, &nominal, &opts(0.0)))
+            .collect::<Vec<Pose>>()
+    };
+    // Off: the same draws.
+    let off = draw(0.0, 1.0, 5, 400);
+    assert!(off.iter().zip(&plain).all(|(x, y)| close(x, y) == 0.0));
+    // On: every kept path clear, the first kept target the first clear plain draw.
+    let on = draw(c, 1.0, 5, 400);
+    assert!(
+        on.iter()
+            .all(|t| path_is_clear(&init, t, &trunk_in_proj, &boxes, c)
+                && t.translation.vector.z >= c)
+    );
+    let first_clear = plain
+        .iter()
+        .find(|t| path_is_clear(&init, t, &trunk_in_proj, &boxes, c))
+        .unwrap();
+    assert!(close(&on[0], first_clear) == 0.0);
+    // Under the target curriculum the pulled pose is returned and its path is the one checked.
+    assert!(draw(c, 0.3, 6, 100).iter().all(|t| path_is_clear(
+        &init,
+        t,
+        &trunk_in_proj,
+        &boxes,
+        c
+    )));
+    let pulled = draw(0.0, 0.3, 6, 1)[0];
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
+    let drawn = sampler.sample(&mut rng, &nominal, &opts(0.0));
+    assert!(close(&pulled, &toward_init(&init, &drawn, 0.3)) == 0.0);
+    // A start inside the grown trunk box does not refuse every path.
+    let on_top = Pose::from_parts(
+        nalgebra::Translation3::from(
+            (trunk_in_proj * nalgebra::Point3::new(0.0, 0.0, 0.07)).coords,
+        ),
+        trunk_in_proj.rotation,
+    );
+    let away = pose_from_xyz_rpy([0.5, 0.0, 0.8], [0.0, 0.0, 0.0]);
+    assert!(path_is_clear(&on_top, &away, &trunk_in_proj, &boxes, c));
+}
+
 #[test]
 fn command_curriculum_widens_the_ranges_on_its_schedule() {
     use pfg::task::{CommandCurriculum, CommandOptions, command_ranges};

@@ -3,9 +3,7 @@
 //! ended).
 
 use super::config::{CommandOptions, LocoManipConfig};
-use super::planner::{
-    EeTrajectory, PlannerOptions, TargetSampler, proj_frame, toward_init, uniform_in,
-};
+use super::planner::{EeTrajectory, PlannerOptions, TargetSampler, proj_frame, uniform_in};
 use super::rewards::VelocityCommand;
 use super::state::EnvTask;
 use crate::math::Real;
@@ -108,8 +106,7 @@ pub(super) fn next_trajectory<R: Rng + ?Sized>(
     rng: &mut R,
 ) -> (EeTrajectory, Real) {
     let init = proj_frame(&r.trunk_pose).inverse() * r.ee_pose;
-    let drawn = targets.sample(rng, &r.trunk_pose, planner);
-    let end = toward_init(&init, &drawn, level);
+    let end = targets.sample_for_path(rng, &init, &r.trunk_pose, planner, level);
     let duration = uniform_in(rng, planner.duration_s);
     let hold_s = uniform_in(rng, planner.hold_s);
     (EeTrajectory::new(init, end, duration), hold_s)

@@ -225,7 +225,8 @@ impl LocoManip {
             fs.chain(),
             fs.mount(),
             &sim.nominal_state().trunk_pose,
-        );
+        )
+        .with_trunk_boxes(super::planner::trunk_collision_boxes(&robot));
         let mut env = LocoManip {
             cfg,
             spec,

@@ -129,6 +129,128 @@ pub struct PlannerOptions {
     pub curriculum_start: Real,
     /// Where training's `T_end` come from (default [`TargetDistribution::Ball`], the paper's).
     pub targets: TargetDistribution,
+    /// Clearance \[m\] the planned EE path of a training target must keep from the ground and
+    /// from the trunk's collision boxes (default 0: off, every draw kept, the paper's). Above
+    /// zero, [`TargetSampler::sample_for_path`] redraws a target whose path
+    /// ([`path_is_clear`]) comes closer, [`MAX_REDRAWS`] draws at most. Not in the paper: a
+    /// target behind the trunk or under the ground teaches the arm to push into them.
+    pub path_clearance: Real,
+}
+
+/// Draws [`TargetSampler::sample_for_path`] makes at most (the first and its redraws); it
+/// keeps the last when none of them clears.
+pub const MAX_REDRAWS: usize = 100;
+
+/// Points `s = k / PATH_CHECK_SEGMENTS` at which [`path_is_clear`] samples the planned path
+/// (the straight segments between them are checked).
+pub const PATH_CHECK_SEGMENTS: usize = 16;
+
+/// A box the EE's planned path keeps clear of: its centre pose in the trunk frame and its
+/// half extents \[m\] (the trunk's collision boxes, [`TargetSampler::with_trunk_boxes`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ObstacleBox {
+    /// Box frame in the trunk frame (centre and axes).
+    pub pose: Pose,
+    /// Half extents along the box axes \[m\].
+    pub half_extents: Vec3,
+}
+
+/// The collision boxes of the simulated robot's trunk body (body 0, which carries every link
+/// fixed to the trunk), in the trunk frame; its other primitives (spheres, cylinders, capsules)
+/// are left out.
+pub fn trunk_collision_boxes(robot: &crate::sim::SimRobot) -> Vec<ObstacleBox> {
+    robot
+        .bodies
+        .first()
+        .map(|trunk| {
+            trunk
+                .collisions
+                .iter()
+                .filter_map(|(_, c)| match &c.shape {
+                    crate::kinematics::Shape::Box { size } => Some(ObstacleBox {
+                        pose: c.origin,
+                        half_extents: size * 0.5,
+                    }),
+                    _ => None,
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Whether the straight segment `a → b` (trunk frame) stays outside `bx` grown by `clearance`
+/// along each of its axes: a slab test of the segment against the grown box, in the box frame
+/// (`t ∈ [0, 1]` of `a + t (b − a)` clipped by the three slabs `|x_i| ≤ h_i + c`; clear when the
+/// interval is empty). The grown box contains the exact `clearance` neighbourhood (whose
+/// edges and corners are rounded), so this errs on the side of "not clear" near them.
+pub fn segment_clears_box(a: &Vec3, b: &Vec3, bx: &ObstacleBox, clearance: Real) -> bool {
+    let inv = bx.pose.inverse();
+    let (pa, pb) = (
+        inv * nalgebra::Point3::from(*a),
+        inv * nalgebra::Point3::from(*b),
+    );
+    let d = pb - pa;
+    let (mut lo, mut hi) = (0.0 as Real, 1.0 as Real);
+    for i in 0..3 {
+        let e = bx.half_extents[i] + clearance;
+        if d[i].abs() < 1e-12 {
+            if pa[i].abs() > e {
+                return true;
+            }
+            continue;
+        }
+        let (t1, t2) = ((-e - pa[i]) / d[i], (e - pa[i]) / d[i]);
+        let (t1, t2) = if t1 <= t2 { (t1, t2) } else { (t2, t1) };
+        lo = lo.max(t1);
+        hi = hi.min(t2);
+        if lo > hi {
+            return true;
+        }
+    }
+    false
+}
+
+/// Whether the planner's EE path from `init` to `end` (both in {Proj}; the path
+/// `T_init ⊕ s ΔT`, `s ∈ [0, 1]`, as [`EeTrajectory::pose`] follows it) keeps `clearance`
+/// from the ground (`z ≥ clearance` in {Proj} at every sampled point but the start, where
+/// the EE already is) and from every box of `boxes` (trunk frame, the trunk at
+/// `trunk_in_proj`), checked on the [`PATH_CHECK_SEGMENTS`] straight segments between
+/// points of the path.
+pub fn path_is_clear(
+    init: &Pose,
+    end: &Pose,
+    trunk_in_proj: &Pose,
+    boxes: &[ObstacleBox],
+    clearance: Real,
+) -> bool {
+    let delta = se3::ominus(end, init);
+    let to_trunk = trunk_in_proj.inverse();
+    let point = |k: usize| {
+        let s = k as Real / PATH_CHECK_SEGMENTS as Real;
+        let p = se3::oplus(init, &(delta * s)).translation.vector;
+        (p, (to_trunk * nalgebra::Point3::from(p)).coords)
+    };
+    let (_, mut prev) = point(0);
+    // A box the EE already is within (grown by the clearance) is not checked: no path from
+    // there could keep the clearance.
+    let checked: Vec<&ObstacleBox> = boxes
+        .iter()
+        .filter(|bx| segment_clears_box(&prev, &prev, bx, clearance))
+        .collect();
+    for k in 1..=PATH_CHECK_SEGMENTS {
+        let (in_proj, next) = point(k);
+        if in_proj.z < clearance {
+            return false;
+        }
+        if checked
+            .iter()
+            .any(|bx| !segment_clears_box(&prev, &next, bx, clearance))
+        {
+            return false;
+        }
+        prev = next;
+    }
+    true
 }
 
 /// The distribution of the EE targets `T_end` drawn during training.
@@ -156,6 +278,8 @@ pub struct TargetSampler {
     mount: Pose,
     /// The nominal trunk pose in its own {Proj} (its height and tilt).
     nominal_in_proj: Pose,
+    /// What a target's path keeps clear of besides the ground (trunk frame).
+    boxes: Vec<ObstacleBox>,
 }
 
 impl TargetSampler {
@@ -172,7 +296,56 @@ impl TargetSampler {
             chain: chain.clone(),
             mount: *mount,
             nominal_in_proj: proj_frame(nominal_trunk).inverse() * nominal_trunk,
+            boxes: Vec::new(),
         }
+    }
+
+    /// The same sampler whose [`Self::sample_for_path`] also keeps paths clear of `boxes`
+    /// (trunk frame; e.g. [`trunk_collision_boxes`] of the simulated robot).
+    pub fn with_trunk_boxes(mut self, boxes: Vec<ObstacleBox>) -> Self {
+        self.boxes = boxes;
+        self
+    }
+
+    /// The boxes paths keep clear of (trunk frame).
+    pub fn boxes(&self) -> &[ObstacleBox] {
+        &self.boxes
+    }
+
+    /// The `T_end` in {Proj} of a trajectory that starts at `init` ({Proj}) with the trunk at
+    /// `trunk_world`, at target-curriculum `level`: a [`Self::sample`] pulled toward `init` by
+    /// [`toward_init`]. Drawn once where `options.path_clearance` is 0 (the same draws as
+    /// without this check), else redrawn while the path to the pulled pose is not clear
+    /// ([`path_is_clear`] against the ground and the trunk boxes), [`MAX_REDRAWS`] draws at
+    /// most; if none clears, the last is kept (the episode then gets a hard target rather
+    /// than none).
+    pub fn sample_for_path<R: Rng + ?Sized>(
+        &self,
+        rng: &mut R,
+        init: &Pose,
+        trunk_world: &Pose,
+        options: &PlannerOptions,
+        level: Real,
+    ) -> Pose {
+        let mut end = toward_init(init, &self.sample(rng, trunk_world, options), level);
+        // A NaN clearance (refused by the config checks) also means off.
+        if options.path_clearance.is_nan() || options.path_clearance <= 0.0 {
+            return end;
+        }
+        let trunk_in_proj = proj_frame(trunk_world).inverse() * trunk_world;
+        for _ in 1..MAX_REDRAWS {
+            if path_is_clear(
+                init,
+                &end,
+                &trunk_in_proj,
+                &self.boxes,
+                options.path_clearance,
+            ) {
+                break;
+            }
+            end = toward_init(init, &self.sample(rng, trunk_world, options), level);
+        }
+        end
     }
 
     /// One `T_end` in {Proj} for a trunk at `trunk_world` (the ball is centred on it; the
@@ -205,6 +378,7 @@ impl Default for PlannerOptions {
             curriculum_iterations: 0,
             curriculum_start: 0.25,
             targets: TargetDistribution::Ball,
+            path_clearance: 0.0,
         }
     }
 }
