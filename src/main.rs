@@ -466,7 +466,7 @@ fn quickstart(
     );
     println!(
         "         cargo run --release -- train --config configs/unified.toml  (the documented run: \
-         AAC+PFG with the library's extensions, 4050 iterations, results/unified)"
+         AAC+PFG with the library's extensions, 2600 iterations, 53 min here, results/unified)"
     );
     Ok(())
 }
