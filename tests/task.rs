@@ -262,68 +262,24 @@ fn segments_and_paths_clear_boxes_and_the_ground_on_hand_cases() {
         half_extents: Vec3::new(0.3, 0.1, 0.05),
     };
     let v = Vec3::new;
-    // Through the centre; ending inside; along a face at more / less than the clearance.
-    assert!(!segment_clears_box(
-        &v(-1.0, 0.0, 0.0),
-        &v(1.0, 0.0, 0.0),
-        &unit,
-        0.0
-    ));
-    assert!(!segment_clears_box(
-        &v(0.0, 0.0, 1.0),
-        &v(0.2, 0.0, 0.0),
-        &unit,
-        0.0
-    ));
-    assert!(segment_clears_box(
-        &v(-1.0, 0.0, 0.08),
-        &v(1.0, 0.0, 0.08),
-        &unit,
-        0.02
-    ));
-    assert!(!segment_clears_box(
-        &v(-1.0, 0.0, 0.08),
-        &v(1.0, 0.0, 0.08),
-        &unit,
-        0.04
-    ));
-    // Stopping short of the box, degenerate segments, a diagonal that misses a corner.
-    assert!(segment_clears_box(
-        &v(-1.0, 0.0, 0.0),
-        &v(-0.35, 0.0, 0.0),
-        &unit,
-        0.04
-    ));
-    assert!(!segment_clears_box(
-        &v(-1.0, 0.0, 0.0),
-        &v(-0.35, 0.0, 0.0),
-        &unit,
-        0.06
-    ));
-    assert!(segment_clears_box(
-        &v(0.0, 0.5, 0.0),
-        &v(0.0, 0.5, 0.0),
-        &unit,
-        0.1
-    ));
-    assert!(!segment_clears_box(
-        &v(0.0, 0.05, 0.0),
-        &v(0.0, 0.05, 0.0),
-        &unit,
-        0.0
-    ));
-    assert!(segment_clears_box(
-        &v(0.2, 0.3, 0.0),
-        &v(0.5, 0.0, 0.0),
-        &unit,
-        0.0
-    ));
-    assert!(!segment_clears_box(
-        &v(0.2, 0.25, 0.0),
-        &v(0.3, 0.0, 0.0),
-        &unit,
-        0.0
-    ));
+    // (from, to, clearance, clear?): through the centre; ending inside; along a face at more /
+    // less than the clearance; stopping short of the box; degenerate segments outside and
+    // inside; a diagonal that misses a corner and one that cuts it.
+    let cases = [
+        (v(-1.0, 0.0, 0.0), v(1.0, 0.0, 0.0), 0.0, false),
+        (v(0.0, 0.0, 1.0), v(0.2, 0.0, 0.0), 0.0, false),
+        (v(-1.0, 0.0, 0.08), v(1.0, 0.0, 0.08), 0.02, true),
+        (v(-1.0, 0.0, 0.08), v(1.0, 0.0, 0.08), 0.04, false),
+        (v(-1.0, 0.0, 0.0), v(-0.35, 0.0, 0.0), 0.04, true),
+        (v(-1.0, 0.0, 0.0), v(-0.35, 0.0, 0.0), 0.06, false),
+        (v(0.0, 0.5, 0.0), v(0.0, 0.5, 0.0), 0.1, true),
+        (v(0.0, 0.05, 0.0), v(0.0, 0.05, 0.0), 0.0, false),
+        (v(0.2, 0.3, 0.0), v(0.5, 0.0, 0.0), 0.0, true),
+        (v(0.2, 0.25, 0.0), v(0.3, 0.0, 0.0), 0.0, false),
+    ];
+    for (k, (a, b, c, clear)) in cases.iter().enumerate() {
+        assert_eq!(segment_clears_box(a, b, &unit, *c), *clear, "case {k}");
+    }
     // The same box turned 90° about z and moved: its long side now runs along y.
     let turned = ObstacleBox {
         pose: pose_from_xyz_rpy([1.0, 0.0, 0.0], [0.0, 0.0, std::f64::consts::FRAC_PI_2]),
