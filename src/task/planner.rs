@@ -307,11 +307,6 @@ impl TargetSampler {
         self
     }
 
-    /// The boxes paths keep clear of (trunk frame).
-    pub fn boxes(&self) -> &[ObstacleBox] {
-        &self.boxes
-    }
-
     /// The `T_end` in {Proj} of a trajectory that starts at `init` ({Proj}) with the trunk at
     /// `trunk_world`, at target-curriculum `level`: a [`Self::sample`] pulled toward `init` by
     /// [`toward_init`]. Drawn once where `options.path_clearance` is 0 (the same draws as
@@ -327,23 +322,19 @@ impl TargetSampler {
         options: &PlannerOptions,
         level: Real,
     ) -> Pose {
-        let mut end = toward_init(init, &self.sample(rng, trunk_world, options), level);
+        let mut draw = || toward_init(init, &self.sample(rng, trunk_world, options), level);
+        let c = options.path_clearance;
         // A NaN clearance (refused by the config checks) also means off.
-        if options.path_clearance.is_nan() || options.path_clearance <= 0.0 {
-            return end;
+        if c.is_nan() || c <= 0.0 {
+            return draw();
         }
         let trunk_in_proj = proj_frame(trunk_world).inverse() * trunk_world;
+        let mut end = draw();
         for _ in 1..MAX_REDRAWS {
-            if path_is_clear(
-                init,
-                &end,
-                &trunk_in_proj,
-                &self.boxes,
-                options.path_clearance,
-            ) {
+            if path_is_clear(init, &end, &trunk_in_proj, &self.boxes, c) {
                 break;
             }
-            end = toward_init(init, &self.sample(rng, trunk_world, options), level);
+            end = draw();
         }
         end
     }
