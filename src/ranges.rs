@@ -352,6 +352,17 @@ pub fn check_train_config(cfg: &TrainConfig, c: &mut Checker) {
         let v = to_reals(&pol.init_std_per_action);
         c.reals("policy.init_std_per_action", &v, I::POSITIVE);
     }
+    let ceil = &pol.std_ceiling;
+    if !ceil.actions.is_empty() {
+        c.real("policy.std_ceiling.from", ceil.from as f64, I::POSITIVE);
+        c.real("policy.std_ceiling.to", ceil.to as f64, I::POSITIVE);
+        c.require(ceil.start_iteration <= ceil.end_iteration, || {
+            format!(
+                "policy.std_ceiling: start_iteration = {} is after end_iteration = {}",
+                ceil.start_iteration, ceil.end_iteration
+            )
+        });
+    }
     c.real("policy.min_std", pol.min_std as f64, I::POSITIVE);
     c.real("policy.max_std", pol.max_std as f64, I::POSITIVE);
     c.require(

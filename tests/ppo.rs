@@ -624,3 +624,115 @@ fn separate_actor_and_critic_backward_gives_the_summed_loss_gradients() {
         );
     });
 }
+
+#[test]
+fn std_ceiling_falls_linearly_over_its_window() {
+    use pfg::rl::StdCeiling;
+    let c = StdCeiling {
+        actions: vec![0],
+        from: 1.0,
+        to: 0.3,
+        start_iteration: 10,
+        end_iteration: 20,
+    };
+    for (t, want) in [
+        (0, 1.0f32),
+        (10, 1.0),
+        (15, 0.65),
+        (19, 0.37),
+        (20, 0.3),
+        (500, 0.3),
+    ] {
+        assert!((c.at(t) - want).abs() < 1e-6, "c({t}) = {}", c.at(t));
+    }
+    // start = end: a step.
+    let step = StdCeiling {
+        start_iteration: 5,
+        end_iteration: 5,
+        ..c
+    };
+    assert_eq!((step.at(5), step.at(6)), (1.0, 0.3));
+}
+
+#[test]
+fn std_ceiling_caps_only_its_dims_and_stops_their_gradient() {
+    let varmap = VarMap::new();
+    let cfg = PolicyConfig {
+        actor_hidden: vec![8],
+        critic_hidden: vec![8],
+        init_std: 0.8,
+        std_ceiling: pfg::rl::StdCeiling {
+            actions: vec![2],
+            from: 1.0,
+            to: 0.3,
+            start_iteration: 0,
+            end_iteration: 4,
+        },
+        ..PolicyConfig::default()
+    };
+    let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
+    let ac = ActorCritic::new(&cfg, 3, 3, 3, 1, vb).unwrap();
+    for (t, want) in [
+        (0u64, [0.8f32, 0.8, 0.8]),
+        (2, [0.8, 0.8, 0.65]),
+        (4, [0.8, 0.8, 0.3]),
+    ] {
+        let s: Vec<f32> = ac.std_at(t).unwrap().to_vec1().unwrap();
+        for (g, w) in s.iter().zip(want) {
+            assert!((g - w).abs() < 1e-6, "t = {t}: {s:?}");
+        }
+    }
+    // d Σ std / d log_std = std below the ceiling, 0 on it.
+    let log_std = varmap.data().lock().unwrap()["log_std"].clone();
+    let grads = ac.std_at(4).unwrap().sum_all().unwrap().backward().unwrap();
+    let g: Vec<f32> = grads.get(log_std.as_tensor()).unwrap().to_vec1().unwrap();
+    assert!(
+        (g[0] - 0.8).abs() < 1e-6 && (g[1] - 0.8).abs() < 1e-6 && g[2] == 0.0,
+        "{g:?}"
+    );
+    // Bad settings are errors naming the field.
+    let vb = VarBuilder::from_varmap(&VarMap::new(), DType::F32, &Device::Cpu);
+    let mut bad = cfg.clone();
+    bad.std_ceiling.actions = vec![3];
+    let e = ActorCritic::new(&bad, 3, 3, 3, 1, vb)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("std_ceiling.actions") && e.contains("3 actions"),
+        "{e}"
+    );
+    let mut bad = cfg.clone();
+    bad.std_ceiling.to = 0.01;
+    let e = bad.validate().unwrap_err().to_string();
+    assert!(e.contains("std_ceiling") && e.contains("0.01"), "{e}");
+    let mut bad = cfg;
+    bad.std_ceiling.start_iteration = 9;
+    let e = bad.validate().unwrap_err().to_string();
+    assert!(e.contains("start_iteration = 9"), "{e}");
+}
+
+#[test]
+fn rollouts_act_under_the_std_ceiling_of_their_iteration() {
+    let (cfg, mut pol) = small();
+    pol.std_ceiling = pfg::rl::StdCeiling {
+        actions: vec![0],
+        from: 0.9,
+        to: 0.2,
+        start_iteration: 0,
+        end_iteration: 2,
+    };
+    let mut env = Pendulum::new(4);
+    let mut ppo = Ppo::new(cfg, &pol, env.spec(), 3).unwrap();
+    let mut obs = env.reset(3).unwrap();
+    for want in [0.9f32, 0.55, 0.2, 0.2] {
+        let r = pfg::rl::collect_rollout(&mut ppo, &mut env, &mut obs).unwrap();
+        let learned: f32 = ppo.policy().std().unwrap().to_vec1::<f32>().unwrap()[0];
+        assert!(
+            (r.std[0] - want.min(learned)).abs() < 1e-6,
+            "acted with {} under the ceiling {want} (learned {learned})",
+            r.std[0]
+        );
+        ppo.update(&r).unwrap();
+    }
+}

@@ -39,7 +39,7 @@ pub use self::init::deterministic_init;
 pub use self::learner_state::LearnerState;
 pub use self::normalizer::{RunningNormalizer, replace_bad_rows, rows_except};
 pub use self::onnx::{OnnxOptions, OnnxSummary, export_onnx, onnx_bytes};
-pub use self::policy::{ActorCritic, Mlp, MlpKernels, PolicyConfig};
+pub use self::policy::{ActorCritic, Mlp, MlpKernels, PolicyConfig, StdCeiling};
 pub use self::ppo::{Ppo, UpdateStats};
 pub use self::ppo_config::{AdvantageMixing, LrSchedule, PpoConfig};
 pub use self::roa::{HistoryBuffer, RoaConfig, RoaNets};

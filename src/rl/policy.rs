@@ -37,6 +37,63 @@ pub struct PolicyConfig {
     /// ppo`, one run, Intel Xeon with AVX-512; README, Performance). GPU tensors always use
     /// candle's ops.
     pub kernels: MlpKernels,
+    /// An exploration-noise curriculum: a ceiling on the std of some action dims that falls
+    /// over training (`[policy.std_ceiling]`). Default off (no dims).
+    pub std_ceiling: StdCeiling,
+}
+
+/// A ceiling on the action std of some dims that falls linearly with the update count: an
+/// exploration-noise curriculum (e.g. the arm noisy while the legs learn to walk, quiet once
+/// they have). The std of a listed dim is `min(clamp(exp(log_std), min_std, max_std), c(t))`
+/// with
+///
+/// `c(t) = from` for `t ≤ start_iteration`, `to` for `t ≥ end_iteration`, linear between,
+///
+/// `t` the number of updates done (so the rollout of iteration `t` and its update act and
+/// learn under the same `c(t)`; a resumed run continues the schedule exactly). Below the
+/// ceiling the std stays learnable; on it, the loss's gradient does not reach that dim's
+/// `log_std`. Unlisted dims are untouched.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StdCeiling {
+    /// The action dims under the ceiling (indices into the action vector; on the
+    /// loco-manipulation task `12..18` are the arm's). Default empty: off.
+    pub actions: Vec<usize>,
+    /// The ceiling up to `start_iteration`. Default 1.0.
+    pub from: NnReal,
+    /// The ceiling from `end_iteration` on. Default 0.3.
+    pub to: NnReal,
+    /// Where the ceiling starts to fall (updates). Default 0.
+    pub start_iteration: u64,
+    /// Where it reaches `to`. Default 0 (a step at `start_iteration`).
+    pub end_iteration: u64,
+}
+
+impl Default for StdCeiling {
+    fn default() -> Self {
+        StdCeiling {
+            actions: Vec::new(),
+            from: 1.0,
+            to: 0.3,
+            start_iteration: 0,
+            end_iteration: 0,
+        }
+    }
+}
+
+impl StdCeiling {
+    /// The ceiling `c(t)` after `iteration` updates (see [`StdCeiling`]).
+    pub fn at(&self, iteration: u64) -> NnReal {
+        if iteration <= self.start_iteration {
+            return self.from;
+        }
+        if iteration >= self.end_iteration {
+            return self.to;
+        }
+        let p = (iteration - self.start_iteration) as f64
+            / (self.end_iteration - self.start_iteration) as f64;
+        (self.from as f64 + (self.to as f64 - self.from as f64) * p) as NnReal
+    }
 }
 
 /// Which CPU kernels an [`Mlp`] runs on (see [`PolicyConfig::kernels`]).
@@ -61,6 +118,7 @@ impl Default for PolicyConfig {
             min_std: 0.05,
             max_std: 5.0,
             kernels: MlpKernels::default(),
+            std_ceiling: StdCeiling::default(),
         }
     }
 }
@@ -93,6 +151,30 @@ impl PolicyConfig {
                     self.min_std, self.max_std
                 ),
             });
+        }
+        let c = &self.std_ceiling;
+        if !c.actions.is_empty() {
+            if let Some(s) = [c.from, c.to]
+                .into_iter()
+                .find(|s| !(*s >= self.min_std && *s <= self.max_std))
+            {
+                return Err(Error::InvalidArgument {
+                    what: "policy.std_ceiling".into(),
+                    message: format!(
+                        "from/to {s} is outside [min_std, max_std] = [{}, {}]",
+                        self.min_std, self.max_std
+                    ),
+                });
+            }
+            if c.start_iteration > c.end_iteration {
+                return Err(Error::InvalidArgument {
+                    what: "policy.std_ceiling".into(),
+                    message: format!(
+                        "start_iteration = {} is after end_iteration = {}",
+                        c.start_iteration, c.end_iteration
+                    ),
+                });
+            }
         }
         if self.actor_hidden.contains(&0) || self.critic_hidden.contains(&0) {
             return Err(Error::InvalidArgument {
@@ -173,6 +255,8 @@ pub struct ActorCritic {
     log_std: Tensor,
     min_std: f64,
     max_std: f64,
+    /// `policy.std_ceiling` (its dims checked against the action count).
+    ceiling: StdCeiling,
 }
 
 impl ActorCritic {
@@ -218,6 +302,12 @@ impl ActorCritic {
                 ),
             });
         }
+        if let Some(j) = cfg.std_ceiling.actions.iter().find(|j| **j >= actions) {
+            return Err(Error::InvalidArgument {
+                what: "policy.std_ceiling.actions".into(),
+                message: format!("dim {j} is out of range: the environment has {actions} actions"),
+            });
+        }
         let log_std =
             vb.get_with_hints(actions, "log_std", Init::Const((cfg.init_std as f64).ln()))?;
         if !per_action.is_empty() {
@@ -232,6 +322,7 @@ impl ActorCritic {
             log_std,
             min_std: cfg.min_std as f64,
             max_std: cfg.max_std as f64,
+            ceiling: cfg.std_ceiling.clone(),
         })
     }
 
@@ -246,9 +337,30 @@ impl ActorCritic {
         Ok(self.log_std.exp()?.clamp(self.min_std, self.max_std)?)
     }
 
+    /// The standard deviation `(actions,)` the learner uses after `iteration` updates:
+    /// [`ActorCritic::std`] with `policy.std_ceiling` applied (the same tensor when it is off).
+    pub fn std_at(&self, iteration: u64) -> Result<Tensor> {
+        let std = self.std()?;
+        if self.ceiling.actions.is_empty() {
+            return Ok(std);
+        }
+        let c = self.ceiling.at(iteration) as f64;
+        let mut caps = vec![self.max_std; self.log_std.dim(0)?];
+        for &j in &self.ceiling.actions {
+            caps[j] = c;
+        }
+        let caps = Tensor::new(caps.as_slice(), self.log_std.device())?.to_dtype(std.dtype())?;
+        Ok(std.minimum(&caps)?)
+    }
+
     /// Values `(B, heads)` for critic observations `(B, critic_obs)`.
     pub fn values(&self, obs: &Tensor) -> Result<Tensor> {
         Ok(self.critic.forward(obs)?)
+    }
+
+    /// The CPU kernels of the networks.
+    pub fn kernels(&self) -> MlpKernels {
+        self.actor.kernels
     }
 
     /// The dtype of the parameters.

@@ -485,7 +485,7 @@ impl Ppo {
             &tensor2(&c_obs, dc, &self.dev)?,
         )?;
         let mean: Vec<NnReal> = self.policy.action_mean(&a_in)?.flatten_all()?.to_vec1()?;
-        let std: Vec<NnReal> = self.policy.std()?.to_vec1()?;
+        let std: Vec<NnReal> = self.policy.std_at(self.iterations)?.to_vec1()?;
         buf.lap(|t| &mut t.policy);
         let r = &mut buf.rollout;
         let mut actions = Vec::with_capacity(n * self.actions);
@@ -661,7 +661,7 @@ impl Ppo {
         let mean = self
             .policy
             .action_mean(&self.actor_input(&b.a_obs, &b.c_obs)?)?;
-        let std = self.policy.std()?;
+        let std = self.policy.std_at(self.iterations)?;
         let (surrogate, clip_fraction) = match (&self.cfg.advantage_mixing, &b.old_groups) {
             (Some(m), Some(old_groups)) => {
                 let beta = m.beta(self.iterations);
@@ -822,7 +822,7 @@ impl Ppo {
                 let old_std = if r.std.len() == na {
                     Tensor::new(r.std.as_slice(), &self.dev)?
                 } else {
-                    self.policy.std()?.detach()
+                    self.policy.std_at(self.iterations)?.detach()
                 };
                 let (actor, critic, mut grads, loss_value, roa_reg) =
                     if self.separate_backward && self.roa.is_none() {
@@ -920,7 +920,7 @@ impl Ppo {
         stats.learning_rate /= c;
         stats.grad_norm /= c;
         stats.roa_regularization /= c;
-        let std: Vec<NnReal> = self.policy.std()?.to_vec1()?;
+        let std: Vec<NnReal> = self.policy.std_at(self.iterations)?.to_vec1()?;
         stats.std = std.iter().map(|s| *s as f64).sum::<f64>() / std.len().max(1) as f64;
         if std.iter().any(|s| !s.is_finite()) {
             return Err(Error::NonFinite {
