@@ -8,7 +8,10 @@
 //!
 //! Each for faer's kernels (the default) and candle's (the reference), and with the actor's
 //! and the critic's losses differentiated at once (the default) or summed into one backward
-//! pass (`*_summed_backward`, the previous update), in one run.
+//! pass (`*_summed_backward`), and with the minibatch losses as the two fused ops of
+//! `rl::fused_loss` (the default) or as `rl::loss`'s tensor ops (`*_tensor_losses`, the update
+//! before 2026-12-21), in one run. candle's own elementwise thread pool is off
+//! (`pfg::threads::use_one_candle_thread`) unless `CANDLE_NUM_THREADS` is set.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use pfg::rl::{EnvSpec, MlpKernels, PolicyConfig, Ppo, PpoConfig, Rollout};
@@ -52,24 +55,41 @@ fn spec(num_envs: usize, actor_obs: usize, critic_obs: usize) -> EnvSpec {
     }
 }
 
+/// candle's elementwise pool off unless `CANDLE_NUM_THREADS` is set, as in `pfg train`
+/// (`CANDLE_NUM_THREADS=2 cargo bench --bench ppo` measures the update with it).
+fn one_candle_thread() {
+    // SAFETY: criterion runs the targets one after another on the main thread, and nothing
+    // else in this process reads or writes the environment meanwhile.
+    unsafe { pfg::threads::use_one_candle_thread() };
+}
+
 fn step(c: &mut Criterion) {
+    one_candle_thread();
     let cfg = PpoConfig {
         epochs: 1,
         minibatches: 1,
         ..PpoConfig::default()
     };
     let r = rollout(4096, 77, 256);
-    for (name, kernels, separate) in [
-        ("ppo_train_step_4096", MlpKernels::Faer, true),
+    for (name, kernels, separate, fused) in [
+        ("ppo_train_step_4096", MlpKernels::Faer, true, true),
+        (
+            "ppo_train_step_4096_tensor_losses",
+            MlpKernels::Faer,
+            true,
+            false,
+        ),
         (
             "ppo_train_step_4096_summed_backward",
             MlpKernels::Faer,
             false,
+            true,
         ),
         (
             "ppo_train_step_4096_candle_kernels",
             MlpKernels::Candle,
             true,
+            false,
         ),
     ] {
         let policy = PolicyConfig {
@@ -78,24 +98,34 @@ fn step(c: &mut Criterion) {
         };
         let mut ppo = Ppo::new(cfg.clone(), &policy, &spec(4096, 77, 256), 0).unwrap();
         ppo.set_separate_backward(separate);
+        ppo.set_fused_losses(fused);
         c.bench_function(name, |bch| bch.iter(|| ppo.update(&r).unwrap()));
     }
 }
 
 fn update(c: &mut Criterion) {
+    one_candle_thread();
     // configs/aac_pfg.toml: the default PPO options, networks [256, 128, 64].
     let r = rollout(128 * 24, 77, 230);
-    for (name, kernels, separate) in [
-        ("ppo_update_aac_pfg", MlpKernels::Faer, true),
+    for (name, kernels, separate, fused) in [
+        ("ppo_update_aac_pfg", MlpKernels::Faer, true, true),
+        (
+            "ppo_update_aac_pfg_tensor_losses",
+            MlpKernels::Faer,
+            true,
+            false,
+        ),
         (
             "ppo_update_aac_pfg_summed_backward",
             MlpKernels::Faer,
             false,
+            true,
         ),
         (
             "ppo_update_aac_pfg_candle_kernels",
             MlpKernels::Candle,
             true,
+            false,
         ),
     ] {
         let policy = PolicyConfig {
@@ -106,6 +136,7 @@ fn update(c: &mut Criterion) {
         };
         let mut ppo = Ppo::new(PpoConfig::default(), &policy, &spec(128, 77, 230), 0).unwrap();
         ppo.set_separate_backward(separate);
+        ppo.set_fused_losses(fused);
         c.bench_function(name, |bch| bch.iter(|| ppo.update(&r).unwrap()));
     }
 }

@@ -222,6 +222,8 @@ fn run() -> pfg::Result<()> {
 }
 
 fn main() {
+    // SAFETY: first thing in main, before any other thread exists.
+    unsafe { pfg::threads::use_one_candle_thread() };
     if let Err(e) = run() {
         eprintln!("error: {e}");
         std::process::exit(1);

@@ -14,6 +14,7 @@ pub mod render;
 pub mod rl;
 pub mod sim;
 pub mod task;
+pub mod threads;
 pub mod workflow;
 
 pub use error::{Error, Result};

@@ -658,3 +658,260 @@ fn stream_gae_is_gae_on_each_stream_apart() {
         }
     }
 }
+
+/// The fused PPO losses (`rl::fused_loss`) against `rl::loss`'s tensor ops: every output and
+/// the gradients through each differentiable output, with one group (the whole action) and with
+/// advantage mixing's two; the clipped value loss with some values clipped.
+mod fused_losses {
+    use candle_core::{Device, Tensor, Var};
+    use pfg::rl::fused_loss::{ActorLoss, ActorOut, SurrogateGroup, ValueLoss, normalize};
+    use pfg::rl::loss;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn close(what: &str, a: &[f32], b: &[f32], tol: f32) {
+        assert_eq!(a.len(), b.len(), "{what}");
+        let scale = b.iter().fold(0f32, |m, v| m.max(v.abs()));
+        for (i, (u, v)) in a.iter().zip(b).enumerate() {
+            assert!(
+                (u - v).abs() <= tol * (1.0 + scale),
+                "{what}[{i}]: {u} vs {v}"
+            );
+        }
+    }
+
+    fn uniform(rng: &mut ChaCha8Rng, n: usize, lo: f32, hi: f32) -> Vec<f32> {
+        (0..n).map(|_| rng.random_range(lo..hi)).collect()
+    }
+
+    #[test]
+    fn fused_actor_loss_matches_the_tensor_losses() {
+        let dev = Device::Cpu;
+        let (b, d, clip) = (257usize, 18usize, 0.2f32);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mu_v = uniform(&mut rng, b * d, -1.0, 1.0);
+        let sigma_v = uniform(&mut rng, d, 0.2, 1.2);
+        let act_v: Vec<f32> = mu_v
+            .iter()
+            .map(|m| m + rng.random_range(-1.0..1.0))
+            .collect();
+        let old_mean_v: Vec<f32> = mu_v
+            .iter()
+            .map(|m| m + rng.random_range(-0.1..0.1))
+            .collect();
+        let old_std_v: Vec<f32> = sigma_v
+            .iter()
+            .map(|s| s * rng.random_range(0.9..1.1))
+            .collect();
+        let coefs: Vec<f64> = (0..d).map(|j| if j < 12 { 0.01 } else { 0.003 }).collect();
+        let t = |v: &[f32], s: (usize, usize)| Tensor::from_slice(v, s, &dev).unwrap();
+        let act = t(&act_v, (b, d));
+        for groups_of in [vec![(0usize, d)], vec![(0, 12), (12, 6)]] {
+            let mu = Var::from_tensor(&t(&mu_v, (b, d))).unwrap();
+            let sigma = Var::from_tensor(&Tensor::new(sigma_v.as_slice(), &dev).unwrap()).unwrap();
+            // The reference, per group: log-prob, ratios spread around 1 so some clip.
+            let mut groups = Vec::new();
+            let mut surrogate = Tensor::new(0f32, &dev).unwrap();
+            let mut fractions = Vec::new();
+            for &(start, len) in &groups_of {
+                let lp = loss::gaussian_log_prob(
+                    &act.narrow(1, start, len).unwrap(),
+                    &mu.as_tensor().narrow(1, start, len).unwrap(),
+                    &sigma.as_tensor().narrow(0, start, len).unwrap(),
+                )
+                .unwrap();
+                let lp_v: Vec<f32> = lp.to_vec1().unwrap();
+                let old: Vec<f32> = lp_v
+                    .iter()
+                    .map(|l| l + rng.random_range(-0.4..0.4))
+                    .collect();
+                let adv = normalize(&uniform(&mut rng, b, -2.0, 3.0));
+                let (s, f) = loss::surrogate_loss(
+                    &lp,
+                    &Tensor::new(old.as_slice(), &dev).unwrap(),
+                    &Tensor::new(adv.as_slice(), &dev).unwrap(),
+                    clip as f64,
+                )
+                .unwrap();
+                surrogate = (surrogate + s).unwrap();
+                fractions.push(f.to_scalar::<f32>().unwrap());
+                groups.push(SurrogateGroup {
+                    start,
+                    len,
+                    old_log_prob: old,
+                    advantages: adv,
+                });
+            }
+            let frac = fractions.iter().sum::<f32>() / fractions.len() as f32;
+            assert!(
+                frac > 0.05 && frac < 0.95,
+                "the case must clip some: {frac}"
+            );
+            let entropy = loss::gaussian_entropy(sigma.as_tensor()).unwrap();
+            let bonus = loss::weighted_gaussian_entropy(sigma.as_tensor(), &coefs).unwrap();
+            let kl = loss::gaussian_kl(
+                &t(&old_mean_v, (b, d)),
+                &Tensor::new(old_std_v.as_slice(), &dev).unwrap(),
+                mu.as_tensor(),
+                sigma.as_tensor(),
+            )
+            .unwrap()
+            .mean_all()
+            .unwrap();
+            let out = ActorLoss {
+                actions: act_v.clone(),
+                groups,
+                clip,
+                entropy_coefs: coefs.iter().map(|c| *c as f32).collect(),
+                old_mean: old_mean_v.clone(),
+                old_std: old_std_v.clone(),
+            }
+            .apply(mu.as_tensor(), sigma.as_tensor())
+            .unwrap();
+            let scalar = |x: &Tensor| x.to_scalar::<f32>().unwrap();
+            let want = [
+                scalar(&(&surrogate - &bonus).unwrap()),
+                scalar(&surrogate),
+                frac,
+                scalar(&entropy),
+                scalar(&bonus),
+                scalar(&kl),
+            ];
+            let got: Vec<f32> = out.to_vec1().unwrap();
+            close(&format!("outputs {groups_of:?}"), &got, &want, 1e-5);
+            // Gradients through every differentiable output at once, with distinct weights.
+            let w = [1.0f64, 0.3, 0.0, 0.7, -0.2, 0.0];
+            let objective = |parts: [&Tensor; 4]| {
+                let mut acc = (parts[0] * w[0]).unwrap();
+                for (p, wi) in parts[1..].iter().zip([w[1], w[3], w[4]]) {
+                    acc = (acc + (*p * wi).unwrap()).unwrap();
+                }
+                acc
+            };
+            let reference_loss = (&surrogate - &bonus).unwrap();
+            let g_ref = objective([&reference_loss, &surrogate, &entropy, &bonus])
+                .backward()
+                .unwrap();
+            let g = |i| out.get(i).unwrap();
+            let g_fused = objective([
+                &g(ActorOut::LOSS),
+                &g(ActorOut::SURROGATE),
+                &g(ActorOut::ENTROPY),
+                &g(ActorOut::BONUS),
+            ])
+            .backward()
+            .unwrap();
+            for (name, v) in [("mean", &mu), ("std", &sigma)] {
+                let a: Vec<f32> = g_fused
+                    .get(v.as_tensor())
+                    .unwrap()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1()
+                    .unwrap();
+                let r: Vec<f32> = g_ref
+                    .get(v.as_tensor())
+                    .unwrap()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1()
+                    .unwrap();
+                close(&format!("d/d{name} {groups_of:?}"), &a, &r, 1e-5);
+            }
+        }
+    }
+
+    #[test]
+    fn fused_value_loss_matches_the_tensor_loss() {
+        let dev = Device::Cpu;
+        let (b, k, clip) = (300usize, 2usize, 0.2f32);
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let v_v = uniform(&mut rng, b * k, -3.0, 3.0);
+        let old: Vec<f32> = v_v
+            .iter()
+            .map(|v| v + rng.random_range(-0.5..0.5))
+            .collect();
+        let ret: Vec<f32> = v_v
+            .iter()
+            .map(|v| v + rng.random_range(-2.0..2.0))
+            .collect();
+        let t = |v: &[f32]| Tensor::from_slice(v, (b, k), &dev).unwrap();
+        let clipped = v_v
+            .iter()
+            .zip(&old)
+            .filter(|(v, o)| (*v - *o).abs() > clip)
+            .count();
+        assert!(
+            clipped > b / 4 && clipped < 3 * b / 2,
+            "some clip: {clipped}"
+        );
+        let values = Var::from_tensor(&t(&v_v)).unwrap();
+        let want =
+            loss::clipped_value_loss(values.as_tensor(), &t(&old), &t(&ret), clip as f64).unwrap();
+        let got = ValueLoss {
+            old_values: old.clone(),
+            returns: ret.clone(),
+            clip,
+        }
+        .apply(values.as_tensor())
+        .unwrap();
+        close(
+            "value loss",
+            &[got.to_scalar::<f32>().unwrap()],
+            &[want.to_scalar::<f32>().unwrap()],
+            1e-5,
+        );
+        let ga: Vec<f32> = (got * 1.7)
+            .unwrap()
+            .backward()
+            .unwrap()
+            .get(values.as_tensor())
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        let gb: Vec<f32> = (want * 1.7)
+            .unwrap()
+            .backward()
+            .unwrap()
+            .get(values.as_tensor())
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        close("d value loss / dV", &ga, &gb, 1e-5);
+    }
+
+    #[test]
+    fn fused_losses_name_disagreeing_sizes() {
+        let dev = Device::Cpu;
+        let mu = Tensor::zeros((4, 3), candle_core::DType::F32, &dev).unwrap();
+        let sigma = Tensor::ones(3, candle_core::DType::F32, &dev).unwrap();
+        let e = ActorLoss {
+            actions: vec![0.0; 11],
+            groups: vec![],
+            clip: 0.2,
+            entropy_coefs: vec![0.0; 3],
+            old_mean: vec![0.0; 12],
+            old_std: vec![1.0; 3],
+        }
+        .apply(&mu, &sigma)
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("actions 11") && e.contains("sizes disagree"),
+            "{e}"
+        );
+        let e = ValueLoss {
+            old_values: vec![0.0; 12],
+            returns: vec![0.0; 11],
+            clip: 0.2,
+        }
+        .apply(&mu)
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("11 returns"), "{e}");
+    }
+}

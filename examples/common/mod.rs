@@ -12,8 +12,11 @@ pub fn ensure_parent(path: &std::path::Path) -> pfg::Result<()> {
     }
 }
 
-/// Runs `run`, printing its error and exiting with status 1 on failure.
+/// Runs `run`, printing its error and exiting with status 1 on failure; first turns off
+/// candle's own elementwise thread pool (`pfg::threads::use_one_candle_thread`).
 pub fn main_with(run: fn() -> pfg::Result<()>) {
+    // SAFETY: called first thing in main, before any other thread exists.
+    unsafe { pfg::threads::use_one_candle_thread() };
     if let Err(e) = run() {
         eprintln!("error: {e}");
         std::process::exit(1);

@@ -4,6 +4,7 @@
 //! - [`envs::Pendulum`]: gymnasium's Pendulum-v1, vectorised;
 //! - [`gae`]: advantages and returns with terminations and time-outs kept apart;
 //! - [`loss`]: PPO's clipped surrogate and value losses, Gaussian log-probability, entropy, KL;
+//!   [`fused_loss`]: the same per minibatch as two CPU ops with their backward written out;
 //! - [`AdvantageMixing`] and [`RoaConfig`]: the DWBC baselines (advantage mixing, regularized
 //!   online adaptation);
 //! - [`storage`]: the rollout buffer, the minibatch gather, per-stream GAE assembly;
@@ -16,6 +17,7 @@ mod device;
 mod env;
 pub mod envs;
 pub mod fused;
+pub mod fused_loss;
 mod gae;
 mod init;
 mod learner_state;

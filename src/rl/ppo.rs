@@ -90,6 +90,8 @@ pub struct Ppo {
     pub(super) discounted_return: Vec<f64>,
     /// [`Ppo::set_separate_backward`].
     pub(super) separate_backward: bool,
+    /// [`Ppo::set_fused_losses`].
+    pub(super) fused_losses_allowed: bool,
 }
 
 pub(super) struct RoaState {
@@ -115,6 +117,20 @@ struct Minibatch {
     ret: Tensor,
     old_groups: Option<Tensor>,
     history: Option<Tensor>,
+    /// The same minibatch as plain rows, for the fused losses ([`Ppo::fused_losses`]).
+    raw: Option<RawMinibatch>,
+}
+
+/// A minibatch's rows as the fused losses read them (row-major, as in the rollout).
+struct RawMinibatch {
+    act: Vec<NnReal>,
+    old_mean: Vec<NnReal>,
+    old_lp: Vec<NnReal>,
+    adv_streams: Vec<NnReal>,
+    old_v: Vec<NnReal>,
+    ret: Vec<NnReal>,
+    old_groups: Vec<NnReal>,
+    old_std: Vec<NnReal>,
 }
 
 /// The actor's loss terms on a minibatch (scalars but `mean (B, actions)`, `std (actions,)`).
@@ -128,6 +144,8 @@ struct ActorTerms {
     bonus: Tensor,
     /// `surrogate − entropy bonus`.
     loss: Tensor,
+    /// The mean KL to the acting policy, where the fused loss computed it.
+    kl: Option<f64>,
 }
 
 /// The critic's loss terms on a minibatch.
@@ -258,6 +276,7 @@ impl Ppo {
             return_norm: RunningNormalizer::new(heads),
             discounted_return: vec![0.0; spec.num_envs * heads],
             separate_backward: true,
+            fused_losses_allowed: true,
         })
     }
 
@@ -655,6 +674,101 @@ impl Ppo {
         super::runner::collect_rollout(self, env, obs)
     }
 
+    /// Whether the minibatch losses run as the two fused ops of [`super::fused_loss`]: on the
+    /// faer kernels (`F32`, CPU); the candle kernels and other devices keep [`loss`]'s tensor
+    /// ops (the candle kernels' runs stay bit for bit).
+    fn fused_losses(&self) -> bool {
+        self.fused_losses_allowed
+            && self.policy.kernels() == super::policy::MlpKernels::Faer
+            && self.dev.is_cpu()
+            && self.policy.dtype() == candle_core::DType::F32
+    }
+
+    /// [`Ppo::actor_terms`] through the fused actor loss.
+    fn actor_terms_fused(
+        &self,
+        raw: &RawMinibatch,
+        mean: Tensor,
+        std: Tensor,
+    ) -> Result<ActorTerms> {
+        use super::fused_loss::{ActorLoss, ActorOut, SurrogateGroup, normalize};
+        let (na, k) = (self.actions, self.heads);
+        let rows = raw.old_lp.len();
+        let stream = |s: usize| -> Vec<NnReal> {
+            normalize(
+                &(0..rows)
+                    .map(|i| raw.adv_streams[i * k + s])
+                    .collect::<Vec<_>>(),
+            )
+        };
+        let groups = match &self.cfg.advantage_mixing {
+            Some(m) if raw.old_groups.len() == 2 * rows => {
+                let beta = m.beta(self.iterations) as NnReal;
+                let (n_leg, n_arm) = (stream(m.leg_stream), stream(m.arm_stream));
+                let mix = |a: &[NnReal], b: &[NnReal]| -> Vec<NnReal> {
+                    a.iter().zip(b).map(|(x, y)| x + y * beta).collect()
+                };
+                let old = |c: usize| -> Vec<NnReal> {
+                    (0..rows).map(|i| raw.old_groups[2 * i + c]).collect()
+                };
+                vec![
+                    SurrogateGroup {
+                        start: 0,
+                        len: m.leg_actions,
+                        old_log_prob: old(0),
+                        advantages: mix(&n_leg, &n_arm),
+                    },
+                    SurrogateGroup {
+                        start: m.leg_actions,
+                        len: na - m.leg_actions,
+                        old_log_prob: old(1),
+                        advantages: mix(&n_arm, &n_leg),
+                    },
+                ]
+            }
+            _ => {
+                let summed: Vec<NnReal> = (0..rows)
+                    .map(|i| raw.adv_streams[i * k..(i + 1) * k].iter().sum())
+                    .collect();
+                vec![SurrogateGroup {
+                    start: 0,
+                    len: na,
+                    old_log_prob: raw.old_lp.clone(),
+                    advantages: normalize(&summed),
+                }]
+            }
+        };
+        let entropy_coefs = if self.cfg.entropy_coef_per_action.is_empty() {
+            vec![self.cfg.entropy_coef as NnReal; na]
+        } else {
+            self.cfg
+                .entropy_coef_per_action
+                .iter()
+                .map(|c| *c as NnReal)
+                .collect()
+        };
+        let out = ActorLoss {
+            actions: raw.act.clone(),
+            groups,
+            clip: self.cfg.clip as NnReal,
+            entropy_coefs,
+            old_mean: raw.old_mean.clone(),
+            old_std: raw.old_std.clone(),
+        }
+        .apply(&mean, &std)?;
+        let kl = out.get(ActorOut::KL)?.to_scalar::<NnReal>()? as f64;
+        Ok(ActorTerms {
+            surrogate: out.get(ActorOut::SURROGATE)?,
+            clip_fraction: out.get(ActorOut::CLIP_FRACTION)?,
+            entropy: out.get(ActorOut::ENTROPY)?,
+            bonus: out.get(ActorOut::BONUS)?,
+            loss: out.get(ActorOut::LOSS)?,
+            mean,
+            std,
+            kl: Some(kl),
+        })
+    }
+
     /// The actor's part of the PPO loss on one minibatch: `L_clip − entropy bonus`.
     fn actor_terms(&self, b: &Minibatch) -> Result<ActorTerms> {
         let na = self.actions;
@@ -662,6 +776,9 @@ impl Ppo {
             .policy
             .action_mean(&self.actor_input(&b.a_obs, &b.c_obs)?)?;
         let std = self.policy.std_at(self.iterations)?;
+        if let Some(raw) = &b.raw {
+            return self.actor_terms_fused(raw, mean, std);
+        }
         let (surrogate, clip_fraction) = match (&self.cfg.advantage_mixing, &b.old_groups) {
             (Some(m), Some(old_groups)) => {
                 let beta = m.beta(self.iterations);
@@ -719,13 +836,22 @@ impl Ppo {
             entropy,
             bonus,
             loss,
+            kl: None,
         })
     }
 
     /// The critic's part of the PPO loss on one minibatch: `c_v · L_value`.
     fn critic_terms(&self, b: &Minibatch) -> Result<CriticTerms> {
         let v = self.policy.values(&b.c_obs)?;
-        let value_loss = loss::clipped_value_loss(&v, &b.old_v, &b.ret, self.cfg.value_clip)?;
+        let value_loss = match &b.raw {
+            Some(raw) => super::fused_loss::ValueLoss {
+                old_values: raw.old_v.clone(),
+                returns: raw.ret.clone(),
+                clip: self.cfg.value_clip as NnReal,
+            }
+            .apply(&v)?,
+            None => loss::clipped_value_loss(&v, &b.old_v, &b.ret, self.cfg.value_clip)?,
+        };
         let loss = (&value_loss * self.cfg.value_coef)?;
         Ok(CriticTerms { value_loss, loss })
     }
@@ -755,6 +881,15 @@ impl Ppo {
     #[doc(hidden)]
     pub fn set_separate_backward(&mut self, on: bool) {
         self.separate_backward = on;
+    }
+
+    /// Whether the faer kernels' update computes the minibatch losses with the fused ops of
+    /// [`super::fused_loss`] (default) or with [`loss`]'s tensor ops (the update before
+    /// 2026-12-21; the two agree within float rounding). The switch is the `*_tensor_losses`
+    /// benchmarks' reference.
+    #[doc(hidden)]
+    pub fn set_fused_losses(&mut self, on: bool) {
+        self.fused_losses_allowed = on;
     }
 
     /// `epochs × minibatches` gradient steps on a rollout.
@@ -789,12 +924,28 @@ impl Ppo {
                 let gather = |src: &[NnReal], w: usize| gather_rows(src, w, chunk);
                 let a_obs = tensor2(&gather(&r.actor_obs, da), da, &self.dev)?;
                 let c_obs = tensor2(&gather(&r.critic_obs, dc), dc, &self.dev)?;
-                let act = tensor2(&gather(&r.actions, na), na, &self.dev)?;
-                let old_mean = tensor2(&gather(&r.means, na), na, &self.dev)?;
-                let old_lp = Tensor::new(gather(&r.log_probs, 1), &self.dev)?;
-                let adv_streams = tensor2(&gather(&r.advantages, k), k, &self.dev)?;
-                let old_v = tensor2(&gather(&r.values, k), k, &self.dev)?;
-                let ret = tensor2(&gather(&r.returns, k), k, &self.dev)?;
+                let act_v = gather(&r.actions, na);
+                let old_mean_v = gather(&r.means, na);
+                let old_lp_v = gather(&r.log_probs, 1);
+                let adv_v = gather(&r.advantages, k);
+                let old_v_v = gather(&r.values, k);
+                let ret_v = gather(&r.returns, k);
+                let act = tensor2(&act_v, na, &self.dev)?;
+                let old_mean = tensor2(&old_mean_v, na, &self.dev)?;
+                let old_lp = Tensor::new(old_lp_v.as_slice(), &self.dev)?;
+                let adv_streams = tensor2(&adv_v, k, &self.dev)?;
+                let old_v = tensor2(&old_v_v, k, &self.dev)?;
+                let ret = tensor2(&ret_v, k, &self.dev)?;
+                let old_groups_v = match &self.cfg.advantage_mixing {
+                    Some(_) => gather(&r.group_log_probs, 2),
+                    None => Vec::new(),
+                };
+                // The rollout's std: the KL is measured against the policy that acted.
+                let old_std = if r.std.len() == na {
+                    Tensor::new(r.std.as_slice(), &self.dev)?
+                } else {
+                    self.policy.std_at(self.iterations)?.detach()
+                };
 
                 let batch = Minibatch {
                     a_obs,
@@ -806,7 +957,7 @@ impl Ppo {
                     old_v,
                     ret,
                     old_groups: match &self.cfg.advantage_mixing {
-                        Some(_) => Some(tensor2(&gather(&r.group_log_probs, 2), 2, &self.dev)?),
+                        Some(_) => Some(tensor2(&old_groups_v, 2, &self.dev)?),
                         None => None,
                     },
                     // Only where the regulariser is on this iteration (it reads nothing else).
@@ -817,12 +968,20 @@ impl Ppo {
                         }
                         _ => None,
                     },
-                };
-                // The rollout's std: the KL is measured against the policy that acted.
-                let old_std = if r.std.len() == na {
-                    Tensor::new(r.std.as_slice(), &self.dev)?
-                } else {
-                    self.policy.std_at(self.iterations)?.detach()
+                    raw: if self.fused_losses() {
+                        Some(RawMinibatch {
+                            act: act_v,
+                            old_mean: old_mean_v,
+                            old_lp: old_lp_v,
+                            adv_streams: adv_v,
+                            old_v: old_v_v,
+                            ret: ret_v,
+                            old_groups: old_groups_v,
+                            old_std: old_std.to_vec1()?,
+                        })
+                    } else {
+                        None
+                    },
                 };
                 let (actor, critic, mut grads, loss_value, roa_reg) =
                     if self.separate_backward && self.roa.is_none() {
@@ -861,14 +1020,17 @@ impl Ppo {
                         let loss_value = total_loss.to_scalar::<NnReal>()?;
                         (a, c, total_loss.backward()?, loss_value, roa_reg)
                     };
-                let kl = loss::gaussian_kl(
-                    &batch.old_mean,
-                    &old_std,
-                    &actor.mean.detach(),
-                    &actor.std.detach(),
-                )?
-                .mean_all()?
-                .to_scalar::<NnReal>()? as f64;
+                let kl = match actor.kl {
+                    Some(kl) => kl,
+                    None => loss::gaussian_kl(
+                        &batch.old_mean,
+                        &old_std,
+                        &actor.mean.detach(),
+                        &actor.std.detach(),
+                    )?
+                    .mean_all()?
+                    .to_scalar::<NnReal>()? as f64,
+                };
                 let mut sq = 0.0f64;
                 for var in &vars {
                     if let Some(g) = grads.get(var) {
