@@ -861,27 +861,16 @@ mod fused_losses {
             &[want.to_scalar::<f32>().unwrap()],
             1e-5,
         );
-        let ga: Vec<f32> = (got * 1.7)
-            .unwrap()
-            .backward()
-            .unwrap()
-            .get(values.as_tensor())
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1()
-            .unwrap();
-        let gb: Vec<f32> = (want * 1.7)
-            .unwrap()
-            .backward()
-            .unwrap()
-            .get(values.as_tensor())
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1()
-            .unwrap();
-        close("d value loss / dV", &ga, &gb, 1e-5);
+        let grad = |loss: Tensor| -> Vec<f32> {
+            let g = (loss * 1.7).unwrap().backward().unwrap();
+            g.get(values.as_tensor())
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1()
+                .unwrap()
+        };
+        close("d value loss / dV", &grad(got), &grad(want), 1e-5);
     }
 
     #[test]

@@ -117,12 +117,22 @@ pub fn split_product(
 }
 
 fn f32s<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> candle_core::Result<&'a [f32]> {
-    let (start, end) = l.contiguous_offsets().ok_or_else(|| {
-        candle_core::Error::Msg(format!("fused linear: {what} must be contiguous"))
-    })?;
+    f32_slice(s, l, "fused linear", what)
+}
+
+/// The contiguous `F32` data of a custom op's input, or an error naming the op and the input.
+pub(crate) fn f32_slice<'a>(
+    s: &'a CpuStorage,
+    l: &Layout,
+    op: &str,
+    what: &str,
+) -> candle_core::Result<&'a [f32]> {
+    let (start, end) = l
+        .contiguous_offsets()
+        .ok_or_else(|| candle_core::Error::Msg(format!("{op}: {what} must be contiguous")))?;
     match s {
         CpuStorage::F32(v) => Ok(&v[start..end]),
-        _ => candle_core::bail!("fused linear supports F32, {what} is {:?}", s.dtype()),
+        _ => candle_core::bail!("{op} supports F32, {what} is {:?}", s.dtype()),
     }
 }
 

@@ -32,7 +32,6 @@
 //! [`super::loss`] by rounding (≤ 1e-5 relative in `tests/rl_math.rs`) — a purposeful change of
 //! the faer path's numerics (2026-12-21). The `candle` kernels keep the tensor losses bit for bit.
 
-use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Shape, Tensor};
 
 const HALF_LOG_TWO_PI: f32 = 0.918_938_5;
@@ -159,13 +158,7 @@ struct Surrogate {
 }
 
 fn f32s<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> candle_core::Result<&'a [f32]> {
-    let (start, end) = l.contiguous_offsets().ok_or_else(|| {
-        candle_core::Error::Msg(format!("fused PPO loss: {what} must be contiguous"))
-    })?;
-    match s {
-        CpuStorage::F32(v) => Ok(&v[start..end]),
-        _ => candle_core::bail!("fused PPO loss supports F32, {what} is {:?}", s.dtype()),
-    }
+    super::fused::f32_slice(s, l, "fused PPO loss", what)
 }
 
 /// The contiguous `F32` CPU values of `t`.

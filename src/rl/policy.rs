@@ -32,9 +32,10 @@ pub struct PolicyConfig {
     /// faer's matmul, a vectorised ELU, the backward's two products side by side) or
     /// `"candle"` (candle's matmul with the bias and ELU fused: the kernels of the runs trained
     /// before 2026-12-16 that record no `kernels`, kept bit for bit). The two differ by float
-    /// rounding only. One whole update of `configs/aac_pfg.toml` takes 0.48 s on faer against
-    /// 1.08 s on candle, the reference train step 265 against 491 ms (`cargo bench --bench
-    /// ppo`, one run, Intel Xeon with AVX-512; README, Performance). GPU tensors always use
+    /// rounding only. One whole update of `configs/aac_pfg.toml` takes 112 ms on faer against
+    /// 274 ms on candle, the reference train step 133 against 192 ms (`cargo bench --bench
+    /// ppo`, one run, AMD EPYC with AVX2, 2026-12-21; README, Performance). On faer the
+    /// minibatch losses are fused ops too ([`super::fused_loss`]). GPU tensors always use
     /// candle's ops.
     pub kernels: MlpKernels,
     /// An exploration-noise curriculum: a ceiling on the std of some action dims that falls
