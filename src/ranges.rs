@@ -353,9 +353,20 @@ pub fn check_train_config(cfg: &TrainConfig, c: &mut Checker) {
         c.reals("policy.init_std_per_action", &v, I::POSITIVE);
     }
     let ceil = &pol.std_ceiling;
+    c.real("policy.std_ceiling.from", ceil.from as f64, I::POSITIVE);
+    c.real("policy.std_ceiling.to", ceil.to as f64, I::POSITIVE);
+    c.int(
+        "policy.std_ceiling.start_iteration",
+        ceil.start_iteration,
+        I::NON_NEGATIVE,
+    );
+    c.int(
+        "policy.std_ceiling.end_iteration",
+        ceil.end_iteration,
+        I::NON_NEGATIVE,
+    );
     if !ceil.actions.is_empty() {
-        c.real("policy.std_ceiling.from", ceil.from as f64, I::POSITIVE);
-        c.real("policy.std_ceiling.to", ceil.to as f64, I::POSITIVE);
+        c.ints("policy.std_ceiling.actions", &ceil.actions, I::NON_NEGATIVE);
         c.require(ceil.start_iteration <= ceil.end_iteration, || {
             format!(
                 "policy.std_ceiling: start_iteration = {} is after end_iteration = {}",
