@@ -684,6 +684,11 @@ mod fused_losses {
         (0..n).map(|_| rng.random_range(lo..hi)).collect()
     }
 
+    /// `base` with each value moved by a uniform draw in `(−r, r)`.
+    fn around(rng: &mut ChaCha8Rng, base: &[f32], r: f32) -> Vec<f32> {
+        base.iter().map(|v| v + rng.random_range(-r..r)).collect()
+    }
+
     #[test]
     fn fused_actor_loss_matches_the_tensor_losses() {
         let dev = Device::Cpu;
@@ -691,14 +696,8 @@ mod fused_losses {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let mu_v = uniform(&mut rng, b * d, -1.0, 1.0);
         let sigma_v = uniform(&mut rng, d, 0.2, 1.2);
-        let act_v: Vec<f32> = mu_v
-            .iter()
-            .map(|m| m + rng.random_range(-1.0..1.0))
-            .collect();
-        let old_mean_v: Vec<f32> = mu_v
-            .iter()
-            .map(|m| m + rng.random_range(-0.1..0.1))
-            .collect();
+        let act_v = around(&mut rng, &mu_v, 1.0);
+        let old_mean_v = around(&mut rng, &mu_v, 0.1);
         let old_std_v: Vec<f32> = sigma_v
             .iter()
             .map(|s| s * rng.random_range(0.9..1.1))
@@ -827,14 +826,8 @@ mod fused_losses {
         let (b, k, clip) = (300usize, 2usize, 0.2f32);
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         let v_v = uniform(&mut rng, b * k, -3.0, 3.0);
-        let old: Vec<f32> = v_v
-            .iter()
-            .map(|v| v + rng.random_range(-0.5..0.5))
-            .collect();
-        let ret: Vec<f32> = v_v
-            .iter()
-            .map(|v| v + rng.random_range(-2.0..2.0))
-            .collect();
+        let old = around(&mut rng, &v_v, 0.5);
+        let ret = around(&mut rng, &v_v, 2.0);
         let t = |v: &[f32]| Tensor::from_slice(v, (b, k), &dev).unwrap();
         let clipped = v_v
             .iter()
