@@ -11,7 +11,8 @@
 //! pass (`*_summed_backward`), and with the minibatch losses as the two fused ops of
 //! `rl::fused_loss` (the default) or as `rl::loss`'s tensor ops (`*_tensor_losses`, the update
 //! before 2026-12-21), in one run. candle's own elementwise thread pool is off
-//! (`pfg::threads::use_one_candle_thread`) unless `CANDLE_NUM_THREADS` is set.
+//! (`pfg::threads::use_one_candle_thread`) unless `CANDLE_NUM_THREADS` is set, and glibc keeps
+//! freed memory mapped (`pfg::memory::keep_freed_memory`) unless `PFG_MALLOC_DEFAULTS` is set.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use pfg::rl::{EnvSpec, MlpKernels, PolicyConfig, Ppo, PpoConfig, Rollout};
@@ -55,16 +56,21 @@ fn spec(num_envs: usize, actor_obs: usize, critic_obs: usize) -> EnvSpec {
     }
 }
 
-/// candle's elementwise pool off unless `CANDLE_NUM_THREADS` is set, as in `pfg train`
-/// (`CANDLE_NUM_THREADS=2 cargo bench --bench ppo` measures the update with it).
-fn one_candle_thread() {
-    // SAFETY: criterion runs the targets one after another on the main thread, and nothing
-    // else in this process reads or writes the environment meanwhile.
-    unsafe { pfg::threads::use_one_candle_thread() };
+/// candle's elementwise pool off unless `CANDLE_NUM_THREADS` is set, and freed memory kept
+/// mapped unless `PFG_MALLOC_DEFAULTS` is set, as in `pfg train` (`CANDLE_NUM_THREADS=2` or
+/// `PFG_MALLOC_DEFAULTS=1 cargo bench --bench ppo` measures the update without them).
+fn process_settings() {
+    // SAFETY: criterion runs the targets one after another on the main thread; nothing else in
+    // this process reads or writes the environment meanwhile, and rayon's workers (from an
+    // earlier target) are parked, not allocating.
+    unsafe {
+        pfg::threads::use_one_candle_thread();
+        pfg::memory::keep_freed_memory();
+    }
 }
 
 fn step(c: &mut Criterion) {
-    one_candle_thread();
+    process_settings();
     let cfg = PpoConfig {
         epochs: 1,
         minibatches: 1,
@@ -104,7 +110,7 @@ fn step(c: &mut Criterion) {
 }
 
 fn update(c: &mut Criterion) {
-    one_candle_thread();
+    process_settings();
     // configs/aac_pfg.toml: the default PPO options, networks [256, 128, 64].
     let r = rollout(128 * 24, 77, 230);
     for (name, kernels, separate, fused) in [

@@ -3,6 +3,13 @@
 //! `cargo run --release --example gemm_rate`. Columns: faer on its own rayon split, faer on one
 //! thread, `pfg::rl::fused::split_product` (sequential faer blocks side by side, one per
 //! thread: what the fused layers run), candle.
+//!
+//! Then the GEMM floor of `benches/ppo.rs`'s `ppo_train_step_4096`: every product one train
+//! step runs (minibatch 4096; actor 77→[512,256,128]→18 and critic 256→[512,256,128]→1; per layer
+//! the forward `x Wᵀ`, the weight gradient `dᵀ x` and, past the first layer, the input gradient
+//! `d W`, in the fused layers' orientations), each timed on its own, summed: on faer's
+//! micro-kernels on one thread (÷ 2 for two ideal cores) and as `split_product` on the pool.
+//! A train step cannot run faster than these products on this CPU.
 use candle_core::{Device, Tensor};
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
@@ -85,5 +92,97 @@ fn main() -> candle_core::Result<()> {
             format!("{m}×{n}×{k}")
         );
     }
+    train_step_floor();
     Ok(())
+}
+
+/// One product of a train step: `out (m × n) = lhs (m × k) · rhs (k × n)` with the operands as
+/// the fused layers view them.
+#[derive(Clone, Copy)]
+enum Orientation {
+    /// Forward `x (B, k) · W (n, k)ᵀ`.
+    Forward,
+    /// Input gradient `d (B, n) · W (n, k)`.
+    InputGrad,
+    /// Weight gradient `d (B, n)ᵀ · x (B, k)`.
+    WeightGrad,
+}
+
+/// Median seconds of `runs` products of `(batch, fan_in, fan_out)` in `o`, on `blocks` blocks.
+fn product_seconds(
+    batch: usize,
+    fan_in: usize,
+    fan_out: usize,
+    o: Orientation,
+    blocks: usize,
+) -> f64 {
+    let fill =
+        |n: usize| -> Vec<f32> { (0..n).map(|i| ((i * 7919) % 1000) as f32 * 1e-3).collect() };
+    let (x, w, d) = (
+        fill(batch * fan_in),
+        fill(fan_out * fan_in),
+        fill(batch * fan_out),
+    );
+    let (m, n) = match o {
+        Orientation::Forward => (batch, fan_out),
+        Orientation::InputGrad => (batch, fan_in),
+        Orientation::WeightGrad => (fan_out, fan_in),
+    };
+    let mut out = vec![0f32; m * n];
+    let t: Vec<f64> = (0..15)
+        .map(|_| {
+            let s = Instant::now();
+            let dst = MatMut::from_row_major_slice_mut(&mut out, m, n);
+            let (lhs, rhs) = match o {
+                Orientation::Forward => (
+                    MatRef::from_row_major_slice(&x, batch, fan_in),
+                    MatRef::from_row_major_slice(&w, fan_out, fan_in).transpose(),
+                ),
+                Orientation::InputGrad => (
+                    MatRef::from_row_major_slice(&d, batch, fan_out),
+                    MatRef::from_row_major_slice(&w, fan_out, fan_in),
+                ),
+                Orientation::WeightGrad => (
+                    MatRef::from_row_major_slice(&d, batch, fan_out).transpose(),
+                    MatRef::from_row_major_slice(&x, batch, fan_in),
+                ),
+            };
+            split_product(dst, Accum::Replace, lhs, rhs, blocks);
+            s.elapsed().as_secs_f64()
+        })
+        .collect();
+    median(t)
+}
+
+fn train_step_floor() {
+    let batch = 4096;
+    let nets: [(&str, &[usize]); 2] = [
+        ("actor", &[77, 512, 256, 128, 18]),
+        ("critic", &[256, 512, 256, 128, 1]),
+    ];
+    let threads = rayon::current_num_threads();
+    let (mut seq, mut split, mut flops) = (0.0, 0.0, 0.0);
+    for (_, widths) in nets {
+        for (layer, pair) in widths.windows(2).enumerate() {
+            let (fan_in, fan_out) = (pair[0], pair[1]);
+            let mut kinds = vec![Orientation::Forward, Orientation::WeightGrad];
+            if layer > 0 {
+                kinds.push(Orientation::InputGrad);
+            }
+            for o in kinds {
+                seq += product_seconds(batch, fan_in, fan_out, o, 1);
+                split += product_seconds(batch, fan_in, fan_out, o, threads);
+                flops += 2.0 * (batch * fan_in * fan_out) as f64;
+            }
+        }
+    }
+    println!(
+        "\nppo_train_step_4096's products: {:.2} GFLOP; one thread {:.1} ms (÷ 2: {:.1} ms), \
+         split_product on {threads} threads {:.1} ms ({:.0} GFLOP/s)",
+        flops / 1e9,
+        seq * 1e3,
+        seq * 1e3 / 2.0,
+        split * 1e3,
+        flops / split / 1e9
+    );
 }

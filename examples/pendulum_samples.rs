@@ -223,7 +223,10 @@ fn run() -> pfg::Result<()> {
 
 fn main() {
     // SAFETY: first thing in main, before any other thread exists.
-    unsafe { pfg::threads::use_one_candle_thread() };
+    unsafe {
+        pfg::threads::use_one_candle_thread();
+        pfg::memory::keep_freed_memory();
+    }
     if let Err(e) = run() {
         eprintln!("error: {e}");
         std::process::exit(1);

@@ -8,6 +8,7 @@ pub mod json_real;
 pub mod kinematics;
 pub mod laps;
 pub mod math;
+pub mod memory;
 pub mod plot;
 pub mod ranges;
 pub mod render;

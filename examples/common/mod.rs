@@ -13,10 +13,14 @@ pub fn ensure_parent(path: &std::path::Path) -> pfg::Result<()> {
 }
 
 /// Runs `run`, printing its error and exiting with status 1 on failure; first turns off
-/// candle's own elementwise thread pool (`pfg::threads::use_one_candle_thread`).
+/// candle's own elementwise thread pool (`pfg::threads::use_one_candle_thread`) and keeps freed
+/// memory mapped for reuse (`pfg::memory::keep_freed_memory`).
 pub fn main_with(run: fn() -> pfg::Result<()>) {
     // SAFETY: called first thing in main, before any other thread exists.
-    unsafe { pfg::threads::use_one_candle_thread() };
+    unsafe {
+        pfg::threads::use_one_candle_thread();
+        pfg::memory::keep_freed_memory();
+    }
     if let Err(e) = run() {
         eprintln!("error: {e}");
         std::process::exit(1);
