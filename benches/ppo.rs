@@ -63,10 +63,7 @@ fn process_settings() {
     // SAFETY: criterion runs the targets one after another on the main thread; nothing else in
     // this process reads or writes the environment meanwhile, and rayon's workers (from an
     // earlier target) are parked, not allocating.
-    unsafe {
-        pfg::threads::use_one_candle_thread();
-        pfg::memory::keep_freed_memory();
-    }
+    unsafe { pfg::use_cpu_process_settings() }
 }
 
 fn step(c: &mut Criterion) {

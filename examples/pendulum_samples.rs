@@ -223,10 +223,7 @@ fn run() -> pfg::Result<()> {
 
 fn main() {
     // SAFETY: first thing in main, before any other thread exists.
-    unsafe {
-        pfg::threads::use_one_candle_thread();
-        pfg::memory::keep_freed_memory();
-    }
+    unsafe { pfg::use_cpu_process_settings() }
     if let Err(e) = run() {
         eprintln!("error: {e}");
         std::process::exit(1);

@@ -599,10 +599,7 @@ fn train<E: VecEnv>(env: E, cfg: &TrainConfig, resume: bool) -> pfg::Result<()> 
 
 fn main() {
     // SAFETY: first thing in main, before any other thread exists.
-    unsafe {
-        pfg::threads::use_one_candle_thread();
-        pfg::memory::keep_freed_memory();
-    }
+    unsafe { pfg::use_cpu_process_settings() }
     if let Err(e) = run(Cli::parse()) {
         eprintln!("error: {e}");
         std::process::exit(1);

@@ -17,10 +17,7 @@ pub fn ensure_parent(path: &std::path::Path) -> pfg::Result<()> {
 /// memory mapped for reuse (`pfg::memory::keep_freed_memory`).
 pub fn main_with(run: fn() -> pfg::Result<()>) {
     // SAFETY: called first thing in main, before any other thread exists.
-    unsafe {
-        pfg::threads::use_one_candle_thread();
-        pfg::memory::keep_freed_memory();
-    }
+    unsafe { pfg::use_cpu_process_settings() }
     if let Err(e) = run() {
         eprintln!("error: {e}");
         std::process::exit(1);
