@@ -1,7 +1,7 @@
 //! The command planner (the paper's Fig. 4): four EE reference trajectories in the {Proj} frame.
 //!
 //! ```text
-//! cargo run --release --example command_planner [-- --seed 4 --out results/command_planner.png]
+//! cargo run --release --example command_planner [-- --seed 4 --out runs/command_planner.png]
 //! ```
 //!
 //! Starts at the Aliengo + Z1 home EE pose in {Proj}, samples four targets (position uniform in
@@ -22,7 +22,7 @@ struct Args {
     #[arg(long, default_value_t = 4)]
     seed: u64,
     /// The figure.
-    #[arg(long, default_value = "results/command_planner.png")]
+    #[arg(long, default_value = "runs/command_planner.png")]
     out: std::path::PathBuf,
 }
 

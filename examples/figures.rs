@@ -2,11 +2,12 @@
 //! seconds).
 //!
 //! ```text
-//! cargo run --release --example figures [-- --results results --out DIR]
+//! cargo run --release --example figures [-- --results results --out runs/figures]
+//! cargo run --release --example figures -- --out results     # redraw the committed figures
 //! ```
 //!
 //! Reads the `log.csv` / `terms.csv` the runner wrote into the run folders under `--results` and
-//! writes, in place (or under `--out`, mirroring the layout):
+//! writes under `--out` (default `runs/figures`), mirroring the layout:
 //! - `aac_pfg/` and `aac_pfg_soft/`: `learning_curve.png` (mean episode return of every reward
 //!   stream against environment steps, as `Runner::plot_learning_curve`) and
 //!   `training_curves.png` (per-episode IK solution rate and velocity-tracking reward against the
@@ -38,9 +39,10 @@ struct Args {
     /// Folder holding the committed results.
     #[arg(long, default_value = "results")]
     results: PathBuf,
-    /// Write the figures here (same layout as under --results) instead of in place.
-    #[arg(long)]
-    out: Option<PathBuf>,
+    /// Write the figures here, in the same layout as under --results (default runs/figures:
+    /// the committed figures stay as they are unless you point --out at --results).
+    #[arg(long, default_value = "runs/figures")]
+    out: PathBuf,
 }
 
 /// A CSV file the runner wrote: its header and its rows (empty or unparsable cells are `None`).
@@ -94,7 +96,7 @@ impl Csv {
 
 /// Where a figure of `rel` (relative to the results folder) is written.
 fn target(args: &Args, rel: &str) -> pfg::Result<PathBuf> {
-    let path = args.out.as_ref().unwrap_or(&args.results).join(rel);
+    let path = args.out.join(rel);
     common::ensure_parent(&path)?;
     Ok(path)
 }

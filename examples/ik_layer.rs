@@ -4,7 +4,7 @@
 //! Gradients flow FK → IK layer (implicit-function backward) → network.
 //!
 //! ```text
-//! cargo run --release --example ik_layer [-- --steps 300 --out ik_layer_loss.png]
+//! cargo run --release --example ik_layer [-- --steps 300 --out runs/ik_layer_loss.png]
 //! ```
 //!
 //! The network starts near a constant output (small last-layer weights), so early commands miss;
@@ -74,7 +74,7 @@ struct Args {
     #[arg(long, default_value_t = 256)]
     batch: usize,
     /// The loss figure.
-    #[arg(long, default_value = "ik_layer_loss.png")]
+    #[arg(long, default_value = "runs/ik_layer_loss.png")]
     out: String,
 }
 
@@ -134,6 +134,7 @@ fn run() -> pfg::Result<()> {
         .enumerate()
         .map(|(i, l)| (i as f64, *l))
         .collect();
+    common::ensure_parent(std::path::Path::new(&out))?;
     pfg::plot::line_plot(
         std::path::Path::new(&out),
         "Training through the IK layer",

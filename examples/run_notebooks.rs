@@ -10,30 +10,20 @@
 //! U+2028, which evcxr turns back into newlines), its output is echoed, and evcxr's success
 //! (U+0091) or failure (U+0092) marker decides whether to go on. Exit status 1 names the
 //! notebook and cell that failed. evcxr builds in `target/evcxr` (or `$EVCXR_TMPDIR`), kept
-//! between notebooks and runs.
+//! between notebooks and runs. The same cells, compiled as a program, run in seconds under
+//! `cargo test --release --test notebooks` (`tests/notebooks.rs`).
 
 use std::io::{Read, Write};
 use std::process::{Command, Stdio};
 
+/// The notebook parser `cargo test` uses too (`tests/notebooks.rs` compiles the same cells).
+#[path = "../tests/notebooks/convert.rs"]
+#[allow(dead_code)]
+mod convert;
+
 fn code_cells(path: &std::path::Path) -> Result<Vec<String>, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let nb: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| format!("{}: not JSON: {e}", path.display()))?;
-    let cells = nb["cells"]
-        .as_array()
-        .ok_or_else(|| format!("{}: no 'cells' array", path.display()))?;
-    Ok(cells
-        .iter()
-        .filter(|c| c["cell_type"] == "code")
-        .map(|c| match &c["source"] {
-            serde_json::Value::Array(lines) => {
-                lines.iter().filter_map(|l| l.as_str()).collect::<String>()
-            }
-            serde_json::Value::String(s) => s.clone(),
-            _ => String::new(),
-        })
-        .filter(|s| !s.trim().is_empty())
-        .collect())
+    convert::code_cells(&text, &path.display().to_string())
 }
 
 fn run_notebook(path: &std::path::Path) -> Result<(), String> {

@@ -1,7 +1,7 @@
 //! The rapier simulator on the built-in Aliengo + Z1: stand, then move the arm.
 //!
 //! ```text
-//! cargo run --release --example sim_stand [-- --stand 3 --arm 5 --out results/sim_stand.png]
+//! cargo run --release --example sim_stand [-- --stand 3 --arm 5 --out runs/sim_stand.png]
 //! ```
 //!
 //! Holds the nominal stance for `--stand` seconds, then drives the six arm joints through
@@ -26,7 +26,7 @@ struct Args {
     #[arg(long, default_value_t = 5.0)]
     arm: Real,
     /// The figure.
-    #[arg(long, default_value = "results/sim_stand.png")]
+    #[arg(long, default_value = "runs/sim_stand.png")]
     out: std::path::PathBuf,
 }
 

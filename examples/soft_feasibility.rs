@@ -3,7 +3,7 @@
 //! trunk to a pose where the binary `FS` becomes 1.
 //!
 //! ```text
-//! cargo run --release --example soft_feasibility [-- --out soft_feasibility.png]
+//! cargo run --release --example soft_feasibility [-- --out runs/soft_feasibility.png]
 //! ```
 //!
 //! Prints the solver's path (recorded by an argmin observer: height, pitch, F_soft, FS) and
@@ -93,7 +93,7 @@ impl Observe<TrunkSearchState> for PathPrinter {
 #[derive(clap::Parser)]
 struct Args {
     /// The figure.
-    #[arg(long, default_value = "soft_feasibility.png")]
+    #[arg(long, default_value = "runs/soft_feasibility.png")]
     out: String,
 }
 
@@ -168,6 +168,7 @@ fn run() -> pfg::Result<()> {
     );
 
     let text = pfg::plot::has_font();
+    common::ensure_parent(std::path::Path::new(&out))?;
     let root = BitMapBackend::new(&out, (760, 640)).into_drawing_area();
     let plot_err = |e: String| pfg::Error::InvalidArgument {
         what: "plot".into(),

@@ -116,6 +116,15 @@ pub enum Error {
         /// Why it is invalid.
         message: String,
     },
+    /// A file that holds a result of another kind would be replaced (an evaluation of another
+    /// protocol or checkpoint); nothing was written.
+    #[error("refusing to replace '{path}': {message}")]
+    WouldOverwrite {
+        /// The file kept.
+        path: PathBuf,
+        /// What it holds, what would replace it, and how to go on.
+        message: String,
+    },
 }
 
 impl Error {

@@ -72,8 +72,12 @@ enum Command {
         #[arg(long, default_value = "results/aac_pfg")]
         documented: PathBuf,
     },
-    /// Evaluate a trained loco-manipulation run (the paper's metrics): writes eval.json,
-    /// eval.md and workspace_map.png into the run folder (or --out) and prints the table.
+    /// Evaluate a trained loco-manipulation run (the paper's metrics) and print the table. The
+    /// files are named by the protocol: eval.json, eval.md and workspace_map.png for the paper's
+    /// (randomized, 5000 targets, 1000 commands, seed 2024), eval_<protocol>_<T>t_<C>c_seed<S>.*
+    /// for any other, in the run folder (or --out). A report on file of another protocol,
+    /// checkpoint or env count is not replaced without --overwrite; figures that exist are
+    /// redrawn only with --redraw-figures.
     Eval {
         /// The run folder (its config.toml and checkpoint).
         #[arg(long)]
@@ -84,6 +88,13 @@ enum Command {
         /// Velocity commands (paper: 1000).
         #[arg(long, default_value_t = 1000)]
         commands: usize,
+        /// Seed of the targets, the commands and the env.
+        #[arg(long, default_value_t = 2024)]
+        seed: u64,
+        /// randomized: the training conditions (domain randomisation, pushes and wrenches,
+        /// observation noise and latency); nominal: none of them.
+        #[arg(long, default_value = "randomized")]
+        protocol: pfg::task::EvalProtocol,
         /// Parallel envs for the evaluation.
         #[arg(long, default_value_t = 256)]
         num_envs: usize,
@@ -93,6 +104,12 @@ enum Command {
         /// Name in the table (default: the run folder's name).
         #[arg(long)]
         name: Option<String>,
+        /// Replace a report on file of another protocol, checkpoint or env count.
+        #[arg(long)]
+        overwrite: bool,
+        /// Redraw training_curves.png and the workspace map where they exist.
+        #[arg(long)]
+        redraw_figures: bool,
     },
     /// Run a trained policy on a few envs and print its tracking errors as it goes.
     Play {
@@ -205,13 +222,19 @@ fn run(cli: Cli) -> pfg::Result<()> {
             run,
             targets,
             commands,
+            seed,
+            protocol,
             num_envs,
             out,
             name,
+            overwrite,
+            redraw_figures,
         } => {
             let options = pfg::task::EvalOptions {
                 targets,
                 commands,
+                seed,
+                protocol,
                 ..Default::default()
             };
             let name = name.unwrap_or_else(|| {
@@ -220,8 +243,18 @@ fn run(cli: Cli) -> pfg::Result<()> {
                     .unwrap_or("run")
                     .to_string()
             });
-            let report = evaluate(&run, &name, &options, num_envs, true)?;
-            let files = workflow::write_single_report(&out.unwrap_or_else(|| run.clone()), report)?;
+            let output = workflow::EvalOutput {
+                out: out.unwrap_or_else(|| run.clone()),
+                overwrite,
+                redraw_figures,
+            };
+            let (evaluated, files) =
+                workflow::evaluate_into(&run, &name, &options, num_envs, &output)?;
+            eprintln!(
+                "evaluated {name} ({} protocol) in {:.0} s",
+                protocol.name(),
+                evaluated.seconds
+            );
             print_report(&files);
             Ok(())
         }

@@ -394,6 +394,21 @@ pub fn check_train_config(cfg: &TrainConfig, c: &mut Checker) {
     c.int("runner.seed", cfg.runner.seed, I::NON_NEGATIVE);
 
     check_env(&cfg.env, c);
+
+    // Potential-based shaping γΦ(s′) − Φ(s) keeps the optimal policy only under the discount
+    // the learner optimises (Ng, Harada & Russell 1999).
+    let soft = &cfg.env.soft_feasibility;
+    c.require(
+        soft.reward != crate::task::SoftReward::Potential || soft.gamma == p.gamma,
+        || {
+            format!(
+                "env.soft_feasibility.gamma = {} differs from ppo.gamma = {}: the potential-based \
+                 shaping leaves the optimal policy unchanged only under the learner's own \
+                 discount; set both to the same value",
+                soft.gamma, p.gamma
+            )
+        },
+    );
 }
 
 fn to_reals(v: &[crate::math::NnReal]) -> Vec<Real> {

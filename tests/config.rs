@@ -235,3 +235,29 @@ fn pfg_train_runs_logs_checkpoints_and_resumes() {
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("gama"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The potential-based shaping's γ must be the learner's: a config whose
+/// `env.soft_feasibility.gamma` differs from `ppo.gamma` under `reward = "potential"` is refused
+/// naming both fields; the same γ, or another γ with the shaping off, loads.
+#[test]
+fn potential_shaping_with_another_discount_than_ppo_is_refused() {
+    let sets = |soft_gamma: &str, ppo_gamma: &str, form: &str| -> Vec<String> {
+        vec![
+            format!("env.soft_feasibility.reward=\"{form}\""),
+            format!("env.soft_feasibility.gamma={soft_gamma}"),
+            format!("ppo.gamma={ppo_gamma}"),
+        ]
+    };
+    let e = TrainConfig::from_toml_str("", "shaping.toml", &sets("0.99", "0.995", "potential"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("env.soft_feasibility.gamma = 0.99")
+            && e.contains("ppo.gamma = 0.995")
+            && e.contains("shaping.toml"),
+        "{e}"
+    );
+    let same = TrainConfig::from_toml_str("", "s.toml", &sets("0.995", "0.995", "potential"));
+    assert_eq!(same.unwrap().env.soft_feasibility.gamma, 0.995);
+    assert!(TrainConfig::from_toml_str("", "s.toml", &sets("0.9", "0.995", "plain")).is_ok());
+}

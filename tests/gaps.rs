@@ -1008,16 +1008,19 @@ fn cli_train_then_eval_and_play() {
     ]));
     let out = pfg_ok(&eval);
     assert!(out.contains("| tiny |"), "{out}");
+    // Not the paper's protocol: the files are named by it.
+    let stem = "eval_randomized_8t_4c_seed2024";
     assert_files(
         &dir,
         &[
-            "eval.json",
-            "eval.md",
-            "workspace_map.png",
+            &format!("{stem}.json"),
+            &format!("{stem}.md"),
+            &format!("{stem}_workspace_map.png"),
             "training_curves.png",
         ],
     );
-    let report = read_json(&dir.join("eval.json"));
+    assert!(!dir.join("eval.json").exists());
+    let report = read_json(&dir.join(format!("{stem}.json")));
     let r = &report[0];
     assert_eq!(report.as_array().unwrap().len(), 1);
     assert_eq!(r["name"], "tiny");
@@ -1027,7 +1030,8 @@ fn cli_train_then_eval_and_play() {
     assert_eq!(r["pose"]["samples"].as_array().unwrap().len(), 8);
     assert_eq!(r["velocity"]["commands"], 4);
     assert_eq!(r["options"]["targets"], 8);
-    let md = std::fs::read_to_string(dir.join("eval.md")).unwrap();
+    assert_eq!(r["options"]["protocol"], "randomized");
+    let md = std::fs::read_to_string(dir.join(format!("{stem}.md"))).unwrap();
     assert!(
         md.starts_with("| method |") && md.contains("| tiny |"),
         "{md}"
@@ -1094,6 +1098,95 @@ fn cli_train_then_eval_and_play() {
     let bad = pfg_cli(&play(&["--command", "1,2"]));
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--command"));
+    let _ = std::fs::remove_dir_all(dir.parent().unwrap());
+}
+
+/// `pfg eval` never replaces what it should not: a look at a copy of the committed AAC+PFG run
+/// with another protocol leaves its `eval.json`, `eval.md` and figures as they were; zero
+/// targets or commands, a NaN play command and a `config.toml` that disagrees with the
+/// checkpoint are refused before any work; a report of another env count is replaced only with
+/// `--overwrite`; `--protocol nominal` writes its own files and records its protocol.
+#[test]
+fn cli_eval_names_files_by_protocol_and_refuses_what_it_would_replace() {
+    let committed = Path::new(env!("CARGO_MANIFEST_DIR")).join("results/aac_pfg");
+    let dir = temp_dir("cli-eval-protocol").join("aac_pfg");
+    copy_tree(&committed, &dir);
+    let kept = [
+        "eval.json",
+        "eval.md",
+        "workspace_map.png",
+        "training_curves.png",
+    ];
+    let before: Vec<Vec<u8>> = kept
+        .iter()
+        .map(|f| std::fs::read(dir.join(f)).unwrap())
+        .collect();
+    let run = dir.display().to_string();
+    let eval = |extra: &[&str]| {
+        let mut a = strings(&["eval", "--run", &run, "--num-envs", "4"]);
+        a.extend(strings(extra));
+        a
+    };
+    let refused = |args: Vec<String>, want: &str| {
+        let out = pfg_cli(&args);
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(
+            !out.status.success() && err.contains(want),
+            "{}: {err}",
+            args.join(" ")
+        );
+    };
+    refused(eval(&["--targets", "0"]), "targets = 0");
+    refused(eval(&["--commands", "0"]), "commands = 0");
+    refused(eval(&["--protocol", "exact"]), "`exact`");
+    let out = pfg_ok(&eval(&["--targets", "8", "--commands", "4"]));
+    assert!(out.contains("eval_randomized_8t_4c_seed2024.json"), "{out}");
+    for (f, b) in kept.iter().zip(&before) {
+        assert!(
+            std::fs::read(dir.join(f)).unwrap() == *b,
+            "{f} changed by a look at the run"
+        );
+    }
+    // The same evaluation again replaces its own file; another env count is refused.
+    pfg_ok(&eval(&["--targets", "8", "--commands", "4"]));
+    let mut two = strings(&["eval", "--run", &run, "--num-envs", "2", "--targets", "8"]);
+    two.extend(strings(&["--commands", "4"]));
+    refused(two.clone(), "evaluated on 4 envs");
+    two.push("--overwrite".into());
+    pfg_ok(&two);
+    let r = read_json(&dir.join("eval_randomized_8t_4c_seed2024.json"));
+    assert_eq!(r[0]["eval_envs"], 2);
+    // The nominal protocol: its own files, its protocol on record.
+    pfg_ok(&eval(&[
+        "--targets",
+        "8",
+        "--commands",
+        "4",
+        "--protocol",
+        "nominal",
+    ]));
+    let r = read_json(&dir.join("eval_nominal_8t_4c_seed2024.json"));
+    assert_eq!(r[0]["options"]["protocol"], "nominal");
+    // A NaN command for play.
+    let mut play = strings(&["play", "--run", &run, "--seconds", "0.1", "--num-envs", "1"]);
+    play.extend(strings(&["--command", "nan,0,0"]));
+    refused(play, "--command vx,vy,wz is not finite");
+    // config.toml that describes other networks than the checkpoint holds.
+    let cfg_path = dir.join("config.toml");
+    let text = std::fs::read_to_string(&cfg_path).unwrap();
+    let saved = TrainConfig::load(&cfg_path, &[]).unwrap();
+    let edited =
+        TrainConfig::from_toml_str(&text, "edited", &["policy.actor_hidden=[64, 64]".into()])
+            .unwrap();
+    std::fs::write(&cfg_path, edited.to_toml().unwrap()).unwrap();
+    let want = format!(
+        "policy.actor_hidden: config.toml [64, 64], checkpoint {:?}",
+        saved.policy.actor_hidden
+    );
+    refused(eval(&["--targets", "8", "--commands", "4"]), &want);
+    let mut export = strings(&["export", "--run", &run, "--onnx"]);
+    export.push(dir.join("p.onnx").display().to_string());
+    refused(export, "policy.actor_hidden");
     let _ = std::fs::remove_dir_all(dir.parent().unwrap());
 }
 

@@ -431,10 +431,10 @@ fn trunk_cost_gradient_matches_central_differences() {
     let sf = SoftFeasibility::aliengo_z1();
     let seed = [0.0, 1.6, -1.0, -0.6, 0.0, 0.0];
     let target = fig3_target();
-    // Points outside the reachable set at moderate distance (cost ~0.5–1). Far outside it
-    // (the nominal stance, cost 3.1) the envelope gradient departs from the difference
-    // quotient (7.4 vs 21.3 for the height): the inner Gauss–Newton fixed point uses the body
-    // Jacobian without the dexp⁻¹ factor, so it is the minimiser only as the error → 0.
+    // Points outside the reachable set at moderate distance (cost ~0.5–1). Far outside it the
+    // envelope gradient holds where the inner iterate is stationary and departs where it
+    // stalls on a joint bound (see
+    // `lean_gradient_matches_finite_differences_at_offsets_up_to_60_cm`).
     for v in [[0.38, 0.0, 0.2], [0.40, 0.05, 0.15], [0.36, -0.05, 0.25]] {
         let mut warm = seed.to_vec();
         // Converge the inner minimiser first, so the envelope gradient is exact.
@@ -569,4 +569,120 @@ fn a_user_observer_sees_every_iterate_of_the_path() {
     let t = s.trunk.translation.vector;
     assert!((t.x - 0.1).abs() < 1e-12 && (t.y + 0.2).abs() < 1e-12);
     assert!((s.trunk.rotation.euler_angles().2 - 0.3).abs() < 1e-9);
+}
+
+/// The stationarity residual of the inner minimiser's final iterate `q` for the target `x` in the
+/// arm base: the largest `|gᵢ|`, `g = (J_l(e)⁻¹ J_b)ᵀ W e` (the descent direction of the
+/// minimiser's step), over the joints that are not held on a bound by their own gradient (a
+/// joint on its lower bound with `gᵢ ≤ 0`, or on its upper bound with `gᵢ ≥ 0`, is held).
+fn stationarity_residual(sf: &SoftFeasibility, x: &Pose, q: &[Real]) -> Real {
+    let arm = sf.chain();
+    let e = se3::ominus(x, &arm.forward(q).unwrap());
+    let jb = arm.body_jacobian(q).unwrap();
+    let j = se3::left_jacobian_inverse(&e) * jb;
+    let w = sf.options().weights;
+    let we = Twist::from_iterator(e.iter().zip(w).map(|(e, w)| e * w));
+    arm.joints()
+        .iter()
+        .zip(q)
+        .enumerate()
+        .map(|(i, (jt, qi))| {
+            let g = j.column(i).dot(&we);
+            let held = (*qi <= jt.limits.lower && g <= 0.0) || (*qi >= jt.limits.upper && g >= 0.0);
+            if held { 0.0 } else { g.abs() }
+        })
+        .fold(0.0, Real::max)
+}
+
+/// The lean gradient against central differences of `F_soft` over body-frame trunk
+/// perturbations, at target offsets from 0 to 0.6 m outside the reachable set (random
+/// directions, 40 cases), the inner minimiser warm-started to convergence as in training.
+///
+/// Where the minimiser's final iterate is a stationary point of the box-constrained problem
+/// ([`stationarity_residual`] ≤ 1e-8), the envelope theorem holds and the two agree to
+/// `1e-9 + 1e-6·|fd|` at every offset, far field included. Where they disagree, the iterate is a
+/// stall, not a minimiser: a joint on a bound whose gradient points inward is freed, the coupled
+/// LM step pushes it outward, the clamp puts it back, and the joints off the bound stop with a
+/// nonzero gradient. The envelope gradient then misses `∂f/∂q · dq*/dx`. Stalls need joints on
+/// their bounds, which is why they appear away from the reachable set; the residual at the
+/// iterate tells them apart, and every disagreement beyond `1e-4` relative is one.
+#[test]
+fn lean_gradient_matches_finite_differences_at_offsets_up_to_60_cm() {
+    let sf = SoftFeasibility::aliengo_z1();
+    let arm = sf.chain().clone();
+    let mut rng = ChaCha8Rng::seed_from_u64(41);
+    let (mut stationary, mut far_stationary, mut stalls) = (0, 0, 0);
+    for case in 0..40 {
+        let trunk = pfg::math::pose_from_xyz_rpy(
+            [0.2, -0.1, rng.random_range(0.25..0.5)],
+            [
+                rng.random_range(-0.2..0.2),
+                rng.random_range(-0.4..0.4),
+                0.7,
+            ],
+        );
+        let q = arm.sample_uniform(&mut rng);
+        let reach = trunk * sf.mount() * arm.forward(&q).unwrap();
+        let off = 0.6 * (case % 8) as Real / 7.0;
+        let dir = Vec3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        )
+        .normalize();
+        let target = Pose::from_parts(
+            (reach.translation.vector + off * dir).into(),
+            reach.rotation,
+        );
+        let mut q_star = q.clone();
+        for _ in 0..20 {
+            sf.evaluate_with_lean(&[trunk], &[target], &mut q_star)
+                .unwrap();
+        }
+        let p = sf
+            .evaluate_with_lean(&[trunk], &[target], &mut q_star.clone())
+            .unwrap()[0];
+        let x = (trunk * sf.mount()).inverse() * target;
+        let residual = stationarity_residual(&sf, &x, &q_star);
+        let h = 1e-6;
+        let mut disagrees = false;
+        for i in 0..6 {
+            let mut d = Twist::zeros();
+            d[i] = h;
+            let at = |t: Pose| {
+                let mut w = q_star.clone();
+                sf.evaluate_with_lean(&[t], &[target], &mut w).unwrap()[0].value
+            };
+            let fd = (at(trunk * se3::exp(&d)) - at(trunk * se3::exp(&-d))) / (2.0 * h);
+            let g = p.trunk_gradient[i];
+            if residual <= 1e-8 {
+                assert!(
+                    (g - fd).abs() <= 1e-9 + 1e-6 * fd.abs(),
+                    "case {case} (offset {off:.2} m, ρ² {:.4}) direction {i}: lean {g} vs fd {fd}",
+                    p.rho2
+                );
+            }
+            disagrees |= (g - fd).abs() > 1e-9 + 1e-4 * fd.abs();
+        }
+        if residual <= 1e-8 {
+            stationary += 1;
+            far_stationary += (off >= 0.4 && p.rho2 > 1e-3) as usize;
+        } else if disagrees {
+            stalls += 1;
+        }
+        assert!(
+            !disagrees || residual > 1e-8,
+            "case {case}: a disagreement beyond 1e-4 relative at a stationary iterate"
+        );
+    }
+    println!("{stationary} of 40 stationary ({far_stationary} far), {stalls} stalls");
+    assert!(
+        stationary >= 28,
+        "only {stationary} of 40 iterates stationary"
+    );
+    assert!(
+        far_stationary >= 5,
+        "only {far_stationary} checked far outside the reachable set"
+    );
+    assert!(stalls <= 8, "{stalls} stalled iterates");
 }

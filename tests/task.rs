@@ -1297,3 +1297,75 @@ fn reward_set_weights_splits_and_clips_streams() {
         .to_string();
     assert!(err.contains("walk"), "{err}");
 }
+
+/// A world that diverges is reset inside the step; its step scores 0 in every stream (no term
+/// is evaluated on the reset state, which the step did not reach) and terminates.
+#[test]
+fn a_diverged_world_scores_nothing_on_its_reset_state() {
+    let mut cfg = quiet_cfg();
+    cfg.sim.num_envs = 2;
+    cfg.rewards.split_streams = true;
+    cfg.sim.sim.explosion.max_joint_speed = 1e-3;
+    let mut env = LocoManip::new(cfg, 2).unwrap();
+    env.reset(3).unwrap();
+    let s = env.step(&[0.5f32; 2 * 18]).unwrap();
+    assert!(!s.diverged.is_empty(), "no divergence reported");
+    let streams = s.rewards.len() / 2;
+    assert_eq!(streams, 2);
+    for (i, _) in &s.diverged {
+        assert!(s.terminated[*i] && !s.truncated[*i]);
+        let r = &s.rewards[i * streams..(i + 1) * streams];
+        assert_eq!(r, [0.0, 0.0], "env {i}'s rewards on its reset state");
+    }
+    // The same step without the explosion threshold scores the standing robot's tracking terms.
+    let mut env = LocoManip::new(quiet_cfg(), 2).unwrap();
+    env.reset(3).unwrap();
+    let s = env.step(&[0.5f32; 2 * 18]).unwrap();
+    assert!(s.diverged.is_empty());
+    assert!(s.rewards.iter().all(|r| *r != 0.0), "{:?}", s.rewards);
+}
+
+/// Under joint offsets the arm's PD targets stay within its joint limits: an action at the clip
+/// (±10, i.e. ±5 rad at the arm's scale 0.5) lands on the limit, not past it; the legs keep
+/// `q_nom + 0.25 · a`.
+#[test]
+fn arm_targets_are_clamped_to_the_joint_limits_under_joint_offsets() {
+    let mut cfg = quiet_cfg();
+    cfg.sim.num_envs = 1;
+    assert_eq!(cfg.arm_action, pfg::task::ArmAction::JointOffset);
+    let robot = SimRobot::aliengo_z1();
+    let arm = robot.arm_joint_indices();
+    for sign in [1.0f32, -1.0] {
+        let mut env = LocoManip::new(cfg.clone(), 1).unwrap();
+        env.reset(3).unwrap();
+        let q0 = env.q_nominal().to_vec();
+        env.step(&[10.0 * sign; 18]).unwrap();
+        let targets = env.sim().world(0).targets();
+        let mut on_a_limit = 0;
+        for j in 0..18 {
+            let lim = &robot.joints[j].limits;
+            if arm.contains(&j) {
+                let want = (q0[j] + cfg.arm_action_scale * 10.0 * sign as Real)
+                    .clamp(lim.lower, lim.upper);
+                assert!(
+                    (targets[j] - want).abs() < 1e-12,
+                    "arm joint {j}: target {} against {want} (limits {}, {})",
+                    targets[j],
+                    lim.lower,
+                    lim.upper
+                );
+                assert!(targets[j] >= lim.lower && targets[j] <= lim.upper);
+                if targets[j] == lim.lower || targets[j] == lim.upper {
+                    on_a_limit += 1;
+                }
+            } else {
+                let want = q0[j] + cfg.action_scale * 10.0 * sign as Real;
+                assert!((targets[j] - want).abs() < 1e-12, "leg joint {j}");
+            }
+        }
+        assert!(
+            on_a_limit >= 4,
+            "{on_a_limit} arm joints on a limit at ±5 rad offsets"
+        );
+    }
+}

@@ -15,9 +15,25 @@
 //! `q*` is found by the Algorithm-1 iteration run as a box-constrained Levenberg–Marquardt
 //! minimiser ([`ik::minimize_batch`]: `λ = ½δ`, active-set column zeroing, clamping), warm-started
 //! from the previous solution. The gradient then needs no unrolling: by the envelope theorem
-//! `∇ₓ ρ²(x) = ∂ₓ [eᵀWe](q*, x)` at fixed `q*` (exact at a converged minimiser, active joint
-//! bounds included), so `F_soft` is evaluated with tensor ops on `x` and a constant `FK(q*)`, and
-//! candle's autograd carries the gradient to whatever produced `x` (trunk height, pitch, target…).
+//! `∇ₓ ρ²(x) = ∂ₓ [eᵀWe](q*, x)` at fixed `q*`, so `F_soft` is evaluated with tensor ops on `x`
+//! and a constant `FK(q*)`, and candle's autograd carries the gradient to whatever produced `x`
+//! (trunk height, pitch, target…).
+//!
+//! # When the gradient is exact
+//!
+//! Exactly where the minimiser's final iterate is a stationary point of the box-constrained
+//! problem: every joint off its bounds has zero gradient `gᵢ = ((J_l(e)⁻¹ J_b)ᵀ W e)ᵢ` (the step
+//! uses the exact residual Jacobian, `dexp⁻¹` included, so such fixed points are true stationary
+//! points even when `e ≠ 0`), and every joint on a bound is held there by its own gradient. Then
+//! the gradient matches central differences of `F_soft` to `1e-9 + 1e-6·|fd|` at any distance
+//! from the reachable set (34 of 40 random cases at offsets 0–0.6 m, 8 of them far outside it:
+//! `lean_gradient_matches_finite_differences_at_offsets_up_to_60_cm`). The iteration can also
+//! *stall*: a joint on a bound whose gradient points inward is freed, the coupled
+//! Levenberg–Marquardt step pushes it outward, the clamp puts it back, and the joints off the
+//! bound stop with a nonzero gradient. There `q*` still moves smoothly with `x`, and the
+//! envelope gradient misses `∂f/∂q · dq*/dx` (5 of the 40 cases, errors up to the gradient's own
+//! size). Stalls need joints on their bounds, which is why they are met away from the reachable
+//! set.
 //!
 //! # Why this form
 //!

@@ -14,10 +14,12 @@
 //! envelope-theorem gradient of [`SoftFeasibility::evaluate`].
 //!
 //! The gradient is the envelope-theorem one of [`SoftFeasibility`], exact where the inner
-//! minimiser's fixed point is the minimiser: near the reachable set. Far outside it (cost ≳ 2)
-//! it departs from the difference quotient of the cost (the Fig. 3 target from the nominal
-//! stance: 7.4 vs 21.3 per metre of height), because the inner Gauss–Newton step uses the body
-//! Jacobian without the `dexp⁻¹` factor; the direction still descends and the Moré–Thuente line
+//! minimiser's final iterate is a stationary point of the box-constrained problem, at any
+//! distance from the reachable set. Where it is not (a *stall*, see [`SoftFeasibility`]: a
+//! joint on a bound, freed by its inward gradient, pushed outward by the coupled LM step and
+//! clamped back, while the other joints stop with a nonzero gradient) it departs from the
+//! difference quotient of the cost; stalls need joints on their bounds, so they are met away
+//! from the reachable set. The direction still descends in practice, and the Moré–Thuente line
 //! search checks every step against the cost itself.
 //!
 //! The solver stops at `target_cost`: by default the cost at `ρ² = 2·10⁻³`, where the paper's

@@ -151,6 +151,9 @@ pub struct SavedRun {
     pub env_steps: usize,
     /// The logged iterations.
     pub history: Vec<IterationRecord>,
+    /// The network configuration the checkpoint was trained with (what was loaded, whatever a
+    /// run folder's `config.toml` says now).
+    pub policy: PolicyConfig,
 }
 
 /// Loads the learner checkpointed in `dir` (`checkpoint.json` + `checkpoint.safetensors`) for
@@ -165,6 +168,7 @@ pub fn load_run(dir: &Path, spec: &super::EnvSpec) -> Result<SavedRun> {
         iteration: meta.iteration,
         env_steps: meta.env_steps,
         history: meta.history,
+        policy: meta.policy,
     })
 }
 

@@ -1,7 +1,15 @@
 //! Actions to PD targets: each action row clipped and scaled around the nominal pose
 //! (`q* = q_nom + k · a`), or under the IK prior the arm's targets around the soft minimiser
-//! (`q* = clamp(q_ik + k · a)`); non-finite rows are rejected (applied as action 0) and named;
-//! the arm's part optionally applied some steps late ([`delay_arm`]).
+//! (`q* = q_ik + k · a`), the arm's targets clamped to its joint limits in both modes;
+//! non-finite rows are rejected (applied as action 0) and named; the arm's part optionally
+//! applied some steps late ([`delay_arm`]).
+//!
+//! The learner stores and trains on the sampled action, not on the clipped and clamped one:
+//! the map from the Gaussian sample to the PD targets is part of the environment, so the
+//! policy gradient of the sample's log-probability stays unbiased, while the clipped value has
+//! no density under the Gaussian (its probability is a point mass at the bound). This is what
+//! rsl_rl and legged_gym do; a policy whose means sit past a bound learns from the returns
+//! that the bound gives them.
 
 use crate::math::{NnReal, Real};
 use crate::sim::SimJoint;
@@ -29,8 +37,8 @@ pub(super) struct ActionMap<'a> {
     pub(super) scales: &'a [Real],
     /// Actions are clipped to `±clip` first.
     pub(super) clip: Real,
-    /// Arm joint indices (in actuated-joint order) and the robot's joints, for the IK prior's
-    /// limits; `ik_prior` switches it on.
+    /// Arm joint indices (in actuated-joint order) and the robot's joints, for the arm's
+    /// limits; `ik_prior` switches the IK prior on.
     pub(super) arm: &'a [usize],
     pub(super) joints: &'a [SimJoint],
     pub(super) ik_prior: bool,
@@ -61,13 +69,17 @@ impl ActionMap<'_> {
                 .zip(self.scales)
                 .map(|((a, q0), k)| q0 + k * a),
         );
-        if self.ik_prior {
-            // q* = clamp(q_ik + scale · a) on the arm joints.
-            for (k, &j) in self.arm.iter().enumerate() {
-                let lim = &self.joints[j].limits;
-                let q = q_soft[k] + self.scales[j] * a[j];
-                targets[start + j] = q.clamp(lim.lower, lim.upper);
-            }
+        // The arm's targets within its joint limits in both modes: q* = clamp(q_nom + k·a)
+        // (joint offsets) or clamp(q_ik + k·a) (the IK prior). A target past a limit is never
+        // reached and only drives the joint into its stop at full torque.
+        for (k, &j) in self.arm.iter().enumerate() {
+            let lim = &self.joints[j].limits;
+            let q = if self.ik_prior {
+                q_soft[k] + self.scales[j] * a[j]
+            } else {
+                targets[start + j]
+            };
+            targets[start + j] = q.clamp(lim.lower, lim.upper);
         }
     }
 }

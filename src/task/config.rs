@@ -166,7 +166,8 @@ impl Default for RewardOptions {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ArmAction {
-    /// `q* = q_nominal + arm_action_scale · a`, as the legs (the paper).
+    /// `q* = q_nominal + arm_action_scale · a`, as the legs (the paper), clamped to the arm's
+    /// joint limits.
     #[default]
     JointOffset,
     /// An IK prior (a physics-constrained output, the library's extension):
@@ -202,7 +203,9 @@ pub struct SoftFeasibilityTerm {
     pub reward: SoftReward,
     /// Weight of the `soft_feasibility` term (default 0.3; stream `arm`).
     pub weight: Real,
-    /// `γ` of the potential form (default 0.99, the PPO discount).
+    /// `γ` of the potential form (default 0.99, the PPO discount; a training config whose
+    /// `ppo.gamma` differs is refused at load, since the shaping keeps the optimal policy only
+    /// under the learner's own discount).
     pub gamma: Real,
     /// Adds `soft_lean`, `∂F_soft/∂(trunk pose)` in the trunk frame `(ω, v)`, to the critic's
     /// observation (default false).

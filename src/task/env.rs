@@ -580,7 +580,9 @@ impl LocoManip {
 
     /// The reward and termination stage: per env, the stream rewards of the Table II terms (and
     /// the soft term, where on), whether it fell, and whether it timed out; advances the
-    /// episode counters. `soft_prev` is `Φ(s)` of the potential form (empty otherwise).
+    /// episode counters. `soft_prev` is `Φ(s)` of the potential form (empty otherwise). A world
+    /// in `diverged` was reset by the simulator during the step: it scores 0 in every stream
+    /// and terminates (its readout is the reset state, which the step did not reach).
     fn score(&mut self, diverged: &[usize], soft_prev: &[Real]) -> Vec<EnvOutcome> {
         let max_steps = self.spec.max_episode_steps;
         let (sim, rewards, robot, arm, cfg) =
@@ -590,6 +592,17 @@ impl LocoManip {
             .par_iter_mut()
             .enumerate()
             .map(|(i, t)| {
+                if diverged.contains(&i) {
+                    // The world was reset inside the step: its readout is the fresh start, not
+                    // a state the step reached, so no term is scored on it (0 in every stream,
+                    // the term sums unchanged) and the episode terminates.
+                    t.steps += 1;
+                    return EnvOutcome {
+                        rewards: [0.0; 2],
+                        terminated: true,
+                        truncated: false,
+                    };
+                }
                 let r = sim.readout(i);
                 let fell = fell(r, &cfg.termination);
                 let soft = (soft_form != SoftReward::Off).then(|| {
@@ -598,7 +611,7 @@ impl LocoManip {
                         cfg.soft_feasibility.gamma,
                         soft_prev.get(i).copied().unwrap_or(0.0),
                         t.soft_value,
-                        fell || diverged.contains(&i),
+                        fell,
                     )
                 });
                 let ctx = RewardContext {

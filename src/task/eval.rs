@@ -41,17 +41,171 @@ pub struct EvalOptions {
     pub measure_s: Real,
     /// Seed of the env and of the draws (default 2024).
     pub seed: u64,
+    /// What the robot meets during the evaluation (default [`EvalProtocol::Randomized`], the
+    /// training conditions; reports written before this field were of that protocol).
+    pub protocol: EvalProtocol,
+}
+
+/// The conditions an evaluation runs under. The paper does not say which it used.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EvalProtocol {
+    /// The training conditions as configured: domain randomisation of masses, friction and motor
+    /// strength, random pushes and EE/trunk wrenches, observation noise and latency (the run's
+    /// `env` settings, of which only the episode length and the command resampling change).
+    #[default]
+    Randomized,
+    /// The nominal robot: no domain randomisation, no pushes or wrenches, no observation noise,
+    /// no latency (the reset noise of the initial state stays, so rounds still differ).
+    Nominal,
+}
+
+impl EvalProtocol {
+    /// The protocol's name as written in reports and file names (`randomized`, `nominal`).
+    pub fn name(self) -> &'static str {
+        match self {
+            EvalProtocol::Randomized => "randomized",
+            EvalProtocol::Nominal => "nominal",
+        }
+    }
+
+    /// The task configuration an evaluation of a run trained with `cfg` runs: no time-outs, no
+    /// command resampling inside a round ([`eval_env_config`]), and under
+    /// [`EvalProtocol::Nominal`] no randomisation, perturbations, noise or latency.
+    pub fn env_config(self, cfg: &LocoManipConfig) -> LocoManipConfig {
+        let mut e = eval_env_config(cfg);
+        if self == EvalProtocol::Nominal {
+            e.sim.randomization.enabled = false;
+            e.sim.perturbation.enabled = false;
+            e.noise.enabled = false;
+            e.latency_steps = [0, 0];
+        }
+        e
+    }
+}
+
+impl std::str::FromStr for EvalProtocol {
+    type Err = crate::error::Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "randomized" => Ok(EvalProtocol::Randomized),
+            "nominal" => Ok(EvalProtocol::Nominal),
+            other => Err(crate::error::Error::InvalidArgument {
+                what: "evaluation protocol".into(),
+                message: format!("`{other}` is not one of `randomized`, `nominal`"),
+            }),
+        }
+    }
 }
 
 impl EvalOptions {
+    /// The paper's protocol as this library runs it: 5000 targets, 1000 commands, seed 2024,
+    /// the default timings, under the training conditions (the defaults).
+    pub fn is_paper_protocol(&self) -> bool {
+        *self == EvalOptions::default()
+    }
+
+    /// The stem of this evaluation's report files: `eval` for the paper's protocol
+    /// ([`EvalOptions::is_paper_protocol`]), else
+    /// `eval_<protocol>_<targets>t_<commands>c_seed<seed>` (with `_custom` when a timing or the
+    /// command range differs from the default too), so a look with another protocol never
+    /// replaces the paper-protocol files.
+    pub fn file_stem(&self) -> String {
+        if self.is_paper_protocol() {
+            return "eval".into();
+        }
+        let d = EvalOptions::default();
+        let custom = self.command_range != d.command_range
+            || self.target_duration_s != d.target_duration_s
+            || self.target_hold_s != d.target_hold_s
+            || self.command_s != d.command_s
+            || self.measure_s != d.measure_s;
+        format!(
+            "eval_{}_{}t_{}c_seed{}{}",
+            self.protocol.name(),
+            self.targets,
+            self.commands,
+            self.seed,
+            if custom { "_custom" } else { "" }
+        )
+    }
+
+    /// Refuses options that cannot give a result, before any work: zero targets or commands,
+    /// a non-finite or non-positive duration or command range, a measuring window longer than
+    /// the command ([`EvalOptions::validate_pose`] and [`EvalOptions::validate_velocity`]).
+    pub fn validate(&self) -> Result<()> {
+        self.validate_pose()?;
+        self.validate_velocity()
+    }
+
+    /// The pose-tracking part of [`EvalOptions::validate`]: at least one target, finite
+    /// positive trajectory time, finite non-negative hold.
+    pub fn validate_pose(&self) -> Result<()> {
+        if self.targets == 0 {
+            return invalid_options(
+                "targets = 0: the pose-tracking evaluation needs at least one target".into(),
+            );
+        }
+        positive("target_duration_s", self.target_duration_s)?;
+        if !(self.target_hold_s.is_finite() && self.target_hold_s >= 0.0) {
+            return invalid_options(format!(
+                "target_hold_s = {}: must be finite and non-negative",
+                self.target_hold_s
+            ));
+        }
+        Ok(())
+    }
+
+    /// The velocity-tracking part of [`EvalOptions::validate`]: at least one command, a finite
+    /// non-negative range (0: standing commands only), finite positive times, the measuring
+    /// window within the command's time.
+    pub fn validate_velocity(&self) -> Result<()> {
+        if self.commands == 0 {
+            return invalid_options(
+                "commands = 0: the velocity-tracking evaluation needs at least one command".into(),
+            );
+        }
+        if !(self.command_range.is_finite() && self.command_range >= 0.0) {
+            return invalid_options(format!(
+                "command_range = {}: must be finite and non-negative",
+                self.command_range
+            ));
+        }
+        positive("command_s", self.command_s)?;
+        positive("measure_s", self.measure_s)?;
+        if self.measure_s > self.command_s {
+            return invalid_options(format!(
+                "measure_s = {} is longer than command_s = {}",
+                self.measure_s, self.command_s
+            ));
+        }
+        Ok(())
+    }
+
     /// Control steps of one pose-tracking round: trajectory plus hold, at control period `cdt`.
     pub fn pose_round_steps(&self, cdt: Real) -> usize {
         ((self.target_duration_s + self.target_hold_s) / cdt).round() as usize
     }
 }
 
-/// The task configuration the evaluation runs `cfg` with: no time-outs (only falls end an env's
-/// round) and no command resampling inside a round.
+fn invalid_options(message: String) -> Result<()> {
+    Err(crate::error::Error::InvalidArgument {
+        what: "evaluation options".into(),
+        message,
+    })
+}
+
+fn positive(name: &str, v: Real) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        invalid_options(format!("{name} = {v}: must be finite and positive"))
+    }
+}
+
+/// The task configuration the evaluation runs `cfg` with under [`EvalProtocol::Randomized`]:
+/// no time-outs (only falls end an env's round) and no command resampling inside a round;
+/// everything else (randomisation, perturbations, noise, latency) as trained.
 pub fn eval_env_config(cfg: &LocoManipConfig) -> LocoManipConfig {
     let mut e = cfg.clone();
     e.episode_length_s = 1e6;
@@ -70,6 +224,7 @@ impl Default for EvalOptions {
             command_s: 3.0,
             measure_s: 1.5,
             seed: 2024,
+            protocol: EvalProtocol::Randomized,
         }
     }
 }
@@ -276,6 +431,7 @@ pub fn evaluate_pose_tracking(
     policy: &mut DeployedPolicy,
     options: &EvalOptions,
 ) -> Result<PoseTracking> {
+    options.validate_pose()?;
     let n = env.spec().num_envs;
     let cdt = env.sim().options().sim.control_dt();
     env.reset(options.seed)?;
@@ -349,6 +505,7 @@ pub fn evaluate_velocity_tracking(
     policy: &mut DeployedPolicy,
     options: &EvalOptions,
 ) -> Result<VelocityTracking> {
+    options.validate_velocity()?;
     let n = env.spec().num_envs;
     let cdt = env.sim().options().sim.control_dt();
     let sigma = env.config().rewards.params.lin_vel_sigma;
@@ -410,6 +567,33 @@ pub fn evaluate_velocity_tracking(
 }
 
 impl EvalReport {
+    /// Evaluates `policy` on `env` (pose tracking, then velocity tracking, with `options`) and
+    /// reports it under `name`, with the training budget of `trained` (the run the policy was
+    /// loaded from) and the number of envs `env` runs. `env` should be built with
+    /// [`EvalProtocol::env_config`] of `options.protocol` (no time-outs, no command resampling,
+    /// and the protocol's conditions), as `pfg eval` does. Refuses invalid options
+    /// ([`EvalOptions::validate`]) before any step.
+    pub fn measure(
+        name: &str,
+        env: &mut LocoManip,
+        policy: &mut DeployedPolicy,
+        trained: &crate::rl::SavedRun,
+        options: &EvalOptions,
+    ) -> Result<EvalReport> {
+        options.validate()?;
+        let pose = evaluate_pose_tracking(env, policy, options)?;
+        let velocity = evaluate_velocity_tracking(env, policy, options)?;
+        Ok(EvalReport {
+            name: name.to_string(),
+            iterations: trained.iteration,
+            env_steps: trained.env_steps,
+            eval_envs: env.spec().num_envs,
+            pose,
+            velocity,
+            options: options.clone(),
+        })
+    }
+
     /// A markdown table of reports (the paper's Table III columns).
     pub fn markdown_table(reports: &[EvalReport]) -> String {
         let mut s = String::from(

@@ -28,6 +28,8 @@ pub use config::{
     SoftFeasibilityTerm, SoftReward, TerminationOptions,
 };
 pub use env::{LocoManip, StageTimes};
-pub use eval::{EvalOptions, EvalReport, evaluate_pose_tracking, evaluate_velocity_tracking};
+pub use eval::{
+    EvalOptions, EvalProtocol, EvalReport, evaluate_pose_tracking, evaluate_velocity_tracking,
+};
 pub use observations::{ACTOR_ITEMS, CRITIC_ITEMS, ObsItem};
 pub use rewards::{PoseError, RewardContext, RewardParams, RewardSet, Stream, VelocityCommand};

@@ -16,8 +16,8 @@ pub use ablation::{
 };
 pub use export::export_run;
 pub use play::{PlayOptions, PlayRow, PlaySummary, Recording, play};
-pub use report::{ReportFiles, write_report, write_single_report};
+pub use report::{EvalOutput, ReportFiles, write_report};
 pub use run_dir::{
-    EvaluatedRun, evaluate_run, loco_manip_config, save_config, term_curve, train,
-    write_task_curves,
+    EvaluatedRun, check_config_matches_checkpoint, evaluate_into, evaluate_loaded, evaluate_run,
+    load_for_evaluation, loco_manip_config, save_config, term_curve, train, write_task_curves,
 };

@@ -2,7 +2,7 @@
 //! fixed velocity command if asked), a row of tracking errors every 0.5 s goes to the caller,
 //! and env 0 can be recorded as a GIF or PNG frames.
 
-use super::run_dir::{io, loco_manip_config};
+use super::run_dir::{check_config_matches_checkpoint, io, loco_manip_config};
 use crate::error::{Error, Result};
 use crate::math::Real;
 use crate::rl::{DeployedPolicy, VecEnv, load_run};
@@ -110,12 +110,21 @@ pub fn play(
         });
     }
     let fixed = options.command;
+    if let Some(c) = fixed
+        && !(c.vx.is_finite() && c.vy.is_finite() && c.wz.is_finite())
+    {
+        return Err(Error::NonFinite {
+            what: "--command vx,vy,wz".into(),
+            value: format!("{},{},{}", c.vx, c.vy, c.wz),
+        });
+    }
     let mut env_cfg = cfg.env.clone();
     if fixed.is_some() {
         env_cfg.commands.resample_s = HOLD_FOREVER;
     }
     let mut env = LocoManip::new(env_cfg, num_envs)?;
     let saved = load_run(run, env.spec())?;
+    check_config_matches_checkpoint(run, &cfg, &saved)?;
     let mut policy = DeployedPolicy::new(&saved.ppo, num_envs, env.spec().actor_obs);
     let mut obs = env.reset(options.seed.unwrap_or(cfg.runner.seed.wrapping_add(99)))?;
     if let Some(cmd) = fixed {

@@ -1,13 +1,11 @@
 //! A run folder: its `config.toml`, training into it (fresh or resumed), and evaluating its
 //! checkpointed policy with the paper's metrics.
 
+use super::report::{EvalOutput, ReportFiles};
 use crate::config::{TaskName, TrainConfig};
 use crate::error::{Error, Result};
-use crate::rl::{DeployedPolicy, IterationRecord, Runner, VecEnv, load_run};
-use crate::task::{
-    EvalOptions, EvalReport, LocoManip, eval::eval_env_config, evaluate_pose_tracking,
-    evaluate_velocity_tracking,
-};
+use crate::rl::{DeployedPolicy, IterationRecord, Runner, SavedRun, VecEnv, load_run};
+use crate::task::{EvalOptions, EvalReport, LocoManip};
 use std::path::Path;
 
 pub(crate) fn io<T>(path: &Path, r: std::io::Result<T>) -> Result<T> {
@@ -70,8 +68,13 @@ pub fn term_curve(history: &[IterationRecord], key: &str) -> Vec<(f64, f64)> {
 /// `<run>/training_curves.png`: the IK solution rate and the velocity-tracking reward over
 /// training (the two quantities of the paper's Fig. 5).
 pub fn write_task_curves(run: &Path, history: &[IterationRecord]) -> Result<()> {
+    write_task_curves_to(&run.join("training_curves.png"), run, history)
+}
+
+/// The figure of [`write_task_curves`] at `path`, titled with the run folder `run`.
+fn write_task_curves_to(path: &Path, run: &Path, history: &[IterationRecord]) -> Result<()> {
     crate::plot::task_curves(
-        &run.join("training_curves.png"),
+        path,
         &format!(
             "{}: per-episode diagnostics, mean over each iteration's episodes",
             run.display()
@@ -79,6 +82,85 @@ pub fn write_task_curves(run: &Path, history: &[IterationRecord]) -> Result<()> 
         &term_curve(history, "ik_solution_rate"),
         &term_curve(history, "velocity_tracking_reward"),
     )
+}
+
+/// Refuses a run folder whose `config.toml` describes other networks than its checkpoint holds
+/// (hidden sizes, the ROA encoders, the observation normaliser): the checkpoint is what was
+/// trained and what would be loaded, so such a folder was edited or mixed up. The error names
+/// each field with both values.
+pub fn check_config_matches_checkpoint(
+    run: &Path,
+    cfg: &TrainConfig,
+    saved: &SavedRun,
+) -> Result<()> {
+    let ppo = saved.ppo.config();
+    let roa = |r: &Option<crate::rl::RoaConfig>| {
+        r.as_ref().map(|r| {
+            format!(
+                "history_len {}, latent_dim {}, privileged_hidden {:?}, history_hidden {:?}",
+                r.history_len, r.latent_dim, r.privileged_hidden, r.history_hidden
+            )
+        })
+    };
+    let pairs = [
+        (
+            "policy.actor_hidden",
+            format!("{:?}", cfg.policy.actor_hidden),
+            format!("{:?}", saved.policy.actor_hidden),
+        ),
+        (
+            "policy.critic_hidden",
+            format!("{:?}", cfg.policy.critic_hidden),
+            format!("{:?}", saved.policy.critic_hidden),
+        ),
+        (
+            "ppo.roa",
+            format!("{:?}", roa(&cfg.ppo.roa)),
+            format!("{:?}", roa(&ppo.roa)),
+        ),
+        (
+            "ppo.normalize_observations",
+            cfg.ppo.normalize_observations.to_string(),
+            ppo.normalize_observations.to_string(),
+        ),
+        (
+            "ppo.observation_limit",
+            cfg.ppo.observation_limit.to_string(),
+            ppo.observation_limit.to_string(),
+        ),
+    ];
+    let diff: Vec<String> = pairs
+        .iter()
+        .filter(|(_, a, b)| a != b)
+        .map(|(f, a, b)| format!("{f}: config.toml {a}, checkpoint {b}"))
+        .collect();
+    if diff.is_empty() {
+        return Ok(());
+    }
+    Err(Error::InvalidArgument {
+        what: run.join("config.toml").display().to_string(),
+        message: format!(
+            "describes other networks than {} holds ({}); the checkpoint is what was trained: \
+             restore the run's config.toml or point --run at the folder it belongs to",
+            run.join("checkpoint.json").display(),
+            diff.join("; ")
+        ),
+    })
+}
+
+/// A run folder's configuration and checkpoint, loaded and checked against each other, with the
+/// env an evaluation of `options` runs (its protocol's conditions) on `num_envs` envs.
+pub fn load_for_evaluation(
+    run: &Path,
+    options: &EvalOptions,
+    num_envs: usize,
+) -> Result<(TrainConfig, LocoManip, SavedRun)> {
+    options.validate()?;
+    let cfg = loco_manip_config(run)?;
+    let env = LocoManip::new(options.protocol.env_config(&cfg.env), num_envs)?;
+    let saved = load_run(run, env.spec())?;
+    check_config_matches_checkpoint(run, &cfg, &saved)?;
+    Ok((cfg, env, saved))
 }
 
 /// An evaluated run: the report and the evaluation's wall time.
@@ -91,7 +173,9 @@ pub struct EvaluatedRun {
 }
 
 /// Evaluates the policy checkpointed in `run` on `num_envs` parallel envs (pose tracking, then
-/// velocity tracking, `options`); with `curves`, also writes `<run>/training_curves.png`.
+/// velocity tracking, `options`, under `options.protocol`); with `curves`, also writes
+/// `<run>/training_curves.png`. Invalid options and a `config.toml` that disagrees with the
+/// checkpoint are refused before any step ([`load_for_evaluation`]).
 pub fn evaluate_run(
     run: &Path,
     name: &str,
@@ -99,26 +183,51 @@ pub fn evaluate_run(
     num_envs: usize,
     curves: bool,
 ) -> Result<EvaluatedRun> {
-    let cfg = loco_manip_config(run)?;
-    let mut env = LocoManip::new(eval_env_config(&cfg.env), num_envs)?;
-    let saved = load_run(run, env.spec())?;
+    let (_, env, saved) = load_for_evaluation(run, options, num_envs)?;
     if curves {
         write_task_curves(run, &saved.history)?;
     }
+    evaluate_loaded(env, &saved, name, options)
+}
+
+/// Evaluates a run loaded by [`load_for_evaluation`].
+pub fn evaluate_loaded(
+    mut env: LocoManip,
+    saved: &SavedRun,
+    name: &str,
+    options: &EvalOptions,
+) -> Result<EvaluatedRun> {
+    let num_envs = env.spec().num_envs;
     let mut policy = DeployedPolicy::new(&saved.ppo, num_envs, env.spec().actor_obs);
     let started = std::time::Instant::now();
-    let pose = evaluate_pose_tracking(&mut env, &mut policy, options)?;
-    let velocity = evaluate_velocity_tracking(&mut env, &mut policy, options)?;
+    let report = EvalReport::measure(name, &mut env, &mut policy, saved, options)?;
     Ok(EvaluatedRun {
-        report: EvalReport {
-            name: name.to_string(),
-            iterations: saved.iteration,
-            env_steps: saved.env_steps,
-            eval_envs: num_envs,
-            pose,
-            velocity,
-            options: options.clone(),
-        },
+        report,
         seconds: started.elapsed().as_secs_f64(),
     })
+}
+
+/// `pfg eval`: evaluates the policy checkpointed in `run` with `options` on `num_envs` envs
+/// and writes the report where `output` says, named by the protocol. Everything that would be
+/// refused is refused before the first step: invalid options, a `config.toml` that disagrees
+/// with the checkpoint, and a report on file of another protocol, checkpoint or env count
+/// ([`EvalOutput::check`]). `training_curves.png` is drawn into `output.out` where missing
+/// (redrawn with [`EvalOutput::redraw_figures`]).
+pub fn evaluate_into(
+    run: &Path,
+    name: &str,
+    options: &EvalOptions,
+    num_envs: usize,
+    output: &EvalOutput,
+) -> Result<(EvaluatedRun, ReportFiles)> {
+    let (_, env, saved) = load_for_evaluation(run, options, num_envs)?;
+    output.check(options, saved.iteration, num_envs)?;
+    let evaluated = evaluate_loaded(env, &saved, name, options)?;
+    let curves = output.out.join("training_curves.png");
+    if output.redraw_figures || !curves.exists() {
+        io(&output.out, std::fs::create_dir_all(&output.out))?;
+        write_task_curves_to(&curves, run, &saved.history)?;
+    }
+    let files = output.write(evaluated.report.clone())?;
+    Ok((evaluated, files))
 }
