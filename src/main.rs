@@ -138,6 +138,10 @@ enum Command {
         /// Seed of the env's commands, targets and resets (default: the run's seed + 99).
         #[arg(long)]
         seed: Option<u64>,
+        /// Drive the simulator from this exported ONNX file (`pfg export`) through the deployed
+        /// controller (the file's network and action map, the IK prior beside it).
+        #[arg(long)]
+        onnx: Option<PathBuf>,
     },
     /// Export a trained policy: `--onnx FILE` writes the deterministic actor with the
     /// observation normaliser (and the ROA history encoder) folded in (see `pfg::rl::onnx`).
@@ -267,6 +271,7 @@ fn run(cli: Cli) -> pfg::Result<()> {
             frames,
             fps,
             seed,
+            onnx,
         } => play(
             &run,
             &workflow::PlayOptions {
@@ -274,6 +279,7 @@ fn run(cli: Cli) -> pfg::Result<()> {
                 num_envs,
                 command: velocity_command(command)?,
                 seed,
+                onnx,
             },
             &workflow::Recording { gif, frames, fps },
             true,
@@ -365,8 +371,20 @@ fn run(cli: Cli) -> pfg::Result<()> {
                     pfg::rl::onnx::NormalizerPrecision::F64
                 },
             };
-            let s = workflow::export_run(&run, &onnx, &options)?;
-            println!("wrote {}: {s}", onnx.display());
+            let e = workflow::export_run(&run, &onnx, &options)?;
+            println!("wrote {}: {}", onnx.display(), e.summary);
+            if let Some((mode, path)) = &e.action_map {
+                println!(
+                    "action map ({mode:?}: the outputs are {}) in the file's metadata and {}",
+                    match mode {
+                        pfg::task::ArmAction::JointOffset =>
+                            "joint offsets around the nominal pose",
+                        pfg::task::ArmAction::IkResidual =>
+                            "leg offsets and arm residuals on the IK prior (computed beside the network)",
+                    },
+                    path.display()
+                );
+            }
             Ok(())
         }
         Command::Train {
@@ -474,6 +492,7 @@ fn quickstart(
                 wz: 0.0,
             }),
             seed: None,
+            onnx: None,
         },
         &workflow::Recording {
             gif: Some(gif.clone()),

@@ -75,3 +75,23 @@ impl<'a> DeployedPolicy<'a> {
         self.actor_dim
     }
 }
+
+/// Anything that gives a deployed policy's actions for raw actor observations: the native
+/// [`DeployedPolicy`], or an exported file run by an ONNX runtime
+/// ([`super::onnx_runtime::OnnxPolicy`], feature `onnx`).
+pub trait ActionSource {
+    /// Actions `(N, actions)` for raw actor observations `(N, actor_dim)`.
+    fn actions(&mut self, actor_obs: &[NnReal]) -> Result<Vec<NnReal>>;
+    /// Forgets what the policy keeps of the listed envs (their ROA history) after their
+    /// episodes ended.
+    fn reset_envs(&mut self, ids: &[usize]);
+}
+
+impl ActionSource for DeployedPolicy<'_> {
+    fn actions(&mut self, actor_obs: &[NnReal]) -> Result<Vec<NnReal>> {
+        self.act(actor_obs)
+    }
+    fn reset_envs(&mut self, ids: &[usize]) {
+        DeployedPolicy::reset_envs(self, ids)
+    }
+}

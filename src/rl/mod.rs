@@ -24,6 +24,8 @@ mod learner_state;
 pub mod loss;
 mod normalizer;
 pub mod onnx;
+#[cfg(feature = "onnx")]
+pub mod onnx_runtime;
 pub mod optim;
 mod policy;
 mod ppo;
@@ -33,7 +35,7 @@ mod runner;
 pub mod storage;
 pub mod tensorboard;
 
-pub use self::deploy::DeployedPolicy;
+pub use self::deploy::{ActionSource, DeployedPolicy};
 pub use self::device::ComputeDevice;
 pub use self::env::{EnvSpec, Observations, Step, VecEnv};
 pub use self::gae::{GaeInputs, gae};

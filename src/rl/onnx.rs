@@ -38,7 +38,9 @@
 //!    (`alpha = 1`) between hidden layers, a linear output: `actions`.
 //!
 //! The action noise (`log_std`), the critic and the privileged encoder are not exported. The model's
-//! `metadata_props` repeat the sizes (`pfg.actor_dim`, `pfg.actions`, `pfg.history_len`).
+//! `metadata_props` repeat the sizes (`pfg.actor_dim`, `pfg.actions`, `pfg.history_len`); `pfg
+//! export` adds a loco-manipulation run's action map (`pfg.action_mode`, `pfg.action_map`, see
+//! [`crate::task::ActionMapSpec`]), and [`onnx_metadata`] reads them back.
 
 use super::normalizer::RunningNormalizer;
 use super::ppo::Ppo;
@@ -132,7 +134,19 @@ pub fn export_onnx_with(
     path: &Path,
     options: &OnnxOptions,
 ) -> Result<OnnxSummary> {
-    let (bytes, summary) = onnx_model(ppo, actor_dim, options)?;
+    export_onnx_with_metadata(ppo, actor_dim, path, options, &[])
+}
+
+/// As [`export_onnx_with`], with `extra` metadata entries after pfg's own (`pfg export` adds
+/// the action map of a loco-manipulation run: `pfg.action_mode`, `pfg.action_map`).
+pub fn export_onnx_with_metadata(
+    ppo: &Ppo,
+    actor_dim: usize,
+    path: &Path,
+    options: &OnnxOptions,
+    extra: &[(String, String)],
+) -> Result<OnnxSummary> {
+    let (bytes, summary) = onnx_model_with_metadata(ppo, actor_dim, options, extra)?;
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".tmp");
     let tmp = std::path::PathBuf::from(tmp);
@@ -164,6 +178,16 @@ pub fn onnx_model(
     ppo: &Ppo,
     actor_dim: usize,
     options: &OnnxOptions,
+) -> Result<(Vec<u8>, OnnxSummary)> {
+    onnx_model_with_metadata(ppo, actor_dim, options, &[])
+}
+
+/// As [`onnx_model`], with `extra` metadata entries after pfg's own.
+pub fn onnx_model_with_metadata(
+    ppo: &Ppo,
+    actor_dim: usize,
+    options: &OnnxOptions,
+    extra: &[(String, String)],
 ) -> Result<(Vec<u8>, OnnxSummary)> {
     let norm = ppo.normalizers().0;
     if actor_dim == 0 || actor_dim != norm.dim() {
@@ -292,9 +316,13 @@ pub fn onnx_model(
     if let Some((len, _)) = &history {
         meta.push(("pfg.history_len", len.to_string()));
     }
+    let meta = meta
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .chain(extra.iter().cloned());
     for (k, v) in meta {
         let mut e = Pb::default();
-        e.str(1, k);
+        e.str(1, &k);
         e.str(2, &v);
         model.msg(14, e);
     }
@@ -311,6 +339,99 @@ pub fn onnx_model(
         bytes: bytes.len(),
     };
     Ok((bytes, summary))
+}
+
+/// The `metadata_props` of an ONNX model (`ModelProto` field 14, each a `StringStringEntryProto`
+/// of key (1) and value (2)), in file order. A malformed protobuf is an error saying at which
+/// byte.
+pub fn onnx_metadata(bytes: &[u8]) -> std::result::Result<Vec<(String, String)>, String> {
+    let mut out = Vec::new();
+    for (field, value) in pb_fields(bytes)? {
+        if let (14, PbValue::Bytes(entry)) = (field, value) {
+            let (mut key, mut val) = (String::new(), String::new());
+            for (f, v) in pb_fields(entry)? {
+                let text = |v: PbValue| match v {
+                    PbValue::Bytes(b) => String::from_utf8(b.to_vec())
+                        .map_err(|_| "a metadata string is not UTF-8".to_string()),
+                    PbValue::Other => Err("a metadata entry field is not a string".to_string()),
+                };
+                match f {
+                    1 => key = text(v)?,
+                    2 => val = text(v)?,
+                    _ => {}
+                }
+            }
+            out.push((key, val));
+        }
+    }
+    Ok(out)
+}
+
+/// A protobuf field's value: length-delimited bytes, or another wire type (skipped).
+enum PbValue<'a> {
+    Bytes(&'a [u8]),
+    Other,
+}
+
+/// The top-level fields of a protobuf message.
+fn pb_fields(mut b: &[u8]) -> std::result::Result<Vec<(u64, PbValue<'_>)>, String> {
+    fn varint(b: &mut &[u8], total: usize) -> std::result::Result<u64, String> {
+        let mut v = 0u64;
+        for shift in (0..64).step_by(7) {
+            let (&byte, rest) = b.split_first().ok_or_else(|| {
+                format!("protobuf ends inside a varint at byte {}", total - b.len())
+            })?;
+            *b = rest;
+            v |= u64::from(byte & 0x7f) << shift;
+            if byte & 0x80 == 0 {
+                return Ok(v);
+            }
+        }
+        Err("protobuf varint longer than 10 bytes".into())
+    }
+    let total = b.len();
+    let mut out = Vec::new();
+    while !b.is_empty() {
+        let key = varint(&mut b, total)?;
+        let (field, wire) = (key >> 3, key & 7);
+        let skip = |b: &mut &[u8], n: usize| -> std::result::Result<(), String> {
+            if b.len() < n {
+                return Err(format!("protobuf field {field} runs past the end"));
+            }
+            *b = &b[n..];
+            Ok(())
+        };
+        match wire {
+            0 => {
+                varint(&mut b, total)?;
+                out.push((field, PbValue::Other));
+            }
+            1 => {
+                skip(&mut b, 8)?;
+                out.push((field, PbValue::Other));
+            }
+            2 => {
+                let n = varint(&mut b, total)? as usize;
+                if b.len() < n {
+                    return Err(format!("protobuf field {field} runs past the end"));
+                }
+                let (v, rest) = b.split_at(n);
+                b = rest;
+                out.push((field, PbValue::Bytes(v)));
+            }
+            5 => {
+                skip(&mut b, 4)?;
+                out.push((field, PbValue::Other));
+            }
+            w => {
+                return Err(format!(
+                    "protobuf wire type {w} at byte {}",
+                    total - b.len()
+                ));
+            }
+        }
+    }
+    Ok(out)
 }
 
 /// One dense layer `y = x Wᵀ + b`, `W` `(out, in)` row-major.

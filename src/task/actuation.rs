@@ -11,8 +11,10 @@
 //! rsl_rl and legged_gym do; a policy whose means sit past a bound learns from the returns
 //! that the bound gives them.
 
+use super::config::ArmAction;
+use crate::error::{Error, Result};
 use crate::math::{NnReal, Real};
-use crate::sim::SimJoint;
+use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
 /// The env rows of `actions` (row-major `N × na`) holding a NaN or infinite entry, each with
@@ -29,24 +31,89 @@ pub fn invalid_action_rows(actions: &[NnReal], na: usize) -> Vec<(usize, String)
         .collect()
 }
 
-/// How one action row becomes PD targets (the env's fixed part).
-pub(super) struct ActionMap<'a> {
-    /// Joint positions of action 0 \[rad\].
-    pub(super) q_nominal: &'a [Real],
-    /// Radians per action unit, per joint.
-    pub(super) scales: &'a [Real],
-    /// Actions are clipped to `±clip` first.
-    pub(super) clip: Real,
-    /// Arm joint indices (in actuated-joint order) and the robot's joints, for the arm's
-    /// limits; `ik_prior` switches the IK prior on.
-    pub(super) arm: &'a [usize],
-    pub(super) joints: &'a [SimJoint],
-    pub(super) ik_prior: bool,
+/// How one action row becomes joint PD targets: every constant of the map, for the env and for
+/// a deployed controller alike ([`super::Controller`]), written beside an exported policy
+/// (`action_map.json`, and the ONNX metadata `pfg.action_map`). Joint order is the robot's
+/// actuated-joint order (`joint_names`), which is also the action order.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActionMapSpec {
+    /// How the arm's actions map ([`ArmAction`]): offsets around `q_nominal`, or residuals on
+    /// the IK prior.
+    pub mode: ArmAction,
+    /// The actuated joints, in action order.
+    pub joint_names: Vec<String>,
+    /// Joint positions of action 0 \[rad\] (the nominal stance).
+    pub q_nominal: Vec<Real>,
+    /// Radians per action unit, per joint (`env.action_scale` on the legs,
+    /// `env.arm_action_scale` on the arm).
+    pub scales: Vec<Real>,
+    /// Every action is clipped to `±clip` first (`env.action_clip`).
+    pub clip: Real,
+    /// The arm's joints (indices into the action row).
+    pub arm_joints: Vec<usize>,
+    /// The arm joints' lower and upper limits \[rad\], which clamp their targets.
+    pub arm_lower: Vec<Real>,
+    /// See `arm_lower`.
+    pub arm_upper: Vec<Real>,
+    /// The arm's actions act this many control steps late (`env.arm_action_delay`).
+    pub arm_delay: usize,
+    /// The control period \[s\] the policy was trained at.
+    pub control_dt: Real,
+    /// Under [`ArmAction::IkResidual`]: the options of the soft minimiser that gives the prior
+    /// `q_ik` (`env.soft_feasibility.options`) on the robot's arm chain and mount.
+    pub ik_prior: Option<crate::diffsim::SoftFeasibilityOptions>,
 }
 
-impl ActionMap<'_> {
+impl ActionMapSpec {
+    /// Checks the sizes agree (one scale and nominal position per joint, arm indices inside
+    /// the row, one limit pair per arm joint, the prior's options under the IK prior).
+    pub fn validate(&self) -> Result<()> {
+        let n = self.joint_names.len();
+        let bad = |m: String| {
+            Err(Error::InvalidArgument {
+                what: "action map".into(),
+                message: m,
+            })
+        };
+        if self.q_nominal.len() != n || self.scales.len() != n {
+            return bad(format!(
+                "{n} joints but {} nominal positions and {} scales",
+                self.q_nominal.len(),
+                self.scales.len()
+            ));
+        }
+        if self.arm_joints.iter().any(|&j| j >= n)
+            || self.arm_lower.len() != self.arm_joints.len()
+            || self.arm_upper.len() != self.arm_joints.len()
+        {
+            return bad(format!(
+                "arm joints {:?} and {} / {} limits do not fit {n} joints",
+                self.arm_joints,
+                self.arm_lower.len(),
+                self.arm_upper.len()
+            ));
+        }
+        if (self.mode == ArmAction::IkResidual) != self.ik_prior.is_some() {
+            return bad(format!(
+                "mode {:?} with{} IK prior options",
+                self.mode,
+                if self.ik_prior.is_some() { "" } else { "out" }
+            ));
+        }
+        if !(self.clip.is_finite() && self.clip > 0.0) {
+            return bad(format!("clip = {}: must be finite and positive", self.clip));
+        }
+        Ok(())
+    }
+
+    /// The number of actions (and joints).
+    pub fn actions(&self) -> usize {
+        self.joint_names.len()
+    }
+
     /// The action row as applied: each entry clipped to `±clip`, zeros for a rejected row.
-    pub(super) fn clipped(&self, row: &[NnReal], rejected: bool) -> Vec<Real> {
+    pub fn clipped(&self, row: &[NnReal], rejected: bool) -> Vec<Real> {
         let clip = self.clip;
         row.iter()
             .map(|&x| {
@@ -59,27 +126,27 @@ impl ActionMap<'_> {
             .collect()
     }
 
-    /// The PD targets of a clipped action `a`, appended to `targets`. `q_soft` is the env's
-    /// soft minimiser (arm joints, chain order), read under the IK prior.
-    pub(super) fn targets(&self, a: &[Real], q_soft: &[Real], targets: &mut Vec<Real>) {
+    /// The PD targets of a clipped action `a`, appended to `targets`. `q_prior` is the IK
+    /// prior (arm joints, in `arm_joints` order), read under [`ArmAction::IkResidual`].
+    pub fn targets(&self, a: &[Real], q_prior: &[Real], targets: &mut Vec<Real>) {
         let start = targets.len();
         targets.extend(
             a.iter()
-                .zip(self.q_nominal)
-                .zip(self.scales)
+                .zip(&self.q_nominal)
+                .zip(&self.scales)
                 .map(|((a, q0), k)| q0 + k * a),
         );
+        let ik_prior = self.mode == ArmAction::IkResidual;
         // The arm's targets within its joint limits in both modes: q* = clamp(q_nom + k·a)
         // (joint offsets) or clamp(q_ik + k·a) (the IK prior). A target past a limit is never
         // reached and only drives the joint into its stop at full torque.
-        for (k, &j) in self.arm.iter().enumerate() {
-            let lim = &self.joints[j].limits;
-            let q = if self.ik_prior {
-                q_soft[k] + self.scales[j] * a[j]
+        for (k, &j) in self.arm_joints.iter().enumerate() {
+            let q = if ik_prior {
+                q_prior[k] + self.scales[j] * a[j]
             } else {
                 targets[start + j]
             };
-            targets[start + j] = q.clamp(lim.lower, lim.upper);
+            targets[start + j] = q.clamp(self.arm_lower[k], self.arm_upper[k]);
         }
     }
 }

@@ -9,7 +9,7 @@
 //! final critic observations and resets in `finish_episodes` here), and the observations
 //! (`observe.rs`). The per-env task state is `state.rs`.
 
-use super::actuation::{ActionMap, delay_arm, invalid_action_rows};
+use super::actuation::{ActionMapSpec, delay_arm, invalid_action_rows};
 use super::commands::{CommandRanges, DrawLevels};
 use super::config::{ArmAction, LocoManipConfig, SoftReward};
 use super::episode::episode_terms;
@@ -53,8 +53,8 @@ pub struct LocoManip {
     pub(super) rewards: RewardSet,
     pub(super) tasks: Vec<EnvTask>,
     pub(super) q_nominal: Vec<Real>,
-    /// `action_scale` per joint (`arm_action_scale` on the arm joints).
-    pub(super) action_scales: Vec<Real>,
+    /// Actions to PD targets: every constant of the map (nominal pose, scales, clip, arm limits).
+    pub(super) action_map: ActionMapSpec,
     pub(super) arm: Vec<usize>,
     pub(super) seed: u64,
     /// The curricula's levels for new draws: target distance (see
@@ -204,6 +204,23 @@ impl LocoManip {
                 }
             })
             .collect();
+        let arm_limits = |f: fn(&crate::sim::SimJoint) -> Real| -> Vec<Real> {
+            arm.iter().map(|&j| f(&robot.joints[j])).collect()
+        };
+        let action_map = ActionMapSpec {
+            mode: cfg.arm_action,
+            joint_names: robot.joints.iter().map(|j| j.name.clone()).collect(),
+            q_nominal: q_nominal.clone(),
+            scales: action_scales,
+            clip: cfg.action_clip,
+            arm_joints: arm.clone(),
+            arm_lower: arm_limits(|j| j.limits.lower),
+            arm_upper: arm_limits(|j| j.limits.upper),
+            arm_delay: cfg.arm_action_delay,
+            control_dt: sim.options().sim.control_dt(),
+            ik_prior: (cfg.arm_action == ArmAction::IkResidual).then(|| soft_cfg.options.clone()),
+        };
+        action_map.validate()?;
         let max_steps = (cfg.episode_length_s / sim.options().sim.control_dt()).round() as usize;
         let streams = if cfg.rewards.split_streams {
             vec!["legs".to_string(), "arm".to_string()]
@@ -236,7 +253,7 @@ impl LocoManip {
             rewards,
             tasks: Vec::new(),
             q_nominal,
-            action_scales,
+            action_map,
             arm,
             seed: 0,
             levels,
@@ -290,6 +307,17 @@ impl LocoManip {
     /// The nominal joint positions the actions are offsets from.
     pub fn q_nominal(&self) -> &[Real] {
         &self.q_nominal
+    }
+
+    /// How this env's action rows become joint PD targets (what a deployed controller needs).
+    pub fn action_map(&self) -> &ActionMapSpec {
+        &self.action_map
+    }
+
+    /// The soft minimiser behind the IK prior and the soft term (the arm chain and mount of the
+    /// robot, the configured options), where one is on.
+    pub fn soft_model(&self) -> Option<&SoftFeasibility> {
+        self.soft.as_ref()
     }
 
     /// The current velocity command of env `i`.
@@ -478,9 +506,59 @@ impl VecEnv for LocoManip {
         let invalid_actions = invalid_action_rows(actions, na);
         let targets = self.actuate(actions, &invalid_actions);
         laps.add_to(&mut times.actuation);
+        self.step_from_targets(&targets, invalid_actions, laps, times)
+    }
+}
+
+impl LocoManip {
+    /// One control step with the joint PD targets `(N, 18)` \[rad\] given, by a deployed
+    /// controller ([`super::Controller`]) instead of the env's own action map: `actions` are the
+    /// policy's action rows the targets came from, which the observations' last-action items
+    /// hold (clipped as the env clips them; a row with a NaN is held as zeros). Everything after
+    /// the actuation is [`VecEnv::step`]'s.
+    pub fn step_with_targets(&mut self, targets: &[Real], actions: &[NnReal]) -> Result<Step> {
+        let n = self.spec.num_envs;
+        let na = self.spec.actions;
+        if targets.len() != n * na || actions.len() != n * na {
+            return Err(Error::Shape {
+                what: "step_with_targets targets and actions (row-major num_envs × 18 each)".into(),
+                expected: format!("{} each", n * na),
+                got: format!("{} and {}", targets.len(), actions.len()),
+            });
+        }
+        if let Some(k) = targets.iter().position(|t| !t.is_finite()) {
+            return Err(Error::NonFinite {
+                what: format!("PD target {} of env {}", k % na, k / na),
+                value: targets[k].to_string(),
+            });
+        }
+        let mut laps = crate::laps::Laps::start();
+        let mut times = self.times;
+        let invalid_actions = invalid_action_rows(actions, na);
+        for (e, t) in self.tasks.iter_mut().enumerate() {
+            let rejected = invalid_actions.iter().any(|(i, _)| *i == e);
+            let a = self
+                .action_map
+                .clipped(&actions[e * na..(e + 1) * na], rejected);
+            t.last_actions.push(a);
+        }
+        laps.add_to(&mut times.actuation);
+        self.step_from_targets(targets, invalid_actions, laps, times)
+    }
+
+    /// The control step after the actuation stage: simulation, commands, planner and FS,
+    /// rewards and terminations, episodes and resets, observations.
+    fn step_from_targets(
+        &mut self,
+        targets: &[Real],
+        invalid_actions: Vec<(usize, String)>,
+        mut laps: crate::laps::Laps,
+        mut times: StageTimes,
+    ) -> Result<Step> {
+        let n = self.spec.num_envs;
 
         // Simulation.
-        let report = self.sim.step(&targets)?;
+        let report = self.sim.step(targets)?;
         laps.add_to(&mut times.simulation);
         let diverged: Vec<usize> = report.diverged.iter().map(|(i, _)| *i).collect();
 
@@ -551,21 +629,12 @@ impl VecEnv for LocoManip {
         self.times = times;
         Ok(step)
     }
-}
 
-impl LocoManip {
     /// The actuation stage: every env's PD targets from its action row (rejected rows as
     /// action 0); records the clipped actions as the envs' last actions.
     fn actuate(&mut self, actions: &[NnReal], invalid: &[(usize, String)]) -> Vec<Real> {
         let na = self.spec.actions;
-        let map = ActionMap {
-            q_nominal: &self.q_nominal,
-            scales: &self.action_scales,
-            clip: self.cfg.action_clip,
-            arm: &self.arm,
-            joints: &self.robot.joints,
-            ik_prior: self.cfg.arm_action == ArmAction::IkResidual,
-        };
+        let map = &self.action_map;
         let mut targets = Vec::with_capacity(self.tasks.len() * na);
         for (e, t) in self.tasks.iter_mut().enumerate() {
             let rejected = invalid.iter().any(|(i, _)| *i == e);

@@ -10,6 +10,7 @@
 mod actuation;
 mod commands;
 mod config;
+mod controller;
 mod env;
 mod episode;
 pub mod eval;
@@ -21,12 +22,13 @@ pub mod rewards;
 mod state;
 pub mod terminations;
 
-pub use actuation::{delay_arm, invalid_action_rows};
+pub use actuation::{ActionMapSpec, delay_arm, invalid_action_rows};
 pub use commands::{CommandRanges, DrawLevels, HOLD_FOREVER, command_ranges};
 pub use config::{
     ArmAction, CommandCurriculum, CommandOptions, LocoManipConfig, NoiseOptions, RewardOptions,
     SoftFeasibilityTerm, SoftReward, TerminationOptions,
 };
+pub use controller::{Controller, IkPrior};
 pub use env::{LocoManip, StageTimes};
 pub use eval::{
     EvalOptions, EvalProtocol, EvalReport, evaluate_pose_tracking, evaluate_velocity_tracking,

@@ -14,7 +14,7 @@ pub use ablation::{
     AblationFiles, AblationPlan, AblationProgress, AblationRun, MethodSpec, MethodSummary,
     SeedStat, ablate,
 };
-pub use export::export_run;
+pub use export::{ACTION_MAP_KEY, ExportedRun, action_map_from_metadata, export_run};
 pub use play::{PlayOptions, PlayRow, PlaySummary, Recording, play};
 pub use report::{EvalOutput, ReportFiles, write_report};
 pub use run_dir::{

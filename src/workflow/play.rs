@@ -5,7 +5,7 @@
 use super::run_dir::{check_config_matches_checkpoint, io, loco_manip_config};
 use crate::error::{Error, Result};
 use crate::math::Real;
-use crate::rl::{DeployedPolicy, VecEnv, load_run};
+use crate::rl::{DeployedPolicy, Step, VecEnv, load_run};
 use crate::task::{HOLD_FOREVER, LocoManip, VelocityCommand, eval::velocity_errors};
 use std::path::{Path, PathBuf};
 
@@ -21,6 +21,10 @@ pub struct PlayOptions {
     pub command: Option<VelocityCommand>,
     /// The env seed; `None`: the run's seed + 99 (episodes it did not train on).
     pub seed: Option<u64>,
+    /// Drive the simulator from this exported ONNX file (`pfg export`) through the deployed
+    /// controller ([`crate::task::Controller`]: the file's network, its action map, the IK prior
+    /// beside it) instead of the checkpoint; `None`: the checkpoint (feature `onnx` for a file).
+    pub onnx: Option<PathBuf>,
 }
 
 /// What `play` records of env 0 (default: nothing, at 12.5 fps when asked).
@@ -125,8 +129,16 @@ pub fn play(
     let mut env = LocoManip::new(env_cfg, num_envs)?;
     let saved = load_run(run, env.spec())?;
     check_config_matches_checkpoint(run, &cfg, &saved)?;
-    let mut policy = DeployedPolicy::new(&saved.ppo, num_envs, env.spec().actor_obs);
+    let mut driver = match &options.onnx {
+        None => Driver::Native(DeployedPolicy::new(
+            &saved.ppo,
+            num_envs,
+            env.spec().actor_obs,
+        )),
+        Some(path) => onnx_driver(path, &env, num_envs)?,
+    };
     let mut obs = env.reset(options.seed.unwrap_or(cfg.runner.seed.wrapping_add(99)))?;
+    driver.restart(&env, &(0..num_envs).collect::<Vec<_>>())?;
     if let Some(cmd) = fixed {
         for i in 0..num_envs {
             env.set_command(i, cmd, HOLD_FOREVER);
@@ -174,13 +186,12 @@ pub fn play(
     };
     record(&env, 0.0, 0)?;
     for k in 0..steps {
-        let a = policy.act(&obs.actor)?;
-        let step = env.step(&a)?;
+        let step = driver.step(&mut env, &obs.actor)?;
         let ended: Vec<usize> = (0..num_envs)
             .filter(|&i| step.terminated[i] || step.truncated[i])
             .collect();
         falls += (0..num_envs).filter(|&i| step.terminated[i]).count();
-        policy.reset_envs(&ended);
+        driver.restart(&env, &ended)?;
         obs = step.obs;
         if let (Some(cmd), false) = (fixed, ended.is_empty()) {
             // A reset draws a new random command; keep the requested one.
@@ -239,5 +250,96 @@ pub fn play(
             0
         },
         frame_size: view.size,
+    })
+}
+
+/// What acts in `play`: the checkpoint's policy through the env's action map, or an exported
+/// file through the deployed controller.
+enum Driver<'a> {
+    Native(DeployedPolicy<'a>),
+    #[cfg(feature = "onnx")]
+    Onnx(Box<crate::task::Controller<crate::rl::onnx_runtime::OnnxPolicy>>),
+}
+
+impl Driver<'_> {
+    /// One control step from the actor observations.
+    fn step(&mut self, env: &mut LocoManip, actor: &[crate::math::NnReal]) -> Result<Step> {
+        match self {
+            Driver::Native(p) => {
+                let a = p.act(actor)?;
+                env.step(&a)
+            }
+            #[cfg(feature = "onnx")]
+            Driver::Onnx(c) => {
+                let targets = c.pd_targets(actor)?;
+                let step = env.step_with_targets(&targets, c.last_actions())?;
+                Ok(step)
+            }
+        }
+    }
+
+    /// After a step (or the reset, `ended` = every env): the ended envs restart, and under the
+    /// IK prior the prior follows every env's trunk and reference, as the env's own does.
+    fn restart(&mut self, env: &LocoManip, ended: &[usize]) -> Result<()> {
+        match self {
+            Driver::Native(p) => {
+                p.reset_envs(ended);
+                Ok(())
+            }
+            #[cfg(feature = "onnx")]
+            Driver::Onnx(c) => {
+                let arm = c.action_map().arm_joints.clone();
+                for &i in ended {
+                    let q = &env.sim().readout(i).q;
+                    let q_arm: Vec<crate::math::Real> = arm.iter().map(|&j| q[j]).collect();
+                    c.reset_env(i, &q_arm)?;
+                }
+                let n = env.spec().num_envs;
+                let trunks: Vec<_> = (0..n).map(|i| env.sim().readout(i).trunk_pose).collect();
+                let refs: Vec<_> = (0..n).map(|i| env.ee_target(i).0).collect();
+                c.update_prior(&trunks, &refs)
+            }
+        }
+    }
+}
+
+#[cfg(feature = "onnx")]
+fn onnx_driver<'a>(path: &Path, env: &LocoManip, num_envs: usize) -> Result<Driver<'a>> {
+    let policy = crate::rl::onnx_runtime::OnnxPolicy::load(path, num_envs)?;
+    let what = path.display().to_string();
+    let map = super::export::action_map_from_metadata(policy.metadata(), &what)?;
+    if map != *env.action_map() {
+        return Err(Error::InvalidArgument {
+            what,
+            message: "its action map differs from the run's (another run's file, or the run's \
+                      config changed since the export): export it again"
+                .into(),
+        });
+    }
+    if policy.actor_dim() != env.spec().actor_obs {
+        return Err(Error::Shape {
+            what: format!("{what} observations"),
+            expected: format!("the run's {}", env.spec().actor_obs),
+            got: policy.actor_dim().to_string(),
+        });
+    }
+    let prior = match env.soft_model() {
+        Some(soft) if map.mode == crate::task::ArmAction::IkResidual => {
+            let q0: Vec<crate::math::Real> =
+                map.arm_joints.iter().map(|&j| map.q_nominal[j]).collect();
+            Some(crate::task::IkPrior::new(soft.clone(), num_envs, &q0)?)
+        }
+        _ => None,
+    };
+    Ok(Driver::Onnx(Box::new(crate::task::Controller::new(
+        policy, map, num_envs, prior,
+    )?)))
+}
+
+#[cfg(not(feature = "onnx"))]
+fn onnx_driver<'a>(path: &Path, _env: &LocoManip, _num_envs: usize) -> Result<Driver<'a>> {
+    Err(Error::InvalidArgument {
+        what: path.display().to_string(),
+        message: "this pfg was built without the `onnx` feature, which runs exported files".into(),
     })
 }
