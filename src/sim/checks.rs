@@ -26,7 +26,7 @@ pub enum Outcome {
 pub struct StanceReport {
     /// Trunk height at the end \[m\].
     pub height: Real,
-    /// Peak-to-peak trunk height over the second half [m].
+    /// Peak-to-peak trunk height over the second half \[m\].
     pub height_drift: Real,
     /// Largest horizontal trunk displacement over the second half \[m\].
     pub xy_drift: Real,

@@ -126,7 +126,7 @@ pub struct ExplosionLimits {
     pub max_angular_speed: Real,
     /// Largest joint speed [rad/s] (default 200).
     pub max_joint_speed: Real,
-    /// Largest distance of the trunk from its reset position [m] (default 1000).
+    /// Largest distance of the trunk from its reset position \[m\] (default 1000).
     pub max_distance: Real,
 }
 
@@ -207,7 +207,7 @@ pub struct SimOptions {
     pub pd: PdOptions,
     /// Divergence detection.
     pub explosion: ExplosionLimits,
-    /// Penetration depth [m] above which a contact point counts as a collision (default 0:
+    /// Penetration depth \[m\] above which a contact point counts as a collision (default 0:
     /// any penetrating point; speculative contacts at positive distance never count).
     pub collision_depth: Real,
 }

@@ -131,11 +131,11 @@ pub struct PerturbationOptions {
     pub push_max_dv: Real,
     /// Seconds between resamples of the external wrenches, drawn per world (default [2, 5]).
     pub wrench_interval_s: Range,
-    /// Largest force at the EE [N] (default 10).
+    /// Largest force at the EE \[N\] (default 10).
     pub ee_force_max: Real,
     /// Largest torque at the EE [N·m] (default 1).
     pub ee_torque_max: Real,
-    /// Largest force at the trunk [N] (default 20).
+    /// Largest force at the trunk \[N\] (default 20).
     pub trunk_force_max: Real,
     /// Largest torque at the trunk [N·m] (default 4).
     pub trunk_torque_max: Real,

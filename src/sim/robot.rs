@@ -127,7 +127,7 @@ pub struct SimRobot {
     pub ee_chain: Chain,
     /// For each joint of `ee_chain`, its index in [`Self::joints`].
     pub ee_chain_joints: Vec<usize>,
-    /// Total mass [kg].
+    /// Total mass \[kg\].
     pub total_mass: Real,
     /// The mesh collision shapes left out of the simulation, as `(link, mesh file)`: the
     /// simulator collides with the URDF's primitives only (boxes, spheres, cylinders, capsules)

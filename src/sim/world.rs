@@ -145,7 +145,7 @@ impl World {
         from_gpose(self.physics.bodies[self.bodies[body]].position())
     }
 
-    /// Masses of every body as simulated (randomization applied) [kg], body order.
+    /// Masses of every body as simulated (randomization applied) \[kg\], body order.
     pub fn body_masses(&self) -> Vec<Real> {
         self.robot
             .bodies
@@ -155,7 +155,7 @@ impl World {
             .collect()
     }
 
-    /// Masses of the arm bodies [kg] (the paper's critic observes them).
+    /// Masses of the arm bodies \[kg\] (the paper's critic observes them).
     pub fn arm_link_masses(&self) -> Vec<Real> {
         let m = self.body_masses();
         self.robot

@@ -1,6 +1,6 @@
 //! What the `pfg` commands do, as library functions (the CLI in `src/main.rs` only parses and
 //! prints): a run folder's configuration and training ([`run_dir`]), its evaluation with the
-//! paper's metrics and the report files ([`report`]), watching a policy ([`play`]), the
+//! paper's metrics and the report files ([`report`]), watching a policy ([`play()`]), the
 //! ablation ([`ablation`]) and the ONNX export ([`export`]). They return what they measured;
 //! none prints (training draws the runner's progress bar when `runner.progress` is on).
 
