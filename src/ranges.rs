@@ -486,6 +486,31 @@ fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
     c.real_pair("env.commands.curriculum.vx", cc.vx, I::FINITE);
     c.real_pair("env.commands.curriculum.vy", cc.vy, I::FINITE);
     c.real_pair("env.commands.curriculum.wz", cc.wz, I::FINITE);
+    let g = &cm.gated;
+    c.real(
+        "env.commands.gated.threshold",
+        g.threshold,
+        I::open_closed(0.0, 1.0),
+    );
+    c.real("env.commands.gated.step", g.step, I::open_closed(0.0, 1.0));
+    c.int(
+        "env.commands.gated.min_episodes",
+        g.min_episodes as u64,
+        I::at_least(1.0),
+    );
+    c.int(
+        "env.commands.gated.start_iteration",
+        g.start_iteration as u64,
+        I::NON_NEGATIVE,
+    );
+    c.real_pair("env.commands.gated.vx", g.vx, I::FINITE);
+    c.real_pair("env.commands.gated.vy", g.vy, I::FINITE);
+    c.real_pair("env.commands.gated.wz", g.wz, I::FINITE);
+    c.require(!(g.enabled && cc.enabled), || {
+        "env.commands.gated and env.commands.curriculum are both enabled: the ranges follow one \
+         curriculum, gated on performance or scheduled by iteration"
+            .to_string()
+    });
 
     let pl = &e.planner;
     c.real("env.planner.radius", pl.radius, I::POSITIVE);

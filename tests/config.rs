@@ -261,3 +261,26 @@ fn potential_shaping_with_another_discount_than_ppo_is_refused() {
     assert_eq!(same.unwrap().env.soft_feasibility.gamma, 0.995);
     assert!(TrainConfig::from_toml_str("", "s.toml", &sets("0.9", "0.995", "plain")).is_ok());
 }
+
+/// The gated and the scheduled command curricula are one or the other; the gate's fields have
+/// ranges.
+#[test]
+fn gated_and_scheduled_command_curricula_together_are_refused() {
+    let both = [
+        "env.commands.gated.enabled=true".to_string(),
+        "env.commands.curriculum.enabled=true".to_string(),
+    ];
+    let e = TrainConfig::from_toml_str("", "both.toml", &both)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("env.commands.gated and env.commands.curriculum"),
+        "{e}"
+    );
+    let e = TrainConfig::from_toml_str("", "g.toml", &["env.commands.gated.threshold=1.5".into()])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("env.commands.gated.threshold"), "{e}");
+    let ok = TrainConfig::from_toml_str("", "g.toml", &["env.commands.gated.enabled=true".into()]);
+    assert!(ok.unwrap().env.commands.gated.enabled);
+}

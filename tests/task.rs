@@ -496,6 +496,7 @@ fn command_curriculum_widens_the_ranges_on_its_schedule() {
             vy: [-0.5, -0.5],
             wz: [0.4, 0.4],
         },
+        ..Default::default()
     };
     let mut env = LocoManip::new(cfg, 2).unwrap();
     env.reset(1).unwrap();
@@ -1368,4 +1369,128 @@ fn arm_targets_are_clamped_to_the_joint_limits_under_joint_offsets() {
             "{on_a_limit} arm joints on a limit at ±5 rad offsets"
         );
     }
+}
+
+/// The gated rule: the level grows by `step` only when enough episodes ended, their mean
+/// per-step velocity-tracking reward reached the threshold and the start is passed; it is
+/// capped at 1 and never falls.
+#[test]
+fn gated_command_level_follows_legged_gyms_rule() {
+    use pfg::task::{GateTally, GatedCommandCurriculum, gated_level};
+    let g = GatedCommandCurriculum {
+        enabled: true,
+        threshold: 0.8,
+        step: 0.25,
+        min_episodes: 4,
+        start_iteration: 10,
+        ..Default::default()
+    };
+    let tally = |mean: f64, episodes: usize| GateTally {
+        sum: mean * episodes as f64,
+        episodes,
+    };
+    assert_eq!(
+        gated_level(&g, 0.0, tally(0.9, 8), 9),
+        0.0,
+        "before the start"
+    );
+    assert_eq!(gated_level(&g, 0.0, tally(0.9, 8), 10), 0.25);
+    assert_eq!(
+        gated_level(&g, 0.5, tally(0.8, 4), 11),
+        0.75,
+        "the threshold itself passes"
+    );
+    assert_eq!(
+        gated_level(&g, 0.5, tally(0.79, 40), 11),
+        0.5,
+        "below the threshold"
+    );
+    assert_eq!(
+        gated_level(&g, 0.5, tally(1.0, 3), 11),
+        0.5,
+        "too few episodes"
+    );
+    assert_eq!(
+        gated_level(&g, 0.5, GateTally::default(), 11),
+        0.5,
+        "none ended"
+    );
+    assert_eq!(
+        gated_level(&g, 0.9, tally(0.95, 8), 12),
+        1.0,
+        "capped at the final ranges"
+    );
+    // The ranges at a level: each end linear between the base and the final ranges.
+    let o = pfg::task::CommandOptions {
+        gated: g,
+        ..Default::default()
+    };
+    let r = pfg::task::gated_ranges(&o, 0.5);
+    assert!((r.vx[0] + 1.15).abs() < 1e-12 && (r.vx[1] - 1.15).abs() < 1e-12);
+    assert!((r.vy[0] + 0.9).abs() < 1e-12 && (r.wz[1] - 1.15).abs() < 1e-12);
+    assert_eq!(pfg::task::gated_ranges(&o, 0.0).vy, o.vy);
+}
+
+/// In the env: episodes that end (time-outs every 4 steps) feed the gate; with a threshold
+/// every episode passes, each reported iteration widens the ranges by a step, the level is
+/// logged as `command_level`, a repeated report of the same iteration changes nothing, and a
+/// restored state continues the level.
+#[test]
+fn gated_command_curriculum_widens_on_ended_episodes_and_resumes() {
+    use pfg::task::GatedCommandCurriculum;
+    let mut cfg = quiet_cfg();
+    cfg.episode_length_s = 0.08;
+    cfg.commands.gated = GatedCommandCurriculum {
+        enabled: true,
+        threshold: 1e-9,
+        step: 0.5,
+        min_episodes: 2,
+        ..Default::default()
+    };
+    let base = pfg::task::CommandOptions::default();
+    let mut env = LocoManip::new(cfg.clone(), 2).unwrap();
+    env.reset(2).unwrap();
+    env.set_training_progress(0);
+    assert_eq!(env.command_ranges().vx, base.vx);
+    let zeros = vec![0.0f32; 2 * 18];
+    let mut logged = Vec::new();
+    for _ in 0..4 {
+        let s = env.step(&zeros).unwrap();
+        logged.extend(
+            s.episode_terms
+                .iter()
+                .filter(|(n, _)| n == "command_level")
+                .map(|(_, v)| *v),
+        );
+    }
+    assert_eq!(logged, [0.0], "one time-out of both envs, at level 0");
+    env.set_training_progress(1);
+    let half = env.command_ranges();
+    assert!((half.vx[1] - 1.15).abs() < 1e-12, "{half:?}");
+    env.set_training_progress(1);
+    assert_eq!(env.command_ranges(), half, "the same iteration again");
+    env.set_training_progress(2);
+    assert_eq!(
+        env.command_ranges(),
+        half,
+        "no episode ended in iteration 1"
+    );
+    let snap = env.save_state().unwrap();
+    let mut again = LocoManip::new(cfg.clone(), 2).unwrap();
+    again.reset(9).unwrap();
+    again.load_state(&snap).unwrap();
+    for _ in 0..4 {
+        again.step(&zeros).unwrap();
+    }
+    again.set_training_progress(3);
+    assert_eq!(
+        again.command_ranges().vx,
+        [-1.3, 1.3],
+        "the restored level went on"
+    );
+    // Without the gate nothing is logged as command_level.
+    let mut plain = LocoManip::new(quiet_cfg(), 1).unwrap();
+    plain.reset(2).unwrap();
+    let s = plain.step(&zeros[..18]).unwrap();
+    assert!(s.episode_terms.iter().all(|(n, _)| n != "command_level"));
 }

@@ -2,13 +2,14 @@
 //! reference trajectory (a cubic SE(3) path in {Proj}, drawn when the last one and its hold
 //! ended).
 
-use super::config::{CommandOptions, LocoManipConfig};
+use super::config::{CommandOptions, GatedCommandCurriculum, LocoManipConfig};
 use super::planner::{EeTrajectory, PlannerOptions, TargetSampler, proj_frame, uniform_in};
 use super::rewards::VelocityCommand;
 use super::state::EnvTask;
 use crate::math::Real;
 use crate::sim::Readout;
 use rand::Rng;
+use serde::{Deserialize, Serialize};
 
 /// A hold time \[s\] that never runs out in practice (about 32 years of simulated time): a
 /// command or EE goal set by hand with it stays until it is replaced.
@@ -65,6 +66,36 @@ pub fn command_ranges(options: &CommandOptions, iteration: usize) -> CommandRang
     } else {
         (iteration - c.start_iteration) as Real / (c.end_iteration - c.start_iteration) as Real
     };
+    let last = CommandRanges {
+        vx: c.vx,
+        vy: c.vy,
+        wz: c.wz,
+    };
+    ranges_at_level(base, last, l)
+}
+
+/// The ranges of the gated curriculum at level `level` (those of `options` at 0, its final
+/// ranges at 1).
+pub fn gated_ranges(options: &CommandOptions, level: Real) -> CommandRanges {
+    let g = &options.gated;
+    ranges_at_level(
+        CommandRanges {
+            vx: options.vx,
+            vy: options.vy,
+            wz: options.wz,
+        },
+        CommandRanges {
+            vx: g.vx,
+            vy: g.vy,
+            wz: g.wz,
+        },
+        level,
+    )
+}
+
+/// The ranges at level `λ ∈ [0, 1]` between `base` and `last`, each end linear in `λ`.
+pub fn ranges_at_level(base: CommandRanges, last: CommandRanges, level: Real) -> CommandRanges {
+    let l = level.clamp(0.0, 1.0);
     let lerp = |a: [Real; 2], b: [Real; 2]| {
         if l >= 1.0 {
             b
@@ -73,10 +104,51 @@ pub fn command_ranges(options: &CommandOptions, iteration: usize) -> CommandRang
         }
     };
     CommandRanges {
-        vx: lerp(base.vx, c.vx),
-        vy: lerp(base.vy, c.vy),
-        wz: lerp(base.wz, c.wz),
+        vx: lerp(base.vx, last.vx),
+        vy: lerp(base.vy, last.vy),
+        wz: lerp(base.wz, last.wz),
     }
+}
+
+/// What the episodes that ended in one iteration tell the gated curriculum: the sum of their
+/// per-step velocity-tracking rewards and their count.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct GateTally {
+    /// Σ over the ended episodes of their mean per-step velocity-tracking reward.
+    pub sum: Real,
+    /// Ended episodes.
+    pub episodes: usize,
+}
+
+/// The gated curriculum's level after an iteration whose ended episodes are `tally`: `level +
+/// step` (at most 1) when `iteration ≥ start_iteration`, at least `min_episodes` ended and
+/// their mean reached `threshold`; `level` otherwise (it never falls).
+pub fn gated_level(
+    gate: &GatedCommandCurriculum,
+    level: Real,
+    tally: GateTally,
+    iteration: usize,
+) -> Real {
+    let passed = iteration >= gate.start_iteration
+        && tally.episodes >= gate.min_episodes.max(1)
+        && tally.sum / tally.episodes as Real >= gate.threshold;
+    if passed {
+        (level + gate.step).min(1.0)
+    } else {
+        level
+    }
+}
+
+/// The gated curriculum's state in an env: the level, the tally of the iteration in progress,
+/// and the iteration it was last advanced for (so a repeated call changes nothing).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct GateState {
+    /// `λ ∈ [0, 1]`.
+    pub level: Real,
+    /// The ended episodes of the iteration in progress.
+    pub tally: GateTally,
+    /// The iteration whose progress was last reported.
+    pub iteration: usize,
 }
 
 /// A velocity command: zero with probability `zero_probability`, else uniform in `ranges`.

@@ -23,8 +23,11 @@ pub struct CommandOptions {
     pub resample_s: Real,
     /// Probability that a draw is the zero command (standing; default 0.2).
     pub zero_probability: Real,
-    /// Widening of the three ranges over training (default: off).
+    /// Widening of the three ranges over training on a schedule of iterations (default: off).
     pub curriculum: CommandCurriculum,
+    /// Widening of the three ranges gated on the velocity tracking (legged_gym's rule; default:
+    /// off; not with `curriculum`).
+    pub gated: GatedCommandCurriculum,
 }
 
 impl Default for CommandOptions {
@@ -36,6 +39,52 @@ impl Default for CommandOptions {
             resample_s: 10.0,
             zero_probability: 0.2,
             curriculum: CommandCurriculum::default(),
+            gated: GatedCommandCurriculum::default(),
+        }
+    }
+}
+
+/// A velocity-command curriculum gated on performance (legged_gym's rule): the ranges sit at a
+/// level `λ ∈ [0, 1]` between those of [`CommandOptions`] (`λ = 0`) and this struct's final
+/// ranges (`λ = 1`), each end linear in `λ`; before every iteration from `start_iteration` on,
+/// `λ` grows by `step` when the episodes that ended in the iteration before (at least
+/// `min_episodes` of them) tracked velocity well: their mean per-step velocity-tracking reward
+/// `exp(−|v_cmd − v|/σ)` (the `linear_velocity` term unweighted, at most 1) reaches
+/// `threshold`. `λ` never falls. It is logged per iteration (`command_level` in `terms.csv`)
+/// and kept in the checkpoint, so a resumed run continues it. Only new draws use the ranges.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GatedCommandCurriculum {
+    /// Master switch (default false).
+    pub enabled: bool,
+    /// The mean per-step velocity-tracking reward (of its maximum, 1) that widens the ranges
+    /// (default 0.8, legged_gym's fraction).
+    pub threshold: Real,
+    /// How far one passed gate moves `λ` (default 0.1: ten passes to the final ranges).
+    pub step: Real,
+    /// Ended episodes an iteration needs for its gate to count (default 8).
+    pub min_episodes: usize,
+    /// No widening before this many iterations are done (default 0).
+    pub start_iteration: usize,
+    /// Final forward speed range \[m/s\] (default [−1.3, 1.3], the evaluation's).
+    pub vx: [Real; 2],
+    /// Final lateral speed range \[m/s\] (default [−1.3, 1.3]).
+    pub vy: [Real; 2],
+    /// Final yaw-rate range \[rad/s\] (default [−1.3, 1.3]).
+    pub wz: [Real; 2],
+}
+
+impl Default for GatedCommandCurriculum {
+    fn default() -> Self {
+        GatedCommandCurriculum {
+            enabled: false,
+            threshold: 0.8,
+            step: 0.1,
+            min_episodes: 8,
+            start_iteration: 0,
+            vx: [-1.3, 1.3],
+            vy: [-1.3, 1.3],
+            wz: [-1.3, 1.3],
         }
     }
 }

@@ -10,9 +10,9 @@
 //! (`observe.rs`). The per-env task state is `state.rs`.
 
 use super::actuation::{ActionMapSpec, delay_arm, invalid_action_rows};
-use super::commands::{CommandRanges, DrawLevels};
+use super::commands::{CommandRanges, DrawLevels, GateState, GateTally, gated_level, gated_ranges};
 use super::config::{ArmAction, LocoManipConfig, SoftReward};
-use super::episode::episode_terms;
+use super::episode::{episode_terms, velocity_tracking_reward};
 use super::observations::{ACTOR_ITEMS, CRITIC_ITEMS, ObsItem, layout_dim};
 use super::observe::{SOFT_LEAN, critic_one};
 use super::planner::{EeTrajectory, TargetSampler, curriculum_level, proj_frame};
@@ -61,6 +61,8 @@ pub struct LocoManip {
     /// [`super::planner::PlannerOptions::curriculum_iterations`]) and command ranges (see
     /// [`super::config::CommandCurriculum`]).
     pub(super) levels: DrawLevels,
+    /// The gated command curriculum's level and tally ([`super::config::GatedCommandCurriculum`]).
+    pub(super) gate: GateState,
     /// Where training's EE targets come from ([`super::planner::PlannerOptions::targets`]).
     pub(super) targets: TargetSampler,
     /// `F_soft` and its minimiser, where a soft feature is on.
@@ -257,6 +259,7 @@ impl LocoManip {
             arm,
             seed: 0,
             levels,
+            gate: GateState::default(),
             targets,
             soft,
             actor_layout,
@@ -469,6 +472,16 @@ impl VecEnv for LocoManip {
     fn set_training_progress(&mut self, iteration: usize) {
         let target = curriculum_level(&self.cfg.planner, iteration);
         self.levels = DrawLevels::at(&self.cfg, iteration, target);
+        let gated = &self.cfg.commands.gated;
+        if gated.enabled {
+            if iteration != self.gate.iteration {
+                // The tally is of the iteration just finished.
+                self.gate.level = gated_level(gated, self.gate.level, self.gate.tally, iteration);
+                self.gate.tally = GateTally::default();
+                self.gate.iteration = iteration;
+            }
+            self.levels.commands = gated_ranges(&self.cfg.commands, self.gate.level);
+        }
     }
 
     /// Adds the force to env `env`'s trunk during the next control step (world frame, on top
@@ -730,6 +743,16 @@ impl LocoManip {
         }
         let ended: Vec<&EnvTask> = done.iter().map(|&i| &self.tasks[i]).collect();
         step.episode_terms = episode_terms(self.rewards.terms(), &ended);
+        if self.cfg.commands.gated.enabled {
+            for t in &ended {
+                if let Some(v) = velocity_tracking_reward(self.rewards.terms(), t) {
+                    self.gate.tally.sum += v;
+                    self.gate.tally.episodes += 1;
+                }
+            }
+            step.episode_terms
+                .push(("command_level".into(), self.gate.level as NnReal));
+        }
         self.sim.reset(done)?;
         for &i in done {
             let rng = self.tasks[i].rng.clone();
@@ -744,6 +767,7 @@ impl LocoManip {
             "seed": self.seed,
             "worlds": self.sim.snapshot(),
             "tasks": self.tasks,
+            "gate": self.gate,
         });
         Ok(v)
     }
@@ -776,8 +800,13 @@ impl LocoManip {
                 self.rewards.terms().len()
             )));
         }
+        let gate: GateState = match v.get("gate") {
+            Some(g) => serde_json::from_value(g.clone()).map_err(|e| bad(e.to_string()))?,
+            None => GateState::default(),
+        };
         self.sim.restore(&worlds)?;
         self.tasks = tasks;
+        self.gate = gate;
         self.seed = v["seed"].as_u64().unwrap_or(0);
         // A checkpoint written without the soft options holds no minimisers: compute them now,
         // before a step reads them.

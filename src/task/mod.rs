@@ -23,10 +23,13 @@ mod state;
 pub mod terminations;
 
 pub use actuation::{ActionMapSpec, delay_arm, invalid_action_rows};
-pub use commands::{CommandRanges, DrawLevels, HOLD_FOREVER, command_ranges};
+pub use commands::{
+    CommandRanges, DrawLevels, GateState, GateTally, HOLD_FOREVER, command_ranges, gated_level,
+    gated_ranges, ranges_at_level,
+};
 pub use config::{
-    ArmAction, CommandCurriculum, CommandOptions, LocoManipConfig, NoiseOptions, RewardOptions,
-    SoftFeasibilityTerm, SoftReward, TerminationOptions,
+    ArmAction, CommandCurriculum, CommandOptions, GatedCommandCurriculum, LocoManipConfig,
+    NoiseOptions, RewardOptions, SoftFeasibilityTerm, SoftReward, TerminationOptions,
 };
 pub use controller::{Controller, IkPrior};
 pub use env::{LocoManip, StageTimes};
