@@ -316,6 +316,23 @@ fn custom_op_and_tensor_op_paths_agree() {
     }
 }
 
+/// A random trunk pose (height 0.25–0.5 m, roll ±0.2, pitch ±0.4, yaw 0.7), a uniform random arm
+/// configuration and the world EE pose it reaches from that trunk.
+fn random_reach(sf: &SoftFeasibility, rng: &mut ChaCha8Rng) -> (Pose, Vec<Real>, Pose) {
+    let arm = sf.chain();
+    let trunk = pfg::math::pose_from_xyz_rpy(
+        [0.2, -0.1, rng.random_range(0.25..0.5)],
+        [
+            rng.random_range(-0.2..0.2),
+            rng.random_range(-0.4..0.4),
+            0.7,
+        ],
+    );
+    let q = arm.sample_uniform(rng);
+    let reach = trunk * sf.mount() * arm.forward(&q).unwrap();
+    (trunk, q, reach)
+}
+
 #[test]
 fn lean_direction_matches_finite_differences_and_candle_autograd() {
     // `evaluate_with_lean` (nalgebra, the training path) against central differences of F_soft
@@ -329,16 +346,7 @@ fn lean_direction_matches_finite_differences_and_candle_autograd() {
     let dev = Device::Cpu;
     let (mut inside, mut outside, mut fd_checked) = (0, 0, 0);
     for case in 0..24 {
-        let trunk = pfg::math::pose_from_xyz_rpy(
-            [0.2, -0.1, rng.random_range(0.25..0.5)],
-            [
-                rng.random_range(-0.2..0.2),
-                rng.random_range(-0.4..0.4),
-                0.7,
-            ],
-        );
-        let q = arm.sample_uniform(&mut rng);
-        let reach = trunk * sf.mount() * arm.forward(&q).unwrap();
+        let (trunk, q, reach) = random_reach(&sf, &mut rng);
         let off = (case % 4) as Real * 0.08;
         let target = Pose::from_parts(
             (reach.translation.vector + Vec3::new(off, 0.4 * off, -0.6 * off)).into(),
@@ -609,20 +617,10 @@ fn stationarity_residual(sf: &SoftFeasibility, x: &Pose, q: &[Real]) -> Real {
 #[test]
 fn lean_gradient_matches_finite_differences_at_offsets_up_to_60_cm() {
     let sf = SoftFeasibility::aliengo_z1();
-    let arm = sf.chain().clone();
     let mut rng = ChaCha8Rng::seed_from_u64(41);
     let (mut stationary, mut far_stationary, mut stalls) = (0, 0, 0);
     for case in 0..40 {
-        let trunk = pfg::math::pose_from_xyz_rpy(
-            [0.2, -0.1, rng.random_range(0.25..0.5)],
-            [
-                rng.random_range(-0.2..0.2),
-                rng.random_range(-0.4..0.4),
-                0.7,
-            ],
-        );
-        let q = arm.sample_uniform(&mut rng);
-        let reach = trunk * sf.mount() * arm.forward(&q).unwrap();
+        let (trunk, q, reach) = random_reach(&sf, &mut rng);
         let off = 0.6 * (case % 8) as Real / 7.0;
         let dir = Vec3::new(
             rng.random_range(-1.0..1.0),
