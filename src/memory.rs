@@ -9,8 +9,8 @@
 //! a `perf` profile of `benches/ppo.rs`'s `ppo_train_step_4096` (2 cores, glibc 2.36) the page
 //! faults, zeroing and unmapping took ~11 % of the samples and `memset` another 3 %.
 //!
-//! [`keep_freed_memory`] sets `M_MMAP_THRESHOLD` to 32 MiB (glibc's largest: blocks below it come
-//! from the heap) and `M_TRIM_THRESHOLD` to 1 GiB, so freed buffers stay mapped and the next
+//! [`keep_freed_memory`] sets `M_MMAP_THRESHOLD` to 32 MiB (the ceiling of glibc's own dynamic
+//! threshold on 64-bit; `mallopt` takes larger values too: blocks below it come from the heap) and `M_TRIM_THRESHOLD` to 1 GiB, so freed buffers stay mapped and the next
 //! minibatch reuses their pages. The process keeps up to its peak heap mapped: peak RSS 72 → 75 MB
 //! for 10 iterations of `pfg train --config configs/unified.toml`, 132 → 146 MB for the bench. Values, seeds and results do not change: only where the bytes live.
 //! `pfg`'s binary, its training examples and `benches/ppo.rs` call it first thing; a program

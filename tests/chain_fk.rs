@@ -4,7 +4,7 @@
 mod common;
 
 use pfg::Error;
-use pfg::kinematics::{Chain, Limits, robots, se3};
+use pfg::kinematics::{Chain, IkOptions, Limits, robots, se3};
 use pfg::math::{Pose, Real, Twist, Vec3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -117,8 +117,19 @@ fn joint_frames_end_with_the_tip_and_match_sub_chains() {
     }
 }
 
+/// `E = ½ eᵀe` with `e = target ⊖ FK(q)` (unit weights, as the default IK) and the position
+/// distance, recomputed from the forward kinematics.
+fn ik_cost(chain: &Chain, target: &Pose, q: &[Real]) -> (Real, Real) {
+    let reached = chain.forward(q).unwrap();
+    let e = se3::ominus(target, &reached);
+    (
+        0.5 * e.norm_squared(),
+        (target.translation.vector - reached.translation.vector).norm(),
+    )
+}
+
 #[test]
-fn singular_configurations_give_finite_results() {
+fn singular_configurations_give_exact_fk_jacobians_and_ik() {
     let arm = robots::z1_chain();
     // Stretched arm (joint3 at its bound opening the elbow fully), aligned wrist (joint5 = 0
     // puts joint4 and joint6 in one plane), and the folded rest pose on two limits.
@@ -128,17 +139,62 @@ fn singular_configurations_give_finite_results() {
         [1.0, 1.2, -1.2, 0.0, 0.0, 0.0],
         [0.0, std::f64::consts::FRAC_PI_2, 0.0, 0.0, 0.0, 0.0],
     ];
+    let mut solved: Vec<bool> = Vec::new();
     for q in cases {
+        // FK equals the literal product of exponentials; both Jacobians equal central
+        // differences of it.
         let t = arm.forward(&q).unwrap();
-        assert!(t.to_homogeneous().iter().all(|v| v.is_finite()));
-        let j = arm.body_jacobian(&q).unwrap();
-        assert!(j.iter().all(|v| v.is_finite()));
+        assert!(common::pose_diff(&t, &arm.forward_poe(&q).unwrap()) < 1e-12);
         check_jacobians(&arm, &q);
-        // The IK from a nearby start still returns finite joints.
+        // IK to a target 1 cm along the tip's x from the singular start. With the default
+        // tolerance (E ≤ 10⁻³) the start already meets it: E = ½ · 0.01² and q is returned.
         let target = arm.forward(&q).unwrap() * Pose::translation(0.01, 0.0, 0.0);
         let sol = pfg::kinematics::ik::solve(&arm, &target, &q, &q, &Default::default()).unwrap();
-        assert!(sol.q.iter().all(|v| v.is_finite()));
+        assert!(
+            sol.success() && sol.report.iterations == 0,
+            "{:?}",
+            sol.report
+        );
+        assert_eq!(sol.q, q.to_vec());
+        assert!(
+            (sol.report.cost - 0.5 * 0.01 * 0.01).abs() < 1e-12,
+            "{:?}",
+            sol.report
+        );
+        assert!((sol.report.position_error - 0.01).abs() < 1e-12);
+        // With a tight tolerance the solver has to move through the singularity: the reported
+        // cost is that of FK(q) at the returned joints, and success says whether it is within
+        // the tolerance (on failure q is q_real, the start, whose cost is ½ · 0.01²).
+        let tight = IkOptions {
+            tolerance: 1e-10,
+            max_iterations: 100,
+            ..Default::default()
+        };
+        let sol = pfg::kinematics::ik::solve(&arm, &target, &q, &q, &tight).unwrap();
+        let (cost, position) = ik_cost(&arm, &target, &sol.q);
+        assert_eq!(
+            sol.success(),
+            cost <= tight.tolerance,
+            "q {q:?}: {:?}",
+            sol.report
+        );
+        solved.push(sol.success());
+        if sol.success() {
+            assert!(sol.report.iterations > 0);
+            assert!(
+                (sol.report.cost - cost).abs() < 1e-15,
+                "{:?} vs {cost:e}",
+                sol.report
+            );
+            assert!((sol.report.position_error - position).abs() < 1e-12);
+        } else {
+            assert_eq!(sol.q, q.to_vec());
+            assert!((cost - 0.5 * 0.01 * 0.01).abs() < 1e-12);
+        }
     }
+    // The three starts with a joint on a limit (whose Jacobian column the paper's IK zeroes)
+    // cannot make the 1 cm move to 10⁻¹⁰; the one inside the limits does.
+    assert_eq!(solved, [false, false, true, false]);
 }
 
 #[test]

@@ -171,12 +171,30 @@ fn gradients_match_the_analytic_jacobian_and_finite_differences() {
 }
 
 #[test]
-fn gradients_are_finite_at_zero_configuration() {
+fn gradients_at_zero_configuration_are_the_screws_applied_to_the_home_pose() {
+    // At q = 0 the tip pose is the home pose M and ∂T/∂q_i = [S_i] M, so the gradient of
+    // Σ G ∘ T is Σ G ∘ ([S_i] M).
     let c = robots::z1_chain();
-    let g = vec![1.0; 16];
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    let g: Vec<Real> = (0..16).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let gm = pfg::math::Mat4::from_row_slice(&g);
     let tc = TensorChain::new(&c, &Device::Cpu, DType::F64).unwrap();
-    let gr = autograd(&|q| tc.forward(q).unwrap(), &[0.0; 6], &g, 1, 6);
-    assert!(gr.iter().all(|v| v.is_finite()));
+    let op = FkOp::new(c.clone());
+    let g_tensor = autograd(&|q| tc.forward(q).unwrap(), &[0.0; 6], &g, 1, 6);
+    let g_op = autograd(&|q| op.forward(q).unwrap(), &[0.0; 6], &g, 1, 6);
+    let m = c.forward(&[0.0; 6]).unwrap().to_homogeneous();
+    let q0 = Tensor::zeros((1, 6), DType::F64, &Device::Cpu).unwrap();
+    let t0 = poses_from_tensor(&tc.forward(&q0).unwrap()).unwrap()[0];
+    assert!((t0.to_homogeneous() - m).amax() < 1e-15);
+    for i in 0..6 {
+        let want = gm.component_mul(&(se3::hat(&c.screws()[i]) * m)).sum();
+        for (name, got) in [("tensor", g_tensor[i]), ("custom op", g_op[i])] {
+            assert!(
+                (got - want).abs() < 1e-12,
+                "joint {i} {name}: {got} vs [S_i] M {want}"
+            );
+        }
+    }
 }
 
 fn poses_near(kind: usize, rng: &mut ChaCha8Rng) -> Pose {
@@ -242,9 +260,10 @@ fn tensor_se3_log_matches_kinematics_everywhere() {
 }
 
 /// `L(x) = Σ k ∘ (T_a ⊖ T_b(x))` with `T_b(x) = T_0 · exp(x)`: autograd gradient against central
-/// differences, and finiteness at zero error (x with `T_b = T_a`).
+/// differences at zero error (x with `T_b = T_a`, where the log's θ = 0 branch is taken) and at
+/// random `T_a`, rotations near π included (relative angles up to π − 0.06 with this seed).
 #[test]
-fn tensor_ominus_gradient_is_finite_at_zero_error_and_matches_fd() {
+fn tensor_ominus_gradient_matches_fd_at_zero_error_and_elsewhere() {
     let dev = Device::Cpu;
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let weights: Vec<Real> = (0..6).map(|_| rng.random_range(-1.0..1.0)).collect();
@@ -279,6 +298,10 @@ fn tensor_ominus_gradient_is_finite_at_zero_error_and_matches_fd() {
             poses_near(case % 4, &mut rng)
         };
         let loss = loss_of(&a, x.as_tensor());
+        if case < 10 {
+            let l: Real = loss.to_scalar().unwrap();
+            assert!(l.abs() < 1e-12, "case {case}: T_a ⊖ T_a weighs {l}");
+        }
         let grad: Vec<Real> = loss
             .backward()
             .unwrap()
@@ -288,10 +311,6 @@ fn tensor_ominus_gradient_is_finite_at_zero_error_and_matches_fd() {
             .unwrap()
             .to_vec1()
             .unwrap();
-        assert!(grad.iter().all(|g| g.is_finite()), "case {case}: {grad:?}");
-        if case % 4 == 2 && case >= 10 {
-            continue; // near π the log is not smooth for every direction
-        }
         for i in 0..9 {
             let h = 1e-6;
             let mut xp = x0.clone();

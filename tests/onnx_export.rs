@@ -52,6 +52,7 @@ fn dir(tag: &str) -> PathBuf {
 /// Trains two updates, checkpoints, and loads the learner back (as `pfg export` does).
 fn trained(roa: bool, d: &Path) -> Ppo {
     let (c, p) = configs(roa);
+    let steps_per_env = c.steps_per_env;
     let run = RunnerConfig {
         dir: d.join("run"),
         checkpoint_every: 0,
@@ -64,8 +65,10 @@ fn trained(roa: bool, d: &Path) -> Ppo {
     let ppo = load_run(&d.join("run"), Pendulum::new(N).spec())
         .unwrap()
         .ppo;
+    // The actor normaliser saw every observation acted on: 2 updates × 32 steps × N envs
+    // (the pendulum's observations are all finite and within the limit).
     let norm = ppo.normalizers().0;
-    assert!(norm.count() > 0.0);
+    assert_eq!(norm.count(), (2 * steps_per_env * N) as f64);
     assert!(
         norm.mean().iter().any(|m| m.abs() > 1e-3),
         "{:?}",
@@ -198,6 +201,42 @@ fn max_err(a: &[f32], b: &[f32]) -> f32 {
         .fold(0.0, f32::max)
 }
 
+/// Weights and biases of a dense MLP `input → hidden… → output`: `in·out + out` per layer.
+fn mlp_parameters(input: usize, hidden: &[usize], output: usize) -> usize {
+    let mut sizes = vec![input];
+    sizes.extend_from_slice(hidden);
+    sizes.push(output);
+    sizes.windows(2).map(|w| w[0] * w[1] + w[1]).sum()
+}
+
+/// The parameters an export holds, from the configured sizes: the actor `D (+ latent) →
+/// actor_hidden → 1`, and under ROA the history encoder `H·D → history_hidden → latent` (the
+/// privileged encoder and the critic stay behind).
+fn exported_parameters(roa: bool) -> usize {
+    let (c, p) = configs(roa);
+    match c.roa {
+        None => mlp_parameters(D, &p.actor_hidden, 1),
+        Some(r) => {
+            mlp_parameters(D + r.latent_dim, &p.actor_hidden, 1)
+                + mlp_parameters(r.history_len * D, &r.history_hidden, r.latent_dim)
+        }
+    }
+}
+
+/// Elements of the file's `*.weight` and `*.bias` initializers (the normaliser's constants are
+/// not network parameters).
+fn file_parameters(path: &Path) -> usize {
+    let proto = tract_onnx::onnx().proto_model_for_path(path).unwrap();
+    proto
+        .graph
+        .unwrap()
+        .initializer
+        .iter()
+        .filter(|t| t.name.ends_with(".weight") || t.name.ends_with(".bias"))
+        .map(|t| t.dims.iter().product::<i64>() as usize)
+        .sum()
+}
+
 /// Exports `ppo` with both normaliser precisions, runs both files on recorded observations and
 /// checks them against the deployed policy.
 fn round_trip(ppo: &Ppo, d: &Path, history: Option<usize>) {
@@ -224,6 +263,8 @@ fn round_trip(ppo: &Ppo, d: &Path, history: Option<usize>) {
         assert_eq!(s.bytes as u64, std::fs::metadata(&path).unwrap().len());
         assert_eq!((s.actor_dim, s.actions, s.history_len), (D, 1, history));
         assert_eq!(s.opset, onnx::OPSET);
+        assert_eq!(s.parameters, exported_parameters(history.is_some()));
+        assert_eq!(file_parameters(&path), s.parameters);
         let widths: Vec<_> = s.inputs.iter().map(|i| i.1).collect();
         match history {
             None => assert_eq!(widths, [D]),
@@ -296,6 +337,10 @@ fn a_run_without_normaliser_exports_the_bare_actor() {
     let ppo = Ppo::new(c, &p, Pendulum::new(N).spec(), 5).unwrap();
     let s = onnx::export_onnx(&ppo, D, &d.join("bare.onnx")).unwrap();
     assert!(!s.normalized);
+    assert_eq!(s.parameters, exported_parameters(false));
+    assert_eq!(file_parameters(&d.join("bare.onnx")), s.parameters);
+    // 3·32 + 32, 32·16 + 16, 16·1 + 1.
+    assert_eq!(s.parameters, 128 + 528 + 17);
     let (obs, expected) = record(&ppo);
     for ((a, _), want) in run_onnx(&d.join("bare.onnx"), None, &obs)
         .iter()

@@ -324,12 +324,15 @@ fn huge_force_resets_the_env_with_a_report() {
         d.is_some(),
         "a 1e9 N force must be reported as a divergence"
     );
+    // Env 0 is back at the nominal state (no reset noise here; rapier keeps f32).
     let r = sim.readout(0);
-    let ok = |v: &[Real]| v.iter().all(|x| x.is_finite());
-    assert!(ok(&r.q) && ok(&r.qd) && ok(r.trunk_pose.translation.vector.as_slice()));
-    let z0 = sim.nominal_state().trunk_pose.translation.z;
+    let nominal = sim.nominal_state();
+    for (got, want) in r.q.iter().zip(&nominal.q) {
+        assert!((got - want).abs() < 1e-6, "q {:?} vs {:?}", r.q, nominal.q);
+    }
+    assert!(r.qd.iter().all(|v| *v == 0.0), "{:?}", r.qd);
     assert!(
-        (r.trunk_pose.translation.z - z0).abs() < 1e-5,
+        (r.trunk_pose.translation.vector - nominal.trunk_pose.translation.vector).norm() < 1e-5,
         "env 0 was not reset"
     );
     assert_eq!(sim.world(0).steps(), 0);
@@ -345,16 +348,113 @@ fn huge_force_resets_the_env_with_a_report() {
     assert!(e.contains("PD targets"), "{e}");
 }
 
+/// The simulator's collision counts recomputed with parry from env `env`'s body poses: the
+/// penetrating points (`dist < 0`) of every contact manifold between a non-foot collider and
+/// the ground half-space `z ≤ 0` (trunk or link), and between an arm collider and a trunk or
+/// leg collider of a body not joined to it by a joint (the pairs the simulator's collision
+/// groups and joints leave in).
+fn recount(sim: &BatchSim, env: usize) -> CollisionCounts {
+    use rapier3d::parry::query::PersistentQueryDispatcher;
+    use rapier3d::parry::query::{ContactManifold, DefaultQueryDispatcher};
+    use rapier3d::parry::shape::HalfSpace;
+    let robot = sim.robot();
+    let world = sim.world(env);
+    let mut colliders = Vec::new();
+    for (k, b) in robot.bodies.iter().enumerate() {
+        for (ci, (_, c)) in b.collisions.iter().enumerate() {
+            if robot.feet.iter().any(|f| f.body == k && f.collision == ci) {
+                continue;
+            }
+            let (builder, fix) = collider_for(&c.shape).unwrap();
+            let pose = to_gpose(&(world.body_pose(k) * c.origin * fix));
+            colliders.push((k, b.class, pose, builder.shape));
+        }
+    }
+    let points = |p1: &rapier3d::math::Pose,
+                  g1: &dyn rapier3d::parry::shape::Shape,
+                  p2: &rapier3d::math::Pose,
+                  g2: &dyn rapier3d::parry::shape::Shape|
+     -> u32 {
+        let mut manifolds: Vec<ContactManifold<(), ()>> = Vec::new();
+        DefaultQueryDispatcher
+            .contact_manifolds(&p1.inv_mul(p2), g1, g2, 0.0, &mut manifolds, &mut None)
+            .unwrap();
+        manifolds
+            .iter()
+            .map(|m| m.points.iter().filter(|p| p.dist < 0.0).count() as u32)
+            .sum()
+    };
+    let ground = HalfSpace::new(rapier3d::math::Vector::Z);
+    let origin = rapier3d::math::Pose::IDENTITY;
+    let joined = |a: usize, b: usize| {
+        robot
+            .joints
+            .iter()
+            .any(|j| (j.parent, j.child) == (a, b) || (j.parent, j.child) == (b, a))
+    };
+    let mut c = CollisionCounts::default();
+    for (i, (ka, ca, pa, ga)) in colliders.iter().enumerate() {
+        let n = points(&origin, &ground, pa, &**ga);
+        if *ca == BodyClass::Trunk {
+            c.trunk_ground += n;
+        } else {
+            c.link_ground += n;
+        }
+        for (kb, cb, pb, gb) in &colliders[i + 1..] {
+            if (*ca == BodyClass::Arm) != (*cb == BodyClass::Arm) && !joined(*ka, *kb) {
+                c.arm_body += points(pa, &**ga, pb, &**gb);
+            }
+        }
+    }
+    c
+}
+
 #[test]
 fn trunk_on_the_ground_counts_as_a_collision() {
     let mut sim = BatchSim::new(SimRobot::aliengo_z1(), quiet(1)).unwrap();
     let mut s = sim.nominal_state().clone();
-    // Legs folded flat and the trunk lowered into the ground.
+    // The legs folded up over the trunk (thigh at π points the thigh up, the calf then folds
+    // back at the knee) and the trunk level, 5 cm over the ground: its 0.112 m box reaches
+    // 6 mm into the ground, the hip cylinders (radius 0.046) stay 4 mm above it, the arm is
+    // at home. The box's bottom face is the contact: its four corners, and nothing else.
+    let joints = sim.robot().joints.clone();
+    for (q, j) in s.q.iter_mut().zip(&joints) {
+        if j.name.ends_with("_thigh_joint") {
+            *q = std::f64::consts::PI;
+        }
+    }
+    s.trunk_pose.translation.z = 0.05;
+    sim.reset_to(0, &s).unwrap();
+    let q0 = s.q.clone();
+    sim.step(&q0).unwrap();
+    let r = sim.readout(0);
+    let corners = CollisionCounts {
+        trunk_ground: 4,
+        link_ground: 0,
+        arm_body: 0,
+    };
+    assert_eq!(r.collisions, corners);
+    assert_eq!(recount(&sim, 0), corners);
+    assert!(r.feet.iter().all(|f| !f.contact), "{:?}", r.feet);
+    // Lowered to 4 cm with the legs at the nominal stance, the bottom face still gives its
+    // four corners, while the leg links now reach into the ground too, as many points as
+    // parry finds at the step's end poses. (The trunk moves during the step: at its end pose
+    // two of the corners no longer penetrate; the simulator counts the last substep's contact
+    // points, those with an impulse included.)
+    let mut s = sim.nominal_state().clone();
     s.trunk_pose.translation.z = 0.04;
     sim.reset_to(0, &s).unwrap();
     let q0 = s.q.clone();
     sim.step(&q0).unwrap();
-    assert!(sim.readout(0).collisions.trunk_ground + sim.readout(0).collisions.link_ground > 0);
+    let c = sim.readout(0).collisions;
+    let again = recount(&sim, 0);
+    assert_eq!((c.trunk_ground, c.arm_body), (4, 0), "{c:?}");
+    assert!(c.link_ground > 0, "{c:?}");
+    assert_eq!(
+        (again.link_ground, again.arm_body),
+        (c.link_ground, 0),
+        "{again:?}"
+    );
 }
 
 #[test]
@@ -373,6 +473,20 @@ fn a_drop_reports_clearance_air_time_and_touchdown_impulse() {
         assert!(!f.contact);
     }
     let trace = hold(&mut sim, &q0, 1.0);
+    // Nothing but the feet ever touches: no collision on any step, and no foot in contact
+    // before the first touchdown (√(2h/g) ≈ 0.10 s) or without all four after 1 s.
+    let first = trace
+        .iter()
+        .position(|(_, r)| r.feet.iter().any(|f| f.contact))
+        .unwrap();
+    assert!(
+        trace[first].0 >= 0.06,
+        "a foot touched down at {} s",
+        trace[first].0
+    );
+    for (t, r) in &trace {
+        assert_eq!(r.collisions.total(), 0, "{t} s: {:?}", r.collisions);
+    }
     let mut touchdown = [None; 4];
     for (t, r) in &trace {
         for (i, f) in r.feet.iter().enumerate() {
@@ -402,8 +516,8 @@ fn arm_folded_onto_the_trunk_counts_as_a_collision() {
     let mut sim = BatchSim::new(SimRobot::aliengo_z1(), quiet(1)).unwrap();
     let arm = sim.robot().arm_joint_indices();
     let mut s = sim.nominal_state().clone();
-    // Shoulder pitched fully forward-down with the elbow straight: the upper arm lies across
-    // the trunk's front (found by a sweep; the home pose touches nothing).
+    // Shoulder pitched fully forward-down with the elbow straight (found by a sweep; the home
+    // pose touches nothing): the wrist (link06) reaches into the trunk box and the arm base.
     s.q[arm[1]] = 2.9;
     s.q[arm[2]] = 0.0;
     sim.reset_to(0, &s).unwrap();
@@ -412,6 +526,8 @@ fn arm_folded_onto_the_trunk_counts_as_a_collision() {
     let c = sim.readout(0).collisions;
     assert!(c.arm_body > 0, "{c:?}");
     assert_eq!(c.trunk_ground + c.link_ground, 0, "{c:?}");
+    // As many points as parry finds between the arm and the trunk and legs at the poses.
+    assert_eq!(recount(&sim, 0), c);
 }
 
 #[test]

@@ -4,9 +4,12 @@
 use pfg::kinematics::{ArmFeasibility, se3};
 use pfg::math::{Pose, Real};
 use pfg::rl::VecEnv;
+use pfg::task::observations::layout_dim;
 use pfg::task::planner::proj_frame;
 use pfg::task::rewards::soft_feasibility_value;
-use pfg::task::{ArmAction, LocoManip, LocoManipConfig, SoftReward, Stream};
+use pfg::task::{
+    ACTOR_ITEMS, ArmAction, CRITIC_ITEMS, LocoManip, LocoManipConfig, SoftReward, Stream,
+};
 
 mod common;
 
@@ -108,31 +111,115 @@ fn soft_term_is_weighted_logged_and_pays_what_its_form_says() {
     );
 }
 
+/// Env `i`'s soft minimiser `q*` as its checkpoint holds it.
+fn q_soft(env: &LocoManip, i: usize) -> Vec<Real> {
+    env.save_state().unwrap()["tasks"][i]["q_soft"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect()
+}
+
+/// Checks env `i`'s `(F_soft, lean)` against [`pfg::diffsim::SoftFeasibility::evaluate_with_lean`]
+/// rerun on its current trunk pose and reference from the warm start `warm` (what the env
+/// started its minimiser from), and the lean against central differences of `F_soft` over
+/// body-frame trunk perturbations `T · exp(h e_k)` (each re-minimised from `q*`).
+fn check_lean_is_recomputed(env: &LocoManip, i: usize, warm: &[Real]) {
+    let (f, lean) = env.soft_feasibility(i).unwrap();
+    assert!(
+        f < 0.999,
+        "env {i}: F_soft {f}, the reference is within reach"
+    );
+    let sf = env.soft_model().unwrap();
+    let trunk = env.sim().readout(i).trunk_pose;
+    let (target, _) = env.ee_target(i);
+    let mut q = warm.to_vec();
+    let p = sf.evaluate_with_lean(&[trunk], &[target], &mut q).unwrap()[0];
+    assert!(
+        (p.value - f).abs() < 1e-12,
+        "env {i}: F_soft {f} vs {}",
+        p.value
+    );
+    for (k, (got, want)) in lean.iter().zip(p.trunk_gradient.iter()).enumerate() {
+        assert!(
+            (got - want).abs() < 1e-12,
+            "env {i} lean {k}: {got} vs recomputed {want}"
+        );
+    }
+    let h = 1e-5;
+    for k in 0..6 {
+        let value = |sign: Real| {
+            let mut d = pfg::math::Twist::zeros();
+            d[k] = sign * h;
+            let mut q_star = q.clone();
+            sf.evaluate_with_lean(&[trunk * se3::exp(&d)], &[target], &mut q_star)
+                .unwrap()[0]
+                .value
+        };
+        let fd = (value(1.0) - value(-1.0)) / (2.0 * h);
+        assert!(
+            (fd - lean[k]).abs() < 1e-6 * (1.0 + fd.abs()),
+            "env {i} lean {k}: {} vs central difference {fd}",
+            lean[k]
+        );
+    }
+}
+
+/// Moves every env's reference within 0.1 s to a pose out of the arm's reach (in {Proj}), so
+/// that `F_soft` is well below 1 and its lean far from 0, and steps 0.1 s there.
+fn reach_out(env: &mut LocoManip) {
+    let n = env.spec().num_envs;
+    for i in 0..n {
+        let end = Pose::translation(0.95 + 0.1 * i as Real, 0.1, 0.55);
+        env.set_ee_goal(i, end, 0.1, 1e9);
+    }
+    for k in 0..5 {
+        env.step(&actions(k, n)).unwrap();
+    }
+}
+
 #[test]
 fn lean_item_is_appended_to_the_layouts_it_is_asked_for() {
+    let (actor, critic) = (layout_dim(&ACTOR_ITEMS), layout_dim(&CRITIC_ITEMS));
     let mut cfg = quiet_cfg();
     cfg.soft_feasibility.critic_lean = true;
     let mut env = LocoManip::new(cfg.clone(), 2).unwrap();
-    assert_eq!(env.spec().critic_obs, 236);
-    assert_eq!(env.spec().actor_obs, 77);
+    assert_eq!(env.spec().critic_obs, critic + 6);
+    assert_eq!(env.spec().actor_obs, actor);
     assert_eq!(
         env.critic_layout().last().map(|i| (i.name, i.dim)),
         Some(("soft_lean", 6))
     );
     env.reset(1).unwrap();
+    reach_out(&mut env);
+    let warm: Vec<Vec<Real>> = (0..2).map(|i| q_soft(&env, i)).collect();
     let s = env.step(&actions(0, 2)).unwrap();
-    for i in 0..2 {
+    for (i, warm) in warm.iter().enumerate() {
         let (_, lean) = env.soft_feasibility(i).unwrap();
-        let row = &s.obs.critic[i * 236..(i + 1) * 236];
+        let row = &s.obs.critic[i * (critic + 6)..(i + 1) * (critic + 6)];
         for k in 0..6 {
-            assert_eq!(row[230 + k], lean[k] as f32);
+            assert_eq!(row[critic + k], lean[k] as f32);
         }
-        assert!(lean.iter().all(|x| x.is_finite()));
+        check_lean_is_recomputed(&env, i, warm);
     }
+    // In the actor's observation the item is the same exact value, after Table I's items.
     cfg.soft_feasibility.actor_lean = true;
-    let env = LocoManip::new(cfg, 2).unwrap();
-    assert_eq!(env.spec().actor_obs, 83);
+    let mut env = LocoManip::new(cfg, 2).unwrap();
+    assert_eq!(env.spec().actor_obs, actor + 6);
     assert_eq!(env.actor_layout().last().map(|i| i.name), Some("soft_lean"));
+    env.reset(1).unwrap();
+    reach_out(&mut env);
+    let warm: Vec<Vec<Real>> = (0..2).map(|i| q_soft(&env, i)).collect();
+    let s = env.step(&actions(0, 2)).unwrap();
+    for (i, warm) in warm.iter().enumerate() {
+        let (_, lean) = env.soft_feasibility(i).unwrap();
+        let row = &s.obs.actor[i * (actor + 6)..(i + 1) * (actor + 6)];
+        for k in 0..6 {
+            assert_eq!(row[actor + k], lean[k] as f32);
+        }
+        check_lean_is_recomputed(&env, i, warm);
+    }
 }
 
 /// Largest weighted pose error `‖T_target ⊖ T_ee‖` over the last second of a 4 s run in which
@@ -227,7 +314,7 @@ fn a_checkpoint_without_minimisers_resumes_with_the_ik_prior() {
     // into an env with the IK prior computes them before the first step.
     let mut paper = LocoManip::new(quiet_cfg(), 2).unwrap();
     paper.reset(4).unwrap();
-    paper.step(&actions(0, 2)).unwrap();
+    reach_out(&mut paper);
     let mut state = paper.save_state().unwrap();
     for t in state["tasks"].as_array_mut().unwrap() {
         let t = t.as_object_mut().unwrap();
@@ -241,9 +328,11 @@ fn a_checkpoint_without_minimisers_resumes_with_the_ik_prior() {
     let mut env = LocoManip::new(cfg, 2).unwrap();
     env.reset(9).unwrap();
     env.load_state(&state).unwrap();
+    // The minimisers were started from the measured arm joints of the restored state.
+    let arm = env.sim().robot().arm_joint_indices();
     for i in 0..2 {
-        let (f, lean) = env.soft_feasibility(i).unwrap();
-        assert!(f > 0.0 && f <= 1.0 && lean.iter().all(|x| x.is_finite()));
+        let measured: Vec<Real> = arm.iter().map(|&j| env.sim().readout(i).q[j]).collect();
+        check_lean_is_recomputed(&env, i, &measured);
     }
     env.step(&actions(1, 2)).unwrap();
 }
