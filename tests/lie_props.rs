@@ -27,6 +27,14 @@ fn pose() -> impl Strategy<Value = Pose> {
 }
 
 proptest! {
+    /// `ad_ξ η` is the Lie bracket: `hat(ad_ξ η) = hat(ξ) hat(η) − hat(η) hat(ξ)`.
+    #[test]
+    fn se3_ad_is_the_lie_bracket(x in twist(), y in twist()) {
+        let lhs = se3::hat(&(se3::ad(&x) * y));
+        let rhs = se3::hat(&x) * se3::hat(&y) - se3::hat(&y) * se3::hat(&x);
+        prop_assert!((lhs - rhs).amax() < 1e-9 * (1.0 + rhs.amax()));
+    }
+
     #[test]
     fn so3_log_exp_is_identity(w in rotvec()) {
         prop_assert!((so3::log(&so3::exp(&w)) - w).norm() < 1e-9);
@@ -239,4 +247,19 @@ fn inertial_without_refuses_what_is_not_a_body() {
         inertia: pfg::math::Mat3::identity() * 1e-4,
     };
     assert!(a.without(&far).is_none());
+}
+
+/// `pose_distance` is the rotation angle between the two frames and the distance of their
+/// origins: a 0.3 rad turn about z and a 3-4-0 m offset give (0.3, 5), in either order.
+#[test]
+fn pose_distance_is_the_geodesic_angle_and_the_origin_distance() {
+    let a = pfg::math::pose_from_xyz_rpy([1.0, 2.0, 0.5], [0.2, -0.1, 0.4]);
+    let turn = pfg::math::pose_from_xyz_rpy([0.0; 3], [0.0, 0.0, 0.3]);
+    let b = Pose::translation(3.0, 4.0, 0.0) * a * turn;
+    let (angle, dist) = se3::pose_distance(&a, &b);
+    assert_relative_eq!(angle, 0.3, epsilon = 1e-12);
+    assert_relative_eq!(dist, 5.0, epsilon = 1e-12);
+    let (angle2, dist2) = se3::pose_distance(&b, &a);
+    assert_relative_eq!(angle2, angle, epsilon = 1e-12);
+    assert_relative_eq!(dist2, dist, epsilon = 1e-12);
 }

@@ -1007,3 +1007,19 @@ fn every_articulation_stands_and_tracks_the_same_stance() {
         );
     }
 }
+
+/// The leg and arm joints split the robot's actuated joints: 12 leg and 6 arm joints of the
+/// Aliengo + Z1, disjoint, together every joint, each group in joint order.
+#[test]
+fn leg_and_arm_joints_partition_the_actuated_joints() {
+    let robot = SimRobot::aliengo_z1();
+    let legs = robot.leg_joint_indices();
+    let arm = robot.arm_joint_indices();
+    assert_eq!((legs.len(), arm.len()), (12, 6));
+    let mut all: Vec<usize> = legs.iter().chain(&arm).copied().collect();
+    all.sort();
+    assert_eq!(all, (0..robot.joints.len()).collect::<Vec<_>>());
+    assert!(legs.windows(2).all(|w| w[0] < w[1]) && arm.windows(2).all(|w| w[0] < w[1]));
+    assert!(legs.iter().all(|&j| !robot.joints[j].is_arm));
+    assert!(arm.iter().all(|&j| robot.joints[j].is_arm));
+}

@@ -280,3 +280,23 @@ fn structural_errors_are_invalid_model() {
     let e = RobotModel::from_urdf_str(&two_parents, "<test>").unwrap_err();
     assert!(e.to_string().contains("more than one joint"), "{e}");
 }
+
+/// The home pose of every link (q = 0) composes the joint origins from the root: the Aliengo +
+/// Z1's arm base is the mount, its flange `link06` the mount times the arm chain's home FK,
+/// and every link appears once, the root first at the identity.
+#[test]
+fn home_link_poses_compose_the_joint_origins_to_the_arm_home_pose() {
+    let model = robots::aliengo_z1();
+    let poses = model.home_link_poses();
+    assert_eq!(poses.len(), model.links().len());
+    assert_eq!(poses[0].0, "trunk");
+    assert!(pose_diff(&poses[0].1, &pfg::math::Pose::identity()) < 1e-15);
+    let mut names: Vec<&str> = poses.iter().map(|(n, _)| n.as_str()).collect();
+    names.sort();
+    names.dedup();
+    assert_eq!(names.len(), poses.len(), "every link once");
+    let at = |link: &str| poses.iter().find(|(n, _)| n == link).unwrap().1;
+    assert!(pose_diff(&at("link00"), &robots::arm_mount()) < 1e-12);
+    let home = robots::aliengo_z1_arm_chain().forward(&[0.0; 6]).unwrap();
+    assert!(pose_diff(&at("link06"), &(robots::arm_mount() * home)) < 1e-12);
+}

@@ -664,16 +664,6 @@ impl Ppo {
         Ok(buf.into_rollout())
     }
 
-    /// Runs `steps_per_env` steps of `env` from `obs` and computes advantages and returns.
-    #[deprecated(note = "the runner owns the rollout loop now: use `pfg::rl::collect_rollout`")]
-    pub fn collect<E: super::VecEnv>(
-        &mut self,
-        env: &mut E,
-        obs: &mut Observations,
-    ) -> Result<Rollout> {
-        super::runner::collect_rollout(self, env, obs)
-    }
-
     /// Whether the minibatch losses run as the two fused ops of [`super::fused_loss`]: on the
     /// faer kernels (`F32`, CPU); the candle kernels and other devices keep [`loss`]'s tensor
     /// ops (the candle kernels' runs stay bit for bit).
