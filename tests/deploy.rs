@@ -262,3 +262,68 @@ fn cli_play_runs_the_exported_file() {
         let _ = std::fs::remove_dir_all(Path::new(&d));
     }
 }
+
+/// Malformed deployment inputs are errors, never panics: an action map with swapped or
+/// infinite arm limits, a prior of the wrong size for the controller, a reset of a robot the
+/// controller does not have, and an ONNX file whose metadata promises a history the graph does
+/// not have.
+#[test]
+fn bad_deployment_inputs_are_refused_by_name() {
+    let dir = scratch_copy("results/unified", "bad");
+    let cfg = workflow::loco_manip_config(&dir).unwrap();
+    let env = LocoManip::new(cfg.env, 2).unwrap();
+    let map = env.action_map().clone();
+    let mut swapped = map.clone();
+    swapped.arm_lower[2] = swapped.arm_upper[2] + 1.0;
+    let e = swapped.validate().unwrap_err().to_string();
+    assert!(
+        e.contains("arm joint 14 (joint3)") && e.contains("lower <= upper"),
+        "{e}"
+    );
+    let mut inf = map.clone();
+    inf.arm_upper[0] = f64::INFINITY;
+    assert!(inf.validate().is_err());
+    let saved = load_run(&dir, env.spec()).unwrap();
+    let soft = env.soft_model().unwrap().clone();
+    let q0 = [0.0; 6];
+    let one = IkPrior::new(soft.clone(), 1, &q0).unwrap();
+    let native = DeployedPolicy::new(&saved.ppo, 2, env.spec().actor_obs);
+    let e = Controller::new(native, map.clone(), 2, Some(one))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("the IK prior has 1 robots"), "{e}");
+    let native = DeployedPolicy::new(&saved.ppo, 2, env.spec().actor_obs);
+    let two = IkPrior::new(soft, 2, &q0).unwrap();
+    let mut ctl = Controller::new(native, map, 2, Some(two)).unwrap();
+    let e = ctl.reset_env(5, &q0).unwrap_err().to_string();
+    assert!(e.contains("no robot 5"), "{e}");
+    // A plain policy's file claiming a 3-step history in its metadata.
+    let onnx = dir.join("lying.onnx");
+    let extra = vec![("pfg.history_len".to_string(), "3".to_string())];
+    pfg::rl::onnx::export_onnx_with_metadata(
+        &saved.ppo,
+        env.spec().actor_obs,
+        &onnx,
+        &OnnxOptions::default(),
+        &extra,
+    )
+    .unwrap();
+    let e = OnnxPolicy::load(&onnx, 2).err().unwrap().to_string();
+    assert!(
+        e.contains("the graph has 1 inputs") && e.contains("lying.onnx"),
+        "{e}"
+    );
+    let extra = vec![("pfg.history_len".to_string(), "99999999999999".to_string())];
+    pfg::rl::onnx::export_onnx_with_metadata(
+        &saved.ppo,
+        env.spec().actor_obs,
+        &onnx,
+        &OnnxOptions::default(),
+        &extra,
+    )
+    .unwrap();
+    let e = OnnxPolicy::load(&onnx, 2).err().unwrap().to_string();
+    assert!(e.contains("out of range"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

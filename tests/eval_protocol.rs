@@ -3,7 +3,7 @@
 //! report on file stops from being replaced.
 
 use pfg::task::{EvalOptions, EvalProtocol, LocoManipConfig};
-use pfg::workflow::EvalOutput;
+use pfg::workflow::{EvalOutput, Trained};
 
 fn temp_dir(tag: &str) -> std::path::PathBuf {
     let d = std::env::temp_dir().join(format!("pfg-eval-protocol-{tag}-{}", std::process::id()));
@@ -151,6 +151,55 @@ fn options_on_file_without_a_protocol_read_as_randomized() {
     assert_eq!(o.seed, 2024);
 }
 
+const T10: Trained = Trained {
+    iterations: 10,
+    env_steps: 100,
+};
+
+/// The committed AAC+PFG report (written before the env count was recorded) as the file on
+/// hand: a look of the same options at its checkpoint is refused until its env count is known,
+/// then accepted as the same evaluation; another checkpoint at the same iterations (other env
+/// steps) is refused.
+#[test]
+fn a_report_on_file_is_replaced_only_by_the_same_evaluation() {
+    let dir = temp_dir("same");
+    let committed =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("results/aac_pfg/eval.json");
+    let text = std::fs::read_to_string(committed).unwrap();
+    let mut reports: Vec<serde_json::Value> = serde_json::from_str(&text).unwrap();
+    let options: EvalOptions = serde_json::from_value(reports[0]["options"].clone()).unwrap();
+    let trained = Trained {
+        iterations: reports[0]["iterations"].as_u64().unwrap() as usize,
+        env_steps: reports[0]["env_steps"].as_u64().unwrap() as usize,
+    };
+    let out = EvalOutput::new(&dir);
+    let path = out.json_path(&options);
+    std::fs::write(&path, &text).unwrap();
+    let e = out.check(&options, trained, 256).unwrap_err().to_string();
+    assert!(e.contains("env count is not recorded"), "{e}");
+    reports[0]["eval_envs"] = serde_json::json!(256);
+    std::fs::write(&path, serde_json::to_string(&reports).unwrap()).unwrap();
+    assert!(
+        out.check(&options, trained, 256).unwrap(),
+        "the same evaluation"
+    );
+    let other = Trained {
+        env_steps: trained.env_steps + 1,
+        ..trained
+    };
+    let e = out.check(&options, other, 256).unwrap_err().to_string();
+    assert!(e.contains("env steps") && e.contains("--overwrite"), "{e}");
+    let e = out.check(&options, trained, 64).unwrap_err().to_string();
+    assert!(e.contains("evaluated on 256 envs"), "{e}");
+    let mut forced = out.clone();
+    forced.overwrite = true;
+    assert!(
+        !forced.check(&options, other, 256).unwrap(),
+        "replaced, not the same"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
+
 #[test]
 fn a_file_that_is_not_a_report_is_not_replaced_without_overwrite() {
     let dir = temp_dir("not-a-report");
@@ -160,10 +209,10 @@ fn a_file_that_is_not_a_report_is_not_replaced_without_overwrite() {
         ..Default::default()
     };
     let mut out = EvalOutput::new(&dir);
-    assert!(out.check(&options, 10, 4).is_ok(), "nothing on file");
+    assert!(out.check(&options, T10, 4).is_ok(), "nothing on file");
     let path = out.json_path(&options);
     std::fs::write(&path, "{\"notes\": \"mine\"}").unwrap();
-    let e = out.check(&options, 10, 4).unwrap_err();
+    let e = out.check(&options, T10, 4).unwrap_err();
     assert!(matches!(e, pfg::Error::WouldOverwrite { .. }), "{e}");
     let msg = e.to_string();
     assert!(
@@ -171,6 +220,6 @@ fn a_file_that_is_not_a_report_is_not_replaced_without_overwrite() {
         "{msg}"
     );
     out.overwrite = true;
-    assert!(out.check(&options, 10, 4).is_ok());
+    assert!(out.check(&options, T10, 4).is_ok());
     let _ = std::fs::remove_dir_all(dir);
 }

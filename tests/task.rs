@@ -1488,6 +1488,32 @@ fn gated_command_curriculum_widens_on_ended_episodes_and_resumes() {
         [-1.3, 1.3],
         "the restored level went on"
     );
+    // Ten passes of 0.1 reach the final ranges exactly.
+    let g = GatedCommandCurriculum {
+        enabled: true,
+        threshold: 0.5,
+        step: 0.1,
+        min_episodes: 1,
+        ..Default::default()
+    };
+    let pass = pfg::task::GateTally {
+        sum: 1.0,
+        episodes: 1,
+    };
+    let level = (0..10).fold(0.0, |l, k| pfg::task::gated_level(&g, l, pass, k));
+    assert_eq!(level, 1.0);
+    // The env refuses a gate beside the schedule, and a gate without the term it reads.
+    let mut both = cfg.clone();
+    both.commands.curriculum.enabled = true;
+    let e = LocoManip::new(both, 1).err().unwrap().to_string();
+    assert!(
+        e.contains("env.commands.gated") && e.contains("curriculum"),
+        "{e}"
+    );
+    let mut blind = cfg.clone();
+    blind.rewards.weights.insert("linear_velocity".into(), 0.0);
+    let e = LocoManip::new(blind, 1).err().unwrap().to_string();
+    assert!(e.contains("linear_velocity"), "{e}");
     // Without the gate nothing is logged as command_level.
     let mut plain = LocoManip::new(quiet_cfg(), 1).unwrap();
     plain.reset(2).unwrap();

@@ -342,8 +342,8 @@ pub fn onnx_model_with_metadata(
 }
 
 /// The `metadata_props` of an ONNX model (`ModelProto` field 14, each a `StringStringEntryProto`
-/// of key (1) and value (2)), in file order. A malformed protobuf is an error saying at which
-/// byte.
+/// of key (1) and value (2)), in file order. A malformed protobuf is an error saying what is
+/// wrong (a truncated field or varint, an unknown wire type, a string that is not UTF-8).
 pub fn onnx_metadata(bytes: &[u8]) -> std::result::Result<Vec<(String, String)>, String> {
     let mut out = Vec::new();
     for (field, value) in pb_fields(bytes)? {

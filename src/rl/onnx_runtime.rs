@@ -61,16 +61,43 @@ impl OnnxPolicy {
         };
         let actor_dim = size("pfg.actor_dim")?.ok_or_else(|| missing("pfg.actor_dim"))?;
         let actions = size("pfg.actions")?.ok_or_else(|| missing("pfg.actions"))?;
-        let history_width = size("pfg.history_len")?.unwrap_or(0) * actor_dim;
+        let history_len = size("pfg.history_len")?.unwrap_or(0);
+        let bad_meta = |m: String| Error::InvalidArgument {
+            what: path.display().to_string(),
+            message: m,
+        };
+        if actor_dim == 0 || actor_dim > 1 << 20 || actions == 0 || actions > 1 << 20 {
+            return Err(bad_meta(format!(
+                "metadata sizes pfg.actor_dim = {actor_dim}, pfg.actions = {actions} out of range"
+            )));
+        }
+        let history_width = history_len
+            .checked_mul(actor_dim)
+            .filter(|w| *w <= 1 << 24)
+            .ok_or_else(|| {
+                bad_meta(format!(
+                    "metadata pfg.history_len = {history_len} out of range"
+                ))
+            })?;
         if num_envs == 0 {
             return Err(Error::InvalidArgument {
                 what: "OnnxPolicy num_envs".into(),
                 message: "must be at least 1".into(),
             });
         }
-        let mut model = tract_onnx::onnx()
+        let model = tract_onnx::onnx()
             .model_for_read(&mut bytes.as_slice())
-            .map_err(|e| runtime_err(path, e))?
+            .map_err(|e| runtime_err(path, e))?;
+        let want = if history_width > 0 { 2 } else { 1 };
+        if model.inputs.len() != want || model.outputs.len() != want {
+            return Err(bad_meta(format!(
+                "the graph has {} inputs and {} outputs; its metadata (pfg.history_len = \
+                 {history_len}) says {want} of each",
+                model.inputs.len(),
+                model.outputs.len()
+            )));
+        }
+        let mut model = model
             .with_input_fact(0, f32::fact([num_envs, actor_dim]).into())
             .map_err(|e| runtime_err(path, e))?;
         if history_width > 0 {
@@ -138,7 +165,9 @@ impl ActionSource for OnnxPolicy {
             .plan
             .run(inputs)
             .map_err(|e| runtime_err(&self.path, e))?;
-        let view = out[0]
+        let view = out
+            .first()
+            .ok_or_else(|| runtime_err(&self.path, "no actions output"))?
             .to_array_view::<f32>()
             .map_err(|e| runtime_err(&self.path, e))?;
         let actions: Vec<NnReal> = view.iter().copied().collect();
@@ -150,10 +179,20 @@ impl ActionSource for OnnxPolicy {
             ));
         }
         if self.history_width > 0 {
-            let h = out[1]
+            let h = out
+                .get(1)
+                .ok_or_else(|| runtime_err(&self.path, "no history_out output"))?
                 .to_array_view::<f32>()
                 .map_err(|e| runtime_err(&self.path, e))?;
-            self.history = h.iter().copied().collect();
+            let h: Vec<f32> = h.iter().copied().collect();
+            if h.len() != self.history.len() {
+                return Err(Error::len_mismatch(
+                    "ONNX policy history_out",
+                    self.history.len(),
+                    h.len(),
+                ));
+            }
+            self.history = h;
         }
         Ok(actions)
     }

@@ -104,12 +104,60 @@ impl ActionMapSpec {
         if !(self.clip.is_finite() && self.clip > 0.0) {
             return bad(format!("clip = {}: must be finite and positive", self.clip));
         }
+        if let Some(j) =
+            (0..n).find(|&j| !(self.q_nominal[j].is_finite() && self.scales[j].is_finite()))
+        {
+            return bad(format!(
+                "joint {j} ({}): nominal position {} and scale {} must be finite",
+                self.joint_names[j], self.q_nominal[j], self.scales[j]
+            ));
+        }
+        if let Some(k) = (0..self.arm_joints.len()).find(|&k| {
+            !(self.arm_lower[k].is_finite()
+                && self.arm_upper[k].is_finite()
+                && self.arm_lower[k] <= self.arm_upper[k])
+        }) {
+            return bad(format!(
+                "arm joint {} ({}): limits [{}, {}] must be finite with lower <= upper",
+                self.arm_joints[k],
+                self.joint_names[self.arm_joints[k]],
+                self.arm_lower[k],
+                self.arm_upper[k]
+            ));
+        }
+        if self.arm_delay > 100 {
+            return bad(format!(
+                "arm_delay = {}: at most 100 control steps",
+                self.arm_delay
+            ));
+        }
+        if !(self.control_dt.is_finite() && self.control_dt > 0.0) {
+            return bad(format!(
+                "control_dt = {}: must be finite and positive",
+                self.control_dt
+            ));
+        }
         Ok(())
     }
 
     /// The number of actions (and joints).
     pub fn actions(&self) -> usize {
         self.joint_names.len()
+    }
+
+    /// Refuses an action row or an IK prior of the wrong size for [`ActionMapSpec::targets`].
+    pub fn check_row(&self, a: &[Real], q_prior: &[Real]) -> Result<()> {
+        if a.len() != self.actions() {
+            return Err(Error::len_mismatch("action row", self.actions(), a.len()));
+        }
+        if self.mode == ArmAction::IkResidual && q_prior.len() != self.arm_joints.len() {
+            return Err(Error::len_mismatch(
+                "IK prior (arm joints)",
+                self.arm_joints.len(),
+                q_prior.len(),
+            ));
+        }
+        Ok(())
     }
 
     /// The action row as applied: each entry clipped to `±clip`, zeros for a rejected row.
@@ -126,8 +174,10 @@ impl ActionMapSpec {
             .collect()
     }
 
-    /// The PD targets of a clipped action `a`, appended to `targets`. `q_prior` is the IK
-    /// prior (arm joints, in `arm_joints` order), read under [`ArmAction::IkResidual`].
+    /// The PD targets of a clipped action `a` (one entry per joint), appended to `targets`.
+    /// `q_prior` is the IK prior (arm joints, in `arm_joints` order), read under
+    /// [`ArmAction::IkResidual`]. The sizes are the caller's to check
+    /// ([`ActionMapSpec::check_row`]); the map itself is assumed validated.
     pub fn targets(&self, a: &[Real], q_prior: &[Real], targets: &mut Vec<Real>) {
         let start = targets.len();
         targets.extend(

@@ -133,7 +133,9 @@ pub fn gated_level(
         && tally.episodes >= gate.min_episodes.max(1)
         && tally.sum / tally.episodes as Real >= gate.threshold;
     if passed {
-        (level + gate.step).min(1.0)
+        let next = level + gate.step;
+        // Ten steps of 0.1 sum to 0.999…9: within rounding of the end is the end.
+        if next >= 1.0 - 1e-9 { 1.0 } else { next }
     } else {
         level
     }

@@ -3,19 +3,21 @@
 //! the policy's network from the checkpoint ([`crate::rl::DeployedPolicy`]) or from the
 //! exported ONNX file ([`crate::rl::onnx_runtime::OnnxPolicy`]).
 //!
-//! One control step of a deployed robot, in the env's order:
+//! The env's order, which the controller must follow to give the env's targets:
 //!
-//! 1. `targets = controller.pd_targets(&actor_obs)?`: the policy's actions, clipped, the arm's
-//!    part delayed by `arm_delay` steps, mapped by the [`ActionMapSpec`] around the nominal pose
-//!    or the IK prior, the arm within its limits. Send them to the joint PD controllers.
+//! 0. At the start, and whenever a robot's episode restarts: `controller.reset_env(i, &q_arm)`
+//!    with its measured arm joints (the warm start of the prior; it also clears the robot's ROA
+//!    history and pending delayed actions), **then** `controller.update_prior(&trunks, &refs)`
+//!    before the next `pd_targets`, as the env solves the prior right after every reset.
+//! 1. Every control step: `targets = controller.pd_targets(&actor_obs)?`: the policy's actions,
+//!    clipped, the arm's part delayed by `arm_delay` steps, mapped by the [`ActionMapSpec`]
+//!    around the nominal pose or the IK prior, the arm within its limits. Send them to the
+//!    joint PD controllers.
 //! 2. After the step, under [`ArmAction::IkResidual`]: `controller.update_prior(&trunks, &refs)`
 //!    with the trunk pose and the planner's EE reference (world frame) of each robot, as the env
 //!    does after every step: the prior `q_ik` is the soft minimiser of the reference from the
 //!    trunk, warm-started from the previous one (an iterative solve, which is why it runs here,
-//!    beside the ONNX network, and not in the file).
-//! 3. When a robot's episode restarts: `controller.reset_env(i, &q_arm)` with its measured arm
-//!    joints (the warm start of the prior, as the env's reset), which also clears its ROA
-//!    history and pending delayed actions.
+//!    beside the ONNX network, and not in the file). Robots that restarted: step 0 first.
 
 use super::actuation::{ActionMapSpec, delay_arm};
 use super::config::ArmAction;
@@ -82,9 +84,19 @@ impl IkPrior {
         Ok(())
     }
 
-    /// Robot `i`'s prior `q_ik` (arm joints, chain order).
+    /// Robot `i`'s prior `q_ik` (arm joints, chain order); empty for a robot it does not have.
     pub fn q(&self, i: usize) -> &[Real] {
-        &self.q[i * self.dof..(i + 1) * self.dof]
+        self.q.get(i * self.dof..(i + 1) * self.dof).unwrap_or(&[])
+    }
+
+    /// Robots (rows).
+    pub fn num_envs(&self) -> usize {
+        self.q.len() / self.dof.max(1)
+    }
+
+    /// Arm joints per robot.
+    pub fn dof(&self) -> usize {
+        self.dof
     }
 }
 
@@ -121,6 +133,19 @@ impl<P: ActionSource> Controller<P> {
                 ),
             });
         }
+        if let Some(p) = &prior
+            && (p.num_envs() != num_envs || p.dof() != map.arm_joints.len())
+        {
+            return Err(Error::InvalidArgument {
+                what: "Controller".into(),
+                message: format!(
+                    "the IK prior has {} robots of {} arm joints, the controller {num_envs} of {}",
+                    p.num_envs(),
+                    p.dof(),
+                    map.arm_joints.len()
+                ),
+            });
+        }
         Ok(Controller {
             policy,
             map,
@@ -149,6 +174,7 @@ impl<P: ActionSource> Controller<P> {
             let a = self.map.clipped(row, row.iter().any(|x| !x.is_finite()));
             let applied = delay_arm(&a, &self.map.arm_joints, pending, self.map.arm_delay);
             let q_prior = self.prior.as_ref().map(|p| p.q(e)).unwrap_or(&[]);
+            self.map.check_row(&applied, q_prior)?;
             self.map.targets(&applied, q_prior, &mut targets);
         }
         self.last_actions = actions;
@@ -156,8 +182,9 @@ impl<P: ActionSource> Controller<P> {
     }
 
     /// The policy's action rows `(N, actions)` of the last [`Controller::pd_targets`] call, as
-    /// the network gave them (before the clip): what the robot's next observation holds as its
-    /// last actions.
+    /// the network gave them (before the clip). The robot's next observation holds them as its
+    /// last actions clipped to `±clip` (a row with a NaN as zeros), as
+    /// [`super::LocoManip::step_with_targets`] stores them.
     pub fn last_actions(&self) -> &[NnReal] {
         &self.last_actions
     }
@@ -174,10 +201,15 @@ impl<P: ActionSource> Controller<P> {
     /// Robot `i`'s episode restarts: its policy history and pending arm actions are cleared and
     /// its prior is warm-started from its measured arm joints `q_arm`.
     pub fn reset_env(&mut self, i: usize, q_arm: &[Real]) -> Result<()> {
+        let n = self.pending.len();
+        let Some(q) = self.pending.get_mut(i) else {
+            return Err(Error::InvalidArgument {
+                what: "Controller::reset_env".into(),
+                message: format!("no robot {i} (the controller has {n})"),
+            });
+        };
+        q.clear();
         self.policy.reset_envs(&[i]);
-        if let Some(q) = self.pending.get_mut(i) {
-            q.clear();
-        }
         match self.prior.as_mut() {
             Some(p) => p.reset_env(i, q_arm),
             None => Ok(()),

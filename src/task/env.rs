@@ -159,6 +159,27 @@ impl LocoManip {
                 ),
             });
         }
+        let gated = &cfg.commands.gated;
+        if gated.enabled && cfg.commands.curriculum.enabled {
+            return Err(Error::InvalidArgument {
+                what: "env.commands.gated".into(),
+                message: "enabled beside env.commands.curriculum: the ranges follow one \
+                          curriculum, gated on performance or scheduled by iteration"
+                    .into(),
+            });
+        }
+        if gated.enabled
+            && !terms
+                .iter()
+                .any(|t| t.name == "linear_velocity" && t.weight != 0.0)
+        {
+            return Err(Error::InvalidArgument {
+                what: "env.commands.gated".into(),
+                message: "enabled without a weighted linear_velocity term: the gate reads the \
+                          velocity tracking from it and would never pass"
+                    .into(),
+            });
+        }
         if soft_cfg.reward == SoftReward::Potential && cfg.rewards.only_positive {
             return Err(Error::InvalidArgument {
                 what: "env.soft_feasibility.reward".into(),

@@ -72,13 +72,19 @@ pub fn export_run(run: &Path, onnx: &Path, options: &OnnxOptions) -> Result<Expo
             .unwrap_or_default();
         extra.push(("pfg.action_mode".to_string(), mode));
         extra.push((ACTION_MAP_KEY.to_string(), json.clone()));
-        let path = run.join("action_map.json");
-        let tmp = run.join("action_map.json.tmp");
-        io(&tmp, std::fs::write(&tmp, json + "\n"))?;
-        io(&path, std::fs::rename(&tmp, &path))?;
-        written = Some((map.mode, path));
+        written = Some((map.mode, run.join("action_map.json"), json));
     }
     let summary = export_onnx_with_metadata(&saved.ppo, spec.actor_obs, onnx, options, &extra)?;
+    // The run folder's copy only once the file exists: a failed export changes nothing.
+    let written = match written {
+        Some((mode, path, json)) => {
+            let tmp = run.join("action_map.json.tmp");
+            io(&tmp, std::fs::write(&tmp, json + "\n"))?;
+            io(&path, std::fs::rename(&tmp, &path))?;
+            Some((mode, path))
+        }
+        None => None,
+    };
     Ok(ExportedRun {
         summary,
         action_map: written,

@@ -23,6 +23,16 @@ pub fn write_report(out: &Path, reports: &[EvalReport]) -> Result<ReportFiles> {
     write_report_as(out, "eval", reports)
 }
 
+/// Writes `bytes` to `path` through `<path>.tmp` and a rename, so an interrupted write leaves
+/// the file as it was.
+fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    io(&tmp, std::fs::write(&tmp, bytes))?;
+    io(path, std::fs::rename(&tmp, path))
+}
+
 /// Writes `<stem>.json` and `<stem>.md` of `reports` into `out` (created if needed).
 fn write_report_as(out: &Path, stem: &str, reports: &[EvalReport]) -> Result<ReportFiles> {
     io(out, std::fs::create_dir_all(out))?;
@@ -31,10 +41,10 @@ fn write_report_as(out: &Path, stem: &str, reports: &[EvalReport]) -> Result<Rep
         what: "eval report".into(),
         message: e.to_string(),
     })?;
-    io(&json, std::fs::write(&json, text))?;
+    write_atomically(&json, text.as_bytes())?;
     let markdown = out.join(format!("{stem}.md"));
     let table = EvalReport::markdown_table(reports);
-    io(&markdown, std::fs::write(&markdown, &table))?;
+    write_atomically(&markdown, table.as_bytes())?;
     Ok(ReportFiles {
         json,
         markdown,
@@ -82,19 +92,22 @@ impl EvalOutput {
 
     /// Refuses, before any work, an evaluation whose report file exists and holds something
     /// else: a report of other options (the protocol, the counts, the seed, the timings), of
-    /// another checkpoint (`iterations`) or of another env count (`eval_envs`: the results
+    /// another checkpoint (`iterations` and `env_steps`; two checkpoints of different runs at
+    /// the same counts are not told apart) or of another env count (`eval_envs`: the results
     /// depend on it), or a file that is not one report; unless [`EvalOutput::overwrite`]. A file
-    /// of the same evaluation may be replaced (it is the same measurement, made again).
-    pub fn check(&self, options: &EvalOptions, iterations: usize, eval_envs: usize) -> Result<()> {
+    /// of the same evaluation may be replaced (it is the same measurement, made again). Returns
+    /// whether the file held this same evaluation (figures of anything else are redrawn).
+    pub fn check(&self, options: &EvalOptions, trained: Trained, eval_envs: usize) -> Result<bool> {
         let path = self.json_path(options);
-        if self.overwrite || !path.exists() {
-            return Ok(());
+        if !path.exists() {
+            return Ok(false);
         }
         let text = io(&path, std::fs::read_to_string(&path))?;
         let held: Option<EvalReport> = serde_json::from_str::<Vec<EvalReport>>(&text)
             .ok()
             .filter(|v| v.len() == 1)
             .and_then(|mut v| v.pop());
+        let (iterations, env_steps) = (trained.iterations, trained.env_steps);
         let why = match held {
             None => "it is not one run's evaluation report".to_string(),
             Some(r) if r.options != *options => format!(
@@ -102,18 +115,25 @@ impl EvalOutput {
                 describe(&r.options),
                 describe(options)
             ),
-            Some(r) if r.iterations != iterations => format!(
-                "it holds the evaluation of the checkpoint at {} iterations, and the run's \
-                 checkpoint is at {iterations}",
-                r.iterations
+            Some(r) if r.iterations != iterations || r.env_steps != env_steps => format!(
+                "it holds the evaluation of a checkpoint at {} iterations ({} env steps), and the \
+                 run's checkpoint is at {iterations} ({env_steps})",
+                r.iterations, r.env_steps
+            ),
+            Some(r) if r.eval_envs == 0 => format!(
+                "its env count is not recorded (a report written before pfg recorded it), so \
+                 this evaluation on {eval_envs} envs may not be the same measurement"
             ),
             Some(r) if r.eval_envs != eval_envs => format!(
                 "it was evaluated on {} envs and this evaluation runs {eval_envs} (the results \
                  depend on it)",
                 r.eval_envs
             ),
-            Some(_) => return Ok(()),
+            Some(_) => return Ok(true),
         };
+        if self.overwrite {
+            return Ok(false);
+        }
         Err(Error::WouldOverwrite {
             path,
             message: format!(
@@ -123,17 +143,31 @@ impl EvalOutput {
     }
 
     /// Writes `report` (after [`EvalOutput::check`]) and its workspace map (drawn where
-    /// missing, or always with [`EvalOutput::redraw_figures`]).
+    /// missing or where the file held another evaluation, and always with
+    /// [`EvalOutput::redraw_figures`]).
     pub fn write(&self, report: EvalReport) -> Result<ReportFiles> {
-        self.check(&report.options, report.iterations, report.eval_envs)?;
+        let trained = Trained {
+            iterations: report.iterations,
+            env_steps: report.env_steps,
+        };
+        let same = self.check(&report.options, trained, report.eval_envs)?;
         io(&self.out, std::fs::create_dir_all(&self.out))?;
         let map = self.workspace_map_path(&report.options);
-        if self.redraw_figures || !map.exists() {
+        if self.redraw_figures || !same || !map.exists() {
             report.workspace_map(&map, 0.3)?;
         }
         let stem = report.options.file_stem();
         write_report_as(&self.out, &stem, &[report])
     }
+}
+
+/// The training budget of the checkpoint an evaluation is of.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Trained {
+    /// Iterations trained.
+    pub iterations: usize,
+    /// Environment steps trained.
+    pub env_steps: usize,
 }
 
 /// The options of a report in words, for the refusal.

@@ -211,8 +211,9 @@ pub fn evaluate_loaded(
 /// and writes the report where `output` says, named by the protocol. Everything that would be
 /// refused is refused before the first step: invalid options, a `config.toml` that disagrees
 /// with the checkpoint, and a report on file of another protocol, checkpoint or env count
-/// ([`EvalOutput::check`]). `training_curves.png` is drawn into `output.out` where missing
-/// (redrawn with [`EvalOutput::redraw_figures`]).
+/// ([`EvalOutput::check`]). `training_curves.png` is drawn into `output.out` where missing or
+/// where the report on file was of another evaluation (redrawn with
+/// [`EvalOutput::redraw_figures`]).
 pub fn evaluate_into(
     run: &Path,
     name: &str,
@@ -221,10 +222,14 @@ pub fn evaluate_into(
     output: &EvalOutput,
 ) -> Result<(EvaluatedRun, ReportFiles)> {
     let (_, env, saved) = load_for_evaluation(run, options, num_envs)?;
-    output.check(options, saved.iteration, num_envs)?;
+    let trained = super::report::Trained {
+        iterations: saved.iteration,
+        env_steps: saved.env_steps,
+    };
+    let same = output.check(options, trained, num_envs)?;
     let evaluated = evaluate_loaded(env, &saved, name, options)?;
     let curves = output.out.join("training_curves.png");
-    if output.redraw_figures || !curves.exists() {
+    if output.redraw_figures || !same || !curves.exists() {
         io(&output.out, std::fs::create_dir_all(&output.out))?;
         write_task_curves_to(&curves, run, &saved.history)?;
     }
