@@ -3,7 +3,7 @@
 //! report on file stops from being replaced.
 
 use pfg::task::{EvalOptions, EvalProtocol, LocoManipConfig};
-use pfg::workflow::{EvalOutput, Trained};
+use pfg::workflow::{EvalOutput, Held, Trained};
 
 fn temp_dir(tag: &str) -> std::path::PathBuf {
     let d = std::env::temp_dir().join(format!("pfg-eval-protocol-{tag}-{}", std::process::id()));
@@ -179,10 +179,7 @@ fn a_report_on_file_is_replaced_only_by_the_same_evaluation() {
     assert!(e.contains("env count is not recorded"), "{e}");
     reports[0]["eval_envs"] = serde_json::json!(256);
     std::fs::write(&path, serde_json::to_string(&reports).unwrap()).unwrap();
-    assert!(
-        out.check(&options, trained, 256).unwrap(),
-        "the same evaluation"
-    );
+    assert_eq!(out.check(&options, trained, 256).unwrap(), Held::Same);
     let other = Trained {
         env_steps: trained.env_steps + 1,
         ..trained
@@ -193,10 +190,7 @@ fn a_report_on_file_is_replaced_only_by_the_same_evaluation() {
     assert!(e.contains("evaluated on 256 envs"), "{e}");
     let mut forced = out.clone();
     forced.overwrite = true;
-    assert!(
-        !forced.check(&options, other, 256).unwrap(),
-        "replaced, not the same"
-    );
+    assert_eq!(forced.check(&options, other, 256).unwrap(), Held::Other);
     let _ = std::fs::remove_dir_all(dir);
 }
 
@@ -209,7 +203,7 @@ fn a_file_that_is_not_a_report_is_not_replaced_without_overwrite() {
         ..Default::default()
     };
     let mut out = EvalOutput::new(&dir);
-    assert!(out.check(&options, T10, 4).is_ok(), "nothing on file");
+    assert_eq!(out.check(&options, T10, 4).unwrap(), Held::Nothing);
     let path = out.json_path(&options);
     std::fs::write(&path, "{\"notes\": \"mine\"}").unwrap();
     let e = out.check(&options, T10, 4).unwrap_err();

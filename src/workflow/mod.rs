@@ -16,7 +16,7 @@ pub use ablation::{
 };
 pub use export::{ACTION_MAP_KEY, ExportedRun, action_map_from_metadata, export_run};
 pub use play::{PlayOptions, PlayRow, PlaySummary, Recording, play};
-pub use report::{EvalOutput, ReportFiles, Trained, write_report};
+pub use report::{EvalOutput, Held, ReportFiles, Trained, write_report};
 pub use run_dir::{
     EvaluatedRun, check_config_matches_checkpoint, evaluate_into, evaluate_loaded, evaluate_run,
     load_for_evaluation, loco_manip_config, save_config, term_curve, train, write_task_curves,

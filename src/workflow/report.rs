@@ -96,11 +96,11 @@ impl EvalOutput {
     /// the same counts are not told apart) or of another env count (`eval_envs`: the results
     /// depend on it), or a file that is not one report; unless [`EvalOutput::overwrite`]. A file
     /// of the same evaluation may be replaced (it is the same measurement, made again). Returns
-    /// whether the file held this same evaluation (figures of anything else are redrawn).
-    pub fn check(&self, options: &EvalOptions, trained: Trained, eval_envs: usize) -> Result<bool> {
+    /// what the file held.
+    pub fn check(&self, options: &EvalOptions, trained: Trained, eval_envs: usize) -> Result<Held> {
         let path = self.json_path(options);
         if !path.exists() {
-            return Ok(false);
+            return Ok(Held::Nothing);
         }
         let text = io(&path, std::fs::read_to_string(&path))?;
         let held: Option<EvalReport> = serde_json::from_str::<Vec<EvalReport>>(&text)
@@ -129,10 +129,10 @@ impl EvalOutput {
                  depend on it)",
                 r.eval_envs
             ),
-            Some(_) => return Ok(true),
+            Some(_) => return Ok(Held::Same),
         };
         if self.overwrite {
-            return Ok(false);
+            return Ok(Held::Other);
         }
         Err(Error::WouldOverwrite {
             path,
@@ -150,15 +150,26 @@ impl EvalOutput {
             iterations: report.iterations,
             env_steps: report.env_steps,
         };
-        let same = self.check(&report.options, trained, report.eval_envs)?;
+        let held = self.check(&report.options, trained, report.eval_envs)?;
         io(&self.out, std::fs::create_dir_all(&self.out))?;
         let map = self.workspace_map_path(&report.options);
-        if self.redraw_figures || !same || !map.exists() {
+        if self.redraw_figures || held == Held::Other || !map.exists() {
             report.workspace_map(&map, 0.3)?;
         }
         let stem = report.options.file_stem();
         write_report_as(&self.out, &stem, &[report])
     }
+}
+
+/// What a report file held before an evaluation ([`EvalOutput::check`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Held {
+    /// No file.
+    Nothing,
+    /// The same evaluation (options, checkpoint, env count).
+    Same,
+    /// Something else, replaced under [`EvalOutput::overwrite`]: its figures are redrawn.
+    Other,
 }
 
 /// The training budget of the checkpoint an evaluation is of.

@@ -226,10 +226,12 @@ pub fn evaluate_into(
         iterations: saved.iteration,
         env_steps: saved.env_steps,
     };
-    let same = output.check(options, trained, num_envs)?;
+    let held = output.check(options, trained, num_envs)?;
     let evaluated = evaluate_loaded(env, &saved, name, options)?;
     let curves = output.out.join("training_curves.png");
-    if output.redraw_figures || !same || !curves.exists() {
+    // The curves come from the log, whatever the protocol: redrawn where missing, asked, or
+    // where a report of another evaluation was replaced.
+    if output.redraw_figures || held == super::report::Held::Other || !curves.exists() {
         io(&output.out, std::fs::create_dir_all(&output.out))?;
         write_task_curves_to(&curves, run, &saved.history)?;
     }
