@@ -298,32 +298,23 @@ fn bad_deployment_inputs_are_refused_by_name() {
     let mut ctl = Controller::new(native, map, 2, Some(two)).unwrap();
     let e = ctl.reset_env(5, &q0).unwrap_err().to_string();
     assert!(e.contains("no robot 5"), "{e}");
-    // A plain policy's file claiming a 3-step history in its metadata.
+    // A plain policy's file claiming a 3-step history, or an absurd one, in its metadata.
     let onnx = dir.join("lying.onnx");
-    let extra = vec![("pfg.history_len".to_string(), "3".to_string())];
-    pfg::rl::onnx::export_onnx_with_metadata(
-        &saved.ppo,
-        env.spec().actor_obs,
-        &onnx,
-        &OnnxOptions::default(),
-        &extra,
-    )
-    .unwrap();
-    let e = OnnxPolicy::load(&onnx, 2).err().unwrap().to_string();
-    assert!(
-        e.contains("the graph has 1 inputs") && e.contains("lying.onnx"),
-        "{e}"
-    );
-    let extra = vec![("pfg.history_len".to_string(), "99999999999999".to_string())];
-    pfg::rl::onnx::export_onnx_with_metadata(
-        &saved.ppo,
-        env.spec().actor_obs,
-        &onnx,
-        &OnnxOptions::default(),
-        &extra,
-    )
-    .unwrap();
-    let e = OnnxPolicy::load(&onnx, 2).err().unwrap().to_string();
-    assert!(e.contains("out of range"), "{e}");
+    for (history_len, want) in [
+        ("3", "the graph has 1 inputs"),
+        ("99999999999999", "out of range"),
+    ] {
+        let extra = vec![("pfg.history_len".to_string(), history_len.to_string())];
+        pfg::rl::onnx::export_onnx_with_metadata(
+            &saved.ppo,
+            env.spec().actor_obs,
+            &onnx,
+            &OnnxOptions::default(),
+            &extra,
+        )
+        .unwrap();
+        let e = OnnxPolicy::load(&onnx, 2).err().unwrap().to_string();
+        assert!(e.contains(want) && e.contains("lying.onnx"), "{e}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -121,6 +121,28 @@ fn q_soft(env: &LocoManip, i: usize) -> Vec<Real> {
         .collect()
 }
 
+/// One step of the two envs from reaching-out references: the lean item at the end of the
+/// observation group `group` (after its `base` Table I entries) is each env's lean, and the
+/// lean is recomputed from the same trunk pose and target.
+fn check_lean_items(
+    env: &mut LocoManip,
+    group: impl Fn(&pfg::rl::Observations) -> &Vec<f32>,
+    base: usize,
+) {
+    env.reset(1).unwrap();
+    reach_out(env);
+    let warm: Vec<Vec<Real>> = (0..2).map(|i| q_soft(env, i)).collect();
+    let s = env.step(&actions(0, 2)).unwrap();
+    for (i, warm) in warm.iter().enumerate() {
+        let (_, lean) = env.soft_feasibility(i).unwrap();
+        let row = &group(&s.obs)[i * (base + 6)..(i + 1) * (base + 6)];
+        for k in 0..6 {
+            assert_eq!(row[base + k], lean[k] as f32);
+        }
+        check_lean_is_recomputed(env, i, warm);
+    }
+}
+
 /// Checks env `i`'s `(F_soft, lean)` against [`pfg::diffsim::SoftFeasibility::evaluate_with_lean`]
 /// rerun on its current trunk pose and reference from the warm start `warm` (what the env
 /// started its minimiser from), and the lean against central differences of `F_soft` over
@@ -191,35 +213,13 @@ fn lean_item_is_appended_to_the_layouts_it_is_asked_for() {
         env.critic_layout().last().map(|i| (i.name, i.dim)),
         Some(("soft_lean", 6))
     );
-    env.reset(1).unwrap();
-    reach_out(&mut env);
-    let warm: Vec<Vec<Real>> = (0..2).map(|i| q_soft(&env, i)).collect();
-    let s = env.step(&actions(0, 2)).unwrap();
-    for (i, warm) in warm.iter().enumerate() {
-        let (_, lean) = env.soft_feasibility(i).unwrap();
-        let row = &s.obs.critic[i * (critic + 6)..(i + 1) * (critic + 6)];
-        for k in 0..6 {
-            assert_eq!(row[critic + k], lean[k] as f32);
-        }
-        check_lean_is_recomputed(&env, i, warm);
-    }
+    check_lean_items(&mut env, |o| &o.critic, critic);
     // In the actor's observation the item is the same exact value, after Table I's items.
     cfg.soft_feasibility.actor_lean = true;
     let mut env = LocoManip::new(cfg, 2).unwrap();
     assert_eq!(env.spec().actor_obs, actor + 6);
     assert_eq!(env.actor_layout().last().map(|i| i.name), Some("soft_lean"));
-    env.reset(1).unwrap();
-    reach_out(&mut env);
-    let warm: Vec<Vec<Real>> = (0..2).map(|i| q_soft(&env, i)).collect();
-    let s = env.step(&actions(0, 2)).unwrap();
-    for (i, warm) in warm.iter().enumerate() {
-        let (_, lean) = env.soft_feasibility(i).unwrap();
-        let row = &s.obs.actor[i * (actor + 6)..(i + 1) * (actor + 6)];
-        for k in 0..6 {
-            assert_eq!(row[actor + k], lean[k] as f32);
-        }
-        check_lean_is_recomputed(&env, i, warm);
-    }
+    check_lean_items(&mut env, |o| &o.actor, actor);
 }
 
 /// Largest weighted pose error `‖T_target ⊖ T_ee‖` over the last second of a 4 s run in which
