@@ -52,8 +52,8 @@ pub struct LocoManip {
     pub(super) fs: ArmFeasibility,
     pub(super) rewards: RewardSet,
     pub(super) tasks: Vec<EnvTask>,
-    pub(super) q_nominal: Vec<Real>,
-    /// Actions to PD targets: every constant of the map (nominal pose, scales, clip, arm limits).
+    /// Actions to PD targets: every constant of the map (nominal pose, scales, clip, arm limits);
+    /// the nominal joint positions live here only.
     pub(super) action_map: ActionMapSpec,
     pub(super) arm: Vec<usize>,
     pub(super) seed: u64,
@@ -233,7 +233,7 @@ impl LocoManip {
         let action_map = ActionMapSpec {
             mode: cfg.arm_action,
             joint_names: robot.joints.iter().map(|j| j.name.clone()).collect(),
-            q_nominal: q_nominal.clone(),
+            q_nominal,
             scales: action_scales,
             clip: cfg.action_clip,
             arm_joints: arm.clone(),
@@ -275,7 +275,6 @@ impl LocoManip {
             fs,
             rewards,
             tasks: Vec::new(),
-            q_nominal,
             action_map,
             arm,
             seed: 0,
@@ -330,7 +329,7 @@ impl LocoManip {
 
     /// The nominal joint positions the actions are offsets from.
     pub fn q_nominal(&self) -> &[Real] {
-        &self.q_nominal
+        &self.action_map.q_nominal
     }
 
     /// How this env's action rows become joint PD targets (what a deployed controller needs).
@@ -757,7 +756,7 @@ impl LocoManip {
                 i,
                 &self.tasks[i],
                 &self.arm,
-                &self.q_nominal,
+                &self.action_map.q_nominal,
                 &self.fs,
             )?;
             step.final_critic_obs.push((i, c));

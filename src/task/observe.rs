@@ -202,7 +202,7 @@ impl LocoManip {
     pub(super) fn observe(&mut self) -> Result<Observations> {
         let n = self.spec.num_envs;
         let sim = &self.sim;
-        let (cfg, arm, q_nom, fs) = (&self.cfg, &self.arm, &self.q_nominal, &self.fs);
+        let (cfg, arm, q_nom, fs) = (&self.cfg, &self.arm, &self.action_map.q_nominal, &self.fs);
         let (al, cl) = (&self.actor_layout, &self.critic_layout);
         let rows: Vec<Result<(Vec<NnReal>, Vec<NnReal>)>> = self
             .tasks
