@@ -311,6 +311,17 @@ pub fn check_train_config(cfg: &TrainConfig, c: &mut Checker) {
             I::NON_NEGATIVE,
         );
     }
+    if let Some(s) = &p.symmetry {
+        c.real(
+            "ppo.symmetry.mirror_loss_coef",
+            s.mirror_loss_coef,
+            I::NON_NEGATIVE,
+        );
+        c.require(s.augmentation || s.mirror_loss_coef > 0.0, || {
+            "ppo.symmetry: neither augmentation nor a mirror loss (mirror_loss_coef > 0) is on"
+                .to_string()
+        });
+    }
     if let Some(r) = &p.roa {
         c.int("ppo.roa.latent_dim", r.latent_dim as u64, I::at_least(1.0));
         c.int(

@@ -88,6 +88,14 @@ pub trait VecEnv {
             message: "this environment takes no external forces".into(),
         })
     }
+    /// The left–right mirror of the actor observation, the critic observation and the action
+    /// (for `[ppo.symmetry]`). Default: none, an error.
+    fn mirror_maps(&self) -> Result<crate::rl::MirrorMaps> {
+        Err(crate::Error::InvalidArgument {
+            what: "ppo.symmetry".into(),
+            message: "this environment has no mirror maps".into(),
+        })
+    }
     /// Restores [`VecEnv::save_state`]'s output.
     fn load_state(&mut self, _state: &serde_json::Value) -> Result<()> {
         Err(crate::Error::InvalidArgument {

@@ -8,6 +8,7 @@
 //! - [`AdvantageMixing`] and [`RoaConfig`]: the DWBC baselines (advantage mixing, regularized
 //!   online adaptation);
 //! - [`storage`]: the rollout buffer, the minibatch gather, per-stream GAE assembly;
+//! - [`symmetry`]: left–right mirror augmentation and the mirror loss;
 //! - [`Runner`]: the training loop with logs, checkpoints and exact resume;
 //! - [`RunningNormalizer`]: the observation normaliser that travels with the policy;
 //! - [`onnx`]: ONNX export of the deployed policy (normaliser and ROA history encoder folded in).
@@ -33,6 +34,7 @@ mod ppo_config;
 pub mod roa;
 mod runner;
 pub mod storage;
+pub mod symmetry;
 pub mod tensorboard;
 
 pub use self::deploy::{ActionSource, DeployedPolicy};
@@ -51,3 +53,4 @@ pub use self::runner::{
     IterationRecord, Runner, RunnerConfig, SavedRun, collect_rollout, load_run,
 };
 pub use self::storage::{CollectTimes, FinalObservation, Rollout, RolloutBuffer};
+pub use self::symmetry::{MirrorMaps, SignedPermutation, SymmetryConfig};

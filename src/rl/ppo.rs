@@ -20,6 +20,9 @@ use super::storage::{
     FinalObservation, PendingStep, Rollout, RolloutBuffer, bootstrap_values, gather_rows,
     stream_gae,
 };
+use super::symmetry::{
+    MirrorMaps, NormalizedMirror, SignedPermutation, mirror_loss, repeated_rows, with_mirrored_rows,
+};
 use crate::error::{Error, Result};
 use crate::math::NnReal;
 use candle_core::backprop::GradStore;
@@ -58,6 +61,9 @@ pub struct UpdateStats {
     pub adaptation_loss: f64,
     /// Mean global gradient norm before clipping, over the steps taken.
     pub grad_norm: f64,
+    /// Mean mirror loss `mean (μ(mirror o) − sg(mirror μ(o)))²` over the steps taken (0
+    /// without `ppo.symmetry`).
+    pub mirror_loss: f64,
 }
 
 /// The PPO learner: policy, optimiser, normalisers and the sampling RNG.
@@ -92,6 +98,8 @@ pub struct Ppo {
     pub(super) separate_backward: bool,
     /// [`Ppo::set_fused_losses`].
     pub(super) fused_losses_allowed: bool,
+    /// The env's mirror maps, for `cfg.symmetry` ([`Ppo::set_mirror_maps`]).
+    pub(super) mirror: Option<MirrorMaps>,
 }
 
 pub(super) struct RoaState {
@@ -119,6 +127,25 @@ struct Minibatch {
     history: Option<Tensor>,
     /// The same minibatch as plain rows, for the fused losses ([`Ppo::fused_losses`]).
     raw: Option<RawMinibatch>,
+    /// Under `ppo.symmetry`: how the rows mirror ([`MinibatchMirror`]).
+    mirror: Option<MinibatchMirror>,
+}
+
+/// The mirror of a minibatch of `original_rows` rows: with augmentation the minibatch holds
+/// them and then their mirrors (`2 · original_rows` rows); without, `observations` holds the
+/// mirrored actor and critic observations for the mirror loss.
+struct MinibatchMirror {
+    original_rows: usize,
+    observations: Option<(Tensor, Tensor)>,
+}
+
+/// The mirrors of one update, the normalised observations' taken through the normalisers'
+/// statistics at the update's start.
+struct UpdateMirror {
+    augmentation: bool,
+    actor: NormalizedMirror,
+    critic: NormalizedMirror,
+    actions: SignedPermutation,
 }
 
 /// A minibatch's rows as the fused losses read them (row-major, as in the rollout).
@@ -142,8 +169,10 @@ struct ActorTerms {
     entropy: Tensor,
     /// The entropy bonus (`entropy_coef · H`, or the per-action weighted sum).
     bonus: Tensor,
-    /// `surrogate − entropy bonus`.
+    /// `surrogate − entropy bonus (+ mirror_loss_coef · mirror loss)`.
     loss: Tensor,
+    /// The unweighted mirror loss, under `ppo.symmetry`.
+    mirror_loss: Option<Tensor>,
     /// The mean KL to the acting policy, where the fused loss computed it.
     kl: Option<f64>,
 }
@@ -277,6 +306,7 @@ impl Ppo {
             discounted_return: vec![0.0; spec.num_envs * heads],
             separate_backward: true,
             fused_losses_allowed: true,
+            mirror: None,
         })
     }
 
@@ -756,19 +786,48 @@ impl Ppo {
             mean,
             std,
             kl: Some(kl),
+            mirror_loss: None,
         })
     }
 
     /// The actor's part of the PPO loss on one minibatch: `L_clip − entropy bonus`.
     fn actor_terms(&self, b: &Minibatch) -> Result<ActorTerms> {
-        let na = self.actions;
         let mean = self
             .policy
             .action_mean(&self.actor_input(&b.a_obs, &b.c_obs)?)?;
         let std = self.policy.std_at(self.iterations)?;
-        if let Some(raw) = &b.raw {
-            return self.actor_terms_fused(raw, mean, std);
+        let terms = match &b.raw {
+            Some(raw) => self.actor_terms_fused(raw, mean, std)?,
+            None => self.actor_terms_tensor(b, mean, std)?,
+        };
+        self.with_mirror_loss(b, terms)
+    }
+
+    /// Adds the mirror loss to the actor's terms under `ppo.symmetry`: from the minibatch's
+    /// mirrored half (augmentation) or its mirrored observations.
+    fn with_mirror_loss(&self, b: &Minibatch, mut t: ActorTerms) -> Result<ActorTerms> {
+        let (Some(m), Some(maps), Some(cfg)) = (&b.mirror, &self.mirror, &self.cfg.symmetry) else {
+            return Ok(t);
+        };
+        let rows = m.original_rows;
+        let (original, of_mirrored) = match &m.observations {
+            Some((a_obs, c_obs)) => (
+                t.mean.clone(),
+                self.policy.action_mean(&self.actor_input(a_obs, c_obs)?)?,
+            ),
+            None => (t.mean.narrow(0, 0, rows)?, t.mean.narrow(0, rows, rows)?),
+        };
+        let ml = mirror_loss(&original, &of_mirrored, &maps.actions)?;
+        if cfg.mirror_loss_coef > 0.0 {
+            t.loss = (&t.loss + (&ml * cfg.mirror_loss_coef)?)?;
         }
+        t.mirror_loss = Some(ml);
+        Ok(t)
+    }
+
+    /// [`Ppo::actor_terms`] through [`loss`]'s tensor ops.
+    fn actor_terms_tensor(&self, b: &Minibatch, mean: Tensor, std: Tensor) -> Result<ActorTerms> {
+        let na = self.actions;
         let (surrogate, clip_fraction) = match (&self.cfg.advantage_mixing, &b.old_groups) {
             (Some(m), Some(old_groups)) => {
                 let beta = m.beta(self.iterations);
@@ -827,6 +886,7 @@ impl Ppo {
             bonus,
             loss,
             kl: None,
+            mirror_loss: None,
         })
     }
 
@@ -882,6 +942,37 @@ impl Ppo {
         self.fused_losses_allowed = on;
     }
 
+    /// Gives the learner the env's mirror maps, which `ppo.symmetry` needs (the runner takes
+    /// them from [`super::VecEnv::mirror_maps`]); errors where their sizes are not this
+    /// learner's or a map is not an involution.
+    pub fn set_mirror_maps(&mut self, maps: MirrorMaps) -> Result<()> {
+        maps.validate(self.actor_norm.dim(), self.critic_norm.dim(), self.actions)?;
+        self.mirror = Some(maps);
+        Ok(())
+    }
+
+    /// The mirrors of this update, where `ppo.symmetry` is on.
+    fn update_mirror(&self) -> Result<Option<UpdateMirror>> {
+        let Some(cfg) = &self.cfg.symmetry else {
+            return Ok(None);
+        };
+        let Some(maps) = &self.mirror else {
+            return Err(Error::InvalidArgument {
+                what: "ppo.symmetry".into(),
+                message: "the learner has no mirror maps (Ppo::set_mirror_maps; the runner \
+                          takes them from the env)"
+                    .into(),
+            });
+        };
+        let norm = |n| self.cfg.normalize_observations.then_some(n);
+        Ok(Some(UpdateMirror {
+            augmentation: cfg.augmentation,
+            actor: NormalizedMirror::new(&maps.actor, norm(&self.actor_norm)),
+            critic: NormalizedMirror::new(&maps.critic, norm(&self.critic_norm)),
+            actions: maps.actions.clone(),
+        }))
+    }
+
     /// `epochs × minibatches` gradient steps on a rollout.
     ///
     /// The steps run on a thread of rayon's pool (`rayon::scope`; inline when the caller is one
@@ -905,6 +996,8 @@ impl Ppo {
         let mut stats = UpdateStats::default();
         let mut count = 0usize;
         let vars = self.vars.clone();
+        let mirror = self.update_mirror()?;
+        let augment = mirror.as_ref().filter(|m| m.augmentation);
         for _ in 0..self.cfg.epochs {
             let mut idx: Vec<usize> = (0..total).collect();
             for i in (1..total).rev() {
@@ -912,14 +1005,55 @@ impl Ppo {
             }
             for chunk in idx.chunks(mb) {
                 let gather = |src: &[NnReal], w: usize| gather_rows(src, w, chunk);
-                let a_obs = tensor2(&gather(&r.actor_obs, da), da, &self.dev)?;
-                let c_obs = tensor2(&gather(&r.critic_obs, dc), dc, &self.dev)?;
-                let act_v = gather(&r.actions, na);
-                let old_mean_v = gather(&r.means, na);
-                let old_lp_v = gather(&r.log_probs, 1);
-                let adv_v = gather(&r.advantages, k);
-                let old_v_v = gather(&r.values, k);
-                let ret_v = gather(&r.returns, k);
+                // Under augmentation every row is followed by its mirror: observations and
+                // actions mirrored, the acting policy's quantities repeated.
+                let mirrored = |v: Vec<NnReal>, f: &dyn Fn(&[NnReal], &mut Vec<NnReal>)| {
+                    if augment.is_some() {
+                        with_mirrored_rows(v, f)
+                    } else {
+                        v
+                    }
+                };
+                let repeated = |v: Vec<NnReal>| {
+                    if augment.is_some() {
+                        repeated_rows(v)
+                    } else {
+                        v
+                    }
+                };
+                let (a_obs_v, c_obs_v) = (gather(&r.actor_obs, da), gather(&r.critic_obs, dc));
+                let mirror_obs = match &mirror {
+                    Some(m) if !m.augmentation => {
+                        let (mut a, mut c) = (Vec::new(), Vec::new());
+                        m.actor.apply_rows(&a_obs_v, &mut a);
+                        m.critic.apply_rows(&c_obs_v, &mut c);
+                        Some((tensor2(&a, da, &self.dev)?, tensor2(&c, dc, &self.dev)?))
+                    }
+                    _ => None,
+                };
+                let (a_obs_v, c_obs_v, act_v, old_mean_v) = match augment {
+                    Some(m) => {
+                        let act = |x: &[NnReal], o: &mut Vec<NnReal>| m.actions.apply_rows(x, o);
+                        (
+                            mirrored(a_obs_v, &|x, o| m.actor.apply_rows(x, o)),
+                            mirrored(c_obs_v, &|x, o| m.critic.apply_rows(x, o)),
+                            mirrored(gather(&r.actions, na), &act),
+                            mirrored(gather(&r.means, na), &act),
+                        )
+                    }
+                    None => (
+                        a_obs_v,
+                        c_obs_v,
+                        gather(&r.actions, na),
+                        gather(&r.means, na),
+                    ),
+                };
+                let a_obs = tensor2(&a_obs_v, da, &self.dev)?;
+                let c_obs = tensor2(&c_obs_v, dc, &self.dev)?;
+                let old_lp_v = repeated(gather(&r.log_probs, 1));
+                let adv_v = repeated(gather(&r.advantages, k));
+                let old_v_v = repeated(gather(&r.values, k));
+                let ret_v = repeated(gather(&r.returns, k));
                 let act = tensor2(&act_v, na, &self.dev)?;
                 let old_mean = tensor2(&old_mean_v, na, &self.dev)?;
                 let old_lp = Tensor::new(old_lp_v.as_slice(), &self.dev)?;
@@ -927,7 +1061,7 @@ impl Ppo {
                 let old_v = tensor2(&old_v_v, k, &self.dev)?;
                 let ret = tensor2(&ret_v, k, &self.dev)?;
                 let old_groups_v = match &self.cfg.advantage_mixing {
-                    Some(_) => gather(&r.group_log_probs, 2),
+                    Some(_) => repeated(gather(&r.group_log_probs, 2)),
                     None => Vec::new(),
                 };
                 // The rollout's std: the KL is measured against the policy that acted.
@@ -954,7 +1088,14 @@ impl Ppo {
                     history: match &self.roa {
                         Some(roa) if roa.cfg.reg_coef(self.iterations) > 0.0 => {
                             let h = roa.cfg.history_len * da;
-                            Some(tensor2(&gather(&r.history, h), h, &self.dev)?)
+                            // A history is `history_len` actor observations: each mirrored.
+                            let hist = match augment {
+                                Some(m) => mirrored(gather(&r.history, h), &|x, o| {
+                                    m.actor.apply_rows(x, o)
+                                }),
+                                None => gather(&r.history, h),
+                            };
+                            Some(tensor2(&hist, h, &self.dev)?)
                         }
                         _ => None,
                     },
@@ -972,6 +1113,10 @@ impl Ppo {
                     } else {
                         None
                     },
+                    mirror: mirror.as_ref().map(|_| MinibatchMirror {
+                        original_rows: chunk.len(),
+                        observations: mirror_obs,
+                    }),
                 };
                 let (actor, critic, mut grads, loss_value, roa_reg) =
                     if self.separate_backward && self.roa.is_none() {
@@ -1003,6 +1148,12 @@ impl Ppo {
                     } else {
                         let (a, c) = (self.actor_terms(&batch)?, self.critic_terms(&batch)?);
                         let total_loss = ((&a.surrogate + &c.loss)? - &a.bonus)?;
+                        let total_loss = match (&a.mirror_loss, &self.cfg.symmetry) {
+                            (Some(ml), Some(s)) if s.mirror_loss_coef > 0.0 => {
+                                (total_loss + (ml * s.mirror_loss_coef)?)?
+                            }
+                            _ => total_loss,
+                        };
                         let (total_loss, roa_reg) = match self.roa_regularization(&batch)? {
                             Some((reg, value)) => ((total_loss + reg)?, value),
                             None => (total_loss, 0.0),
@@ -1010,16 +1161,20 @@ impl Ppo {
                         let loss_value = total_loss.to_scalar::<NnReal>()?;
                         (a, c, total_loss.backward()?, loss_value, roa_reg)
                     };
-                let kl = match actor.kl {
-                    Some(kl) => kl,
-                    None => loss::gaussian_kl(
-                        &batch.old_mean,
-                        &old_std,
-                        &actor.mean.detach(),
-                        &actor.std.detach(),
-                    )?
-                    .mean_all()?
-                    .to_scalar::<NnReal>()? as f64,
+                let kl = match (actor.kl, augment) {
+                    (Some(kl), None) => kl,
+                    // Under augmentation on the original rows only (rsl_rl's rule).
+                    _ => {
+                        let rows = chunk.len();
+                        loss::gaussian_kl(
+                            &batch.old_mean.narrow(0, 0, rows)?,
+                            &old_std,
+                            &actor.mean.detach().narrow(0, 0, rows)?,
+                            &actor.std.detach(),
+                        )?
+                        .mean_all()?
+                        .to_scalar::<NnReal>()? as f64
+                    }
                 };
                 let mut sq = 0.0f64;
                 for var in &vars {
@@ -1054,6 +1209,9 @@ impl Ppo {
                 stats.entropy += actor.entropy.to_scalar::<NnReal>()? as f64;
                 stats.kl += kl;
                 stats.clip_fraction += actor.clip_fraction.to_scalar::<NnReal>()? as f64;
+                if let Some(ml) = &actor.mirror_loss {
+                    stats.mirror_loss += ml.to_scalar::<NnReal>()? as f64;
+                }
                 count += 1;
             }
         }
@@ -1072,6 +1230,7 @@ impl Ppo {
         stats.learning_rate /= c;
         stats.grad_norm /= c;
         stats.roa_regularization /= c;
+        stats.mirror_loss /= c;
         let std: Vec<NnReal> = self.policy.std_at(self.iterations)?.to_vec1()?;
         stats.std = std.iter().map(|s| *s as f64).sum::<f64>() / std.len().max(1) as f64;
         if std.iter().any(|s| !s.is_finite()) {

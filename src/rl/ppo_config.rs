@@ -3,6 +3,7 @@
 
 use super::device::ComputeDevice;
 use super::roa::RoaConfig;
+use super::symmetry::SymmetryConfig;
 use serde::{Deserialize, Serialize};
 
 /// How the learning rate evolves.
@@ -145,6 +146,9 @@ pub struct PpoConfig {
     pub advantage_mixing: Option<AdvantageMixing>,
     /// Regularized online adaptation (privileged and history encoders). Default off.
     pub roa: Option<RoaConfig>,
+    /// Left–right mirror symmetry (data augmentation, mirror loss) from the env's mirror maps
+    /// ([`super::VecEnv::mirror_maps`]). Default off.
+    pub symmetry: Option<SymmetryConfig>,
     /// Where the networks and the update run. Default the CPU.
     pub device: ComputeDevice,
 }
@@ -176,6 +180,7 @@ impl Default for PpoConfig {
             observation_limit: 1e6,
             advantage_mixing: None,
             roa: None,
+            symmetry: None,
             device: ComputeDevice::Cpu,
         }
     }

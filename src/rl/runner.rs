@@ -93,6 +93,9 @@ pub struct IterationRecord {
     pub roa_regularization: f64,
     /// ROA history-encoder loss of the adaptation pass (0 when none ran).
     pub adaptation_loss: f64,
+    /// Mean mirror loss of the update (0 without `ppo.symmetry` and in older logs).
+    #[serde(default)]
+    pub mirror_loss: f64,
     /// Mean per-term reward sums of the episodes that finished (`reward_terms/<name>` in
     /// TensorBoard).
     pub episode_terms: Vec<(String, f64)>,
@@ -204,6 +207,7 @@ const LOG_COLUMNS: &[(&str, LogCell)] = &[
     ("diverged", |r| r.rec.diverged.to_string()),
     ("invalid_actions", |r| r.rec.invalid_actions.to_string()),
     ("bad_observations", |r| r.rec.bad_observations.to_string()),
+    ("mirror_loss", |r| r.rec.mirror_loss.to_string()),
 ];
 
 /// PPO on one environment.
@@ -253,7 +257,10 @@ impl<E: VecEnv> Runner<E> {
         policy_cfg: PolicyConfig,
         cfg: RunnerConfig,
     ) -> Result<Self> {
-        let ppo = Ppo::new(ppo_cfg.clone(), &policy_cfg, env.spec(), cfg.seed)?;
+        let mut ppo = Ppo::new(ppo_cfg.clone(), &policy_cfg, env.spec(), cfg.seed)?;
+        if ppo_cfg.symmetry.is_some() {
+            ppo.set_mirror_maps(env.mirror_maps()?)?;
+        }
         let obs = env.reset(cfg.seed)?;
         Ok(Runner {
             env,
@@ -277,6 +284,9 @@ impl<E: VecEnv> Runner<E> {
         let meta = read_meta(dir)?;
         let mut ppo = Ppo::new(meta.ppo.clone(), &meta.policy, env.spec(), meta.runner.seed)?;
         ppo.load_state(&dir.join(&meta.tensors), &meta.learner)?;
+        if meta.ppo.symmetry.is_some() {
+            ppo.set_mirror_maps(env.mirror_maps()?)?;
+        }
         env.load_state(&meta.env)?;
         let obs = Observations {
             actor: meta.obs_actor,
@@ -403,6 +413,7 @@ impl<E: VecEnv> Runner<E> {
                 bad_observations: rollout.bad_observations,
                 roa_regularization: stats.roa_regularization,
                 adaptation_loss: stats.adaptation_loss,
+                mirror_loss: stats.mirror_loss,
                 episode_terms: rollout.episode_terms.clone(),
             };
             let rets = rec

@@ -474,6 +474,17 @@ impl VecEnv for LocoManip {
         &self.spec
     }
 
+    /// The left–right mirror derived from the robot model ([`super::mirror`]).
+    fn mirror_maps(&self) -> Result<crate::rl::MirrorMaps> {
+        super::mirror::mirror_maps(
+            self.sim.robot(),
+            &self.fs,
+            &self.action_map,
+            &self.actor_layout,
+            &self.critic_layout,
+        )
+    }
+
     /// The worlds (state, parameters, random streams) and the task state of every env. A
     /// restored run continues from the saved states; see [`BatchSim::snapshot`] for why it is
     /// not bit-identical to an uninterrupted one (the learner's part of a checkpoint is).

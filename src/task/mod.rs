@@ -15,6 +15,7 @@ mod env;
 mod episode;
 pub mod eval;
 mod feasibility;
+pub mod mirror;
 pub mod observations;
 mod observe;
 pub mod planner;
