@@ -1,6 +1,7 @@
 //! The `[env]` configuration of the loco-manipulation task, with the paper's values where it
 //! gives them and documented choices where it does not.
 
+use super::blend::RewardBlend;
 use super::planner::PlannerOptions;
 use super::rewards::{RewardParams, default_weights};
 use crate::diffsim::SoftFeasibilityOptions;
@@ -198,6 +199,8 @@ pub struct RewardOptions {
     /// `only_positive_rewards`). The paper is silent; without it a stream whose penalties
     /// outweigh its rewards pays the policy to end episodes early. Per-term logs stay unclipped.
     pub only_positive: bool,
+    /// A smooth blend of some terms' scales over training ([`RewardBlend`]; off by default).
+    pub blend: RewardBlend,
 }
 
 impl Default for RewardOptions {
@@ -207,6 +210,7 @@ impl Default for RewardOptions {
             params: RewardParams::default(),
             split_streams: false,
             only_positive: false,
+            blend: RewardBlend::default(),
         }
     }
 }

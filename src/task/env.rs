@@ -63,6 +63,10 @@ pub struct LocoManip {
     pub(super) levels: DrawLevels,
     /// The gated command curriculum's level and tally ([`super::config::GatedCommandCurriculum`]).
     pub(super) gate: GateState,
+    /// The blended reward terms (`env.rewards.blend`): index and configured weight.
+    pub(super) blend: Vec<(usize, Real)>,
+    /// The blend's current scale (1 when off).
+    pub(super) blend_scale: Real,
     /// Where training's EE targets come from ([`super::planner::PlannerOptions::targets`]).
     pub(super) targets: TargetSampler,
     /// `F_soft` and its minimiser, where a soft feature is on.
@@ -258,7 +262,21 @@ impl LocoManip {
             reward_streams: streams,
             max_episode_steps: max_steps,
         };
-        let rewards = RewardSet::new(terms, cfg.rewards.split_streams, cfg.rewards.only_positive)?;
+        let mut rewards =
+            RewardSet::new(terms, cfg.rewards.split_streams, cfg.rewards.only_positive)?;
+        let blend = if cfg.rewards.blend.enabled {
+            let names: Vec<&str> = rewards.terms().iter().map(|t| t.name.as_str()).collect();
+            let ks = cfg.rewards.blend.validate(&names)?;
+            ks.into_iter()
+                .map(|k| (k, rewards.terms()[k].weight))
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let blend_scale = cfg.rewards.blend.scale(0);
+        for &(k, w) in &blend {
+            rewards.set_weight(k, w * blend_scale);
+        }
         let levels = DrawLevels::at(&cfg, 0, 1.0);
         let targets = TargetSampler::new(
             cfg.planner.targets,
@@ -280,6 +298,8 @@ impl LocoManip {
             seed: 0,
             levels,
             gate: GateState::default(),
+            blend,
+            blend_scale,
             targets,
             soft,
             actor_layout,
@@ -499,7 +519,8 @@ impl VecEnv for LocoManip {
         r
     }
 
-    /// Sets the curricula's levels (target distance, command ranges) from the iterations done.
+    /// Sets the curricula's levels (target distance, command ranges) and the reward blend's
+    /// scale from the iterations done.
     fn set_training_progress(&mut self, iteration: usize) {
         let target = curriculum_level(&self.cfg.planner, iteration);
         self.levels = DrawLevels::at(&self.cfg, iteration, target);
@@ -512,6 +533,12 @@ impl VecEnv for LocoManip {
                 self.gate.iteration = iteration;
             }
             self.levels.commands = gated_ranges(&self.cfg.commands, self.gate.level);
+        }
+        if !self.blend.is_empty() {
+            self.blend_scale = self.cfg.rewards.blend.scale(iteration);
+            for &(k, w) in &self.blend {
+                self.rewards.set_weight(k, w * self.blend_scale);
+            }
         }
     }
 
@@ -783,6 +810,10 @@ impl LocoManip {
             }
             step.episode_terms
                 .push(("command_level".into(), self.gate.level as NnReal));
+        }
+        if !self.blend.is_empty() {
+            step.episode_terms
+                .push(("reward_blend".into(), self.blend_scale as NnReal));
         }
         self.sim.reset(done)?;
         for &i in done {

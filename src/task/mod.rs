@@ -8,6 +8,7 @@
 //! - [`LocoManipConfig`]: its configuration.
 
 mod actuation;
+mod blend;
 mod commands;
 mod config;
 mod controller;
@@ -24,6 +25,7 @@ mod state;
 pub mod terminations;
 
 pub use actuation::{ActionMapSpec, delay_arm, invalid_action_rows};
+pub use blend::RewardBlend;
 pub use commands::{
     CommandRanges, DrawLevels, GateState, GateTally, HOLD_FOREVER, command_ranges, gated_level,
     gated_ranges, ranges_at_level,

@@ -453,6 +453,13 @@ impl RewardSet {
         &self.terms
     }
 
+    /// Sets term `k`'s weight (a schedule's, e.g. [`super::RewardBlend`]).
+    pub(crate) fn set_weight(&mut self, k: usize, weight: Real) {
+        if let Some(t) = self.terms.get_mut(k) {
+            t.weight = weight;
+        }
+    }
+
     /// The step reward per stream (`[total, 0]` unsplit, `[legs, arm]` split) for `ctx`; adds
     /// each term's weighted value to `sums` (one entry per term, log order).
     pub fn evaluate(&self, ctx: &RewardContext, sums: &mut [Real]) -> [Real; 2] {
