@@ -7,7 +7,9 @@
 use pfg::math::{NnReal, Real};
 use pfg::rl::onnx_runtime::OnnxPolicy;
 use pfg::rl::{DeployedPolicy, OnnxOptions, VecEnv, load_run};
-use pfg::task::{ArmAction, Controller, IkPrior, LocoManip};
+use pfg::task::observations::item_range;
+use pfg::task::planner::proj_frame;
+use pfg::task::{ArmAction, Controller, IkPrior, LocoManip, PriorView, estimated_trunk_in_proj};
 use pfg::workflow;
 use std::path::{Path, PathBuf};
 
@@ -40,12 +42,35 @@ fn scratch_copy(run: &str, tag: &str) -> PathBuf {
 /// its PD targets from the same observations; returns the largest difference from the targets
 /// the env applied (envs that ended in a step are compared up to that step) and the count.
 fn closed_loop(run: &str, want_mode: ArmAction, steps: usize, n: usize) -> (Real, usize) {
-    let dir = scratch_copy(run, "loop");
+    closed_loop_view(run, want_mode, steps, n, PriorView::Privileged)
+}
+
+/// [`closed_loop`] with the run's config set to solve the IK prior from `view`: under
+/// [`PriorView::Actor`] the controller is given the trunk pose the robot estimates from its
+/// own actor observation and the planner's reference in {Proj}.
+fn closed_loop_view(
+    run: &str,
+    want_mode: ArmAction,
+    steps: usize,
+    n: usize,
+    view: PriorView,
+) -> (Real, usize) {
+    let dir = scratch_copy(run, &format!("loop-{view:?}"));
+    if view == PriorView::Actor {
+        let path = dir.join("config.toml");
+        let mut t: toml::Table = std::fs::read_to_string(&path).unwrap().parse().unwrap();
+        t["env"]
+            .as_table_mut()
+            .unwrap()
+            .insert("ik_prior_view".into(), "actor".into());
+        std::fs::write(&path, toml::to_string(&t).unwrap()).unwrap();
+    }
     let onnx = dir.join("policy.onnx");
     let exported = workflow::export_run(&dir, &onnx, &OnnxOptions::default()).unwrap();
     let (mode, map_file) = exported.action_map.clone().unwrap();
     assert_eq!(mode, want_mode);
     let cfg = workflow::loco_manip_config(&dir).unwrap();
+    assert_eq!(cfg.env.ik_prior_view, view);
     let mut env = LocoManip::new(cfg.env.clone(), n).unwrap();
     let on_disk: pfg::task::ActionMapSpec =
         serde_json::from_str(&std::fs::read_to_string(&map_file).unwrap()).unwrap();
@@ -77,19 +102,43 @@ fn closed_loop(run: &str, want_mode: ArmAction, steps: usize, n: usize) -> (Real
         }
     );
     let mut ctl = Controller::new(file, map.clone(), n, prior).unwrap();
+    assert_eq!(map.prior_view, view);
     let arm = map.arm_joints.clone();
-    let restart = |ctl: &mut Controller<OnnxPolicy>, env: &LocoManip, ended: &[usize]| {
-        for &i in ended {
-            let q = &env.sim().readout(i).q;
-            let q_arm: Vec<Real> = arm.iter().map(|&j| q[j]).collect();
-            ctl.reset_env(i, &q_arm).unwrap();
-        }
-        let trunks: Vec<_> = (0..n).map(|i| env.sim().readout(i).trunk_pose).collect();
-        let refs: Vec<_> = (0..n).map(|i| env.ee_target(i).0).collect();
-        ctl.update_prior(&trunks, &refs).unwrap();
-    };
+    let da = env.spec().actor_obs;
+    let rp = item_range(env.actor_layout(), "roll_pitch").unwrap();
+    let jp = item_range(env.actor_layout(), "joint_pos").unwrap();
+    let restart =
+        |ctl: &mut Controller<OnnxPolicy>, env: &LocoManip, actor: &[NnReal], ended: &[usize]| {
+            for &i in ended {
+                let q = &env.sim().readout(i).q;
+                let q_arm: Vec<Real> = arm.iter().map(|&j| q[j]).collect();
+                ctl.reset_env(i, &q_arm).unwrap();
+            }
+            let (trunks, refs): (Vec<_>, Vec<_>) = match view {
+                PriorView::Privileged => (
+                    (0..n).map(|i| env.sim().readout(i).trunk_pose).collect(),
+                    (0..n).map(|i| env.ee_target(i).0).collect(),
+                ),
+                // What the robot knows: its attitude and joints as observed, and its plan.
+                PriorView::Actor => (0..n)
+                    .map(|i| {
+                        let row = &actor[i * da..(i + 1) * da];
+                        let q: Vec<Real> = row[jp.clone()]
+                            .iter()
+                            .zip(&map.q_nominal)
+                            .map(|(d, q0)| *d as Real + q0)
+                            .collect();
+                        let (roll, pitch) = (row[rp.start] as Real, row[rp.start + 1] as Real);
+                        let trunk = estimated_trunk_in_proj(env.sim().robot(), roll, pitch, &q);
+                        let world = env.sim().readout(i).trunk_pose;
+                        (trunk, proj_frame(&world).inverse() * env.ee_target(i).0)
+                    })
+                    .unzip(),
+            };
+            ctl.update_prior(&trunks, &refs).unwrap();
+        };
     let mut obs = env.reset(5).unwrap();
-    restart(&mut ctl, &env, &(0..n).collect::<Vec<_>>());
+    restart(&mut ctl, &env, &obs.actor, &(0..n).collect::<Vec<_>>());
     let (mut worst, mut compared, mut off_plain_map): (Real, usize, usize) = (0.0, 0, 0);
     for t in 0..steps {
         let a: Vec<NnReal> = native.act(&obs.actor).unwrap();
@@ -128,7 +177,7 @@ fn closed_loop(run: &str, want_mode: ArmAction, steps: usize, n: usize) -> (Real
             }
         }
         native.reset_envs(&ended);
-        restart(&mut ctl, &env, &ended);
+        restart(&mut ctl, &env, &step.obs.actor, &ended);
         obs = step.obs;
     }
     if want_mode == ArmAction::IkResidual {
@@ -153,6 +202,19 @@ fn exported_ik_residual_controller_gives_the_native_targets_over_1000_steps() {
     let (worst, compared) = closed_loop("results/unified", ArmAction::IkResidual, 1000, 2);
     println!("ik_residual: {compared} targets, largest difference {worst:.2e} rad");
     assert!(compared > 30_000);
+}
+
+#[test]
+fn exported_controller_with_the_actors_prior_gives_the_native_targets_over_300_steps() {
+    let (worst, compared) = closed_loop_view(
+        "results/unified",
+        ArmAction::IkResidual,
+        300,
+        2,
+        PriorView::Actor,
+    );
+    println!("ik_residual, actor's view: {compared} targets, largest difference {worst:.2e} rad");
+    assert!(compared > 9_000);
 }
 
 #[test]

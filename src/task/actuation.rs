@@ -11,7 +11,7 @@
 //! rsl_rl and legged_gym do; a policy whose means sit past a bound learns from the returns
 //! that the bound gives them.
 
-use super::config::ArmAction;
+use super::config::{ArmAction, PriorView};
 use crate::error::{Error, Result};
 use crate::math::{NnReal, Real};
 use serde::{Deserialize, Serialize};
@@ -63,6 +63,13 @@ pub struct ActionMapSpec {
     /// Under [`ArmAction::IkResidual`]: the options of the soft minimiser that gives the prior
     /// `q_ik` (`env.soft_feasibility.options`) on the robot's arm chain and mount.
     pub ik_prior: Option<crate::diffsim::SoftFeasibilityOptions>,
+    /// Under [`ArmAction::IkResidual`]: the trunk pose the prior is solved from
+    /// (`env.ik_prior_view`). Under [`PriorView::Actor`] a deployed controller passes
+    /// [`super::estimated_trunk_in_proj`] of its own readings and the planner's reference in
+    /// {Proj} to [`super::Controller::update_prior`]; under `Privileged`, its best trunk pose
+    /// estimate and the reference in the world. Missing in older files: privileged.
+    #[serde(default)]
+    pub prior_view: PriorView,
 }
 
 impl ActionMapSpec {

@@ -231,6 +231,23 @@ pub enum ArmAction {
     IkResidual,
 }
 
+/// The trunk pose the IK prior of [`ArmAction::IkResidual`] is solved from. The prior depends
+/// only on the EE reference relative to the arm's base, i.e. on the trunk's pose in {Proj}
+/// (roll, pitch, height) against the planner's reference in {Proj}.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PriorView {
+    /// The simulator's exact trunk pose (the default; privileged: a robot does not have it).
+    #[default]
+    Privileged,
+    /// What the actor observes: roll and pitch from its noisy, delayed `roll_pitch` item, the
+    /// height from leg kinematics of its noisy, delayed `joint_pos`
+    /// ([`super::estimated_trunk_in_proj`]: the actor has no height reading), solved after
+    /// each observation for the next action, as a deployed controller would. `F_soft`, its
+    /// reward and its lean item stay privileged (they are the critic's and the reward's).
+    Actor,
+}
+
 /// How `F_soft` enters the reward (the `soft_feasibility` term).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -307,6 +324,10 @@ pub struct LocoManipConfig {
     pub arm_action_scale: Real,
     /// How the arm actions map to joint targets (default [`ArmAction::JointOffset`]).
     pub arm_action: ArmAction,
+    /// Under [`ArmAction::IkResidual`]: from which trunk pose the IK prior is solved (default
+    /// [`PriorView::Privileged`], what every run before this option used; new configurations
+    /// name `"actor"`).
+    pub ik_prior_view: PriorView,
     /// The arm's actions are applied this many control steps late (default 0: at once): the
     /// arm's PD targets at step `t` come from the action chosen at `t − d` (action 0, i.e. the
     /// nominal pose or the IK prior, for the first `d` steps of an episode); the legs act at
@@ -340,6 +361,7 @@ impl Default for LocoManipConfig {
             action_scale: 0.25,
             arm_action_scale: 0.5,
             arm_action: ArmAction::JointOffset,
+            ik_prior_view: PriorView::Privileged,
             arm_action_delay: 0,
             soft_feasibility: SoftFeasibilityTerm::default(),
             action_clip: 10.0,

@@ -18,6 +18,10 @@
 //!    does after every step: the prior `q_ik` is the soft minimiser of the reference from the
 //!    trunk, warm-started from the previous one (an iterative solve, which is why it runs here,
 //!    beside the ONNX network, and not in the file). Robots that restarted: step 0 first.
+//!    Under `ActionMapSpec::prior_view = Actor` (`env.ik_prior_view = "actor"`) pass instead
+//!    what the robot knows, after every observation: [`super::estimated_trunk_in_proj`] of
+//!    the observation's roll, pitch and joints, and the planner's reference in {Proj} (the
+//!    prior depends only on the reference relative to the trunk, so any common frame serves).
 
 use super::actuation::{ActionMapSpec, delay_arm};
 use super::config::ArmAction;

@@ -11,7 +11,7 @@
 
 use super::actuation::{ActionMapSpec, delay_arm, invalid_action_rows};
 use super::commands::{CommandRanges, DrawLevels, GateState, GateTally, gated_level, gated_ranges};
-use super::config::{ArmAction, LocoManipConfig, SoftReward};
+use super::config::{ArmAction, LocoManipConfig, PriorView, SoftReward};
 use super::episode::{episode_terms, velocity_tracking_reward};
 use super::observations::{ACTOR_ITEMS, CRITIC_ITEMS, ObsItem, layout_dim};
 use super::observe::{SOFT_LEAN, critic_one};
@@ -163,6 +163,14 @@ impl LocoManip {
                 ),
             });
         }
+        if cfg.ik_prior_view == PriorView::Actor && cfg.arm_action != ArmAction::IkResidual {
+            return Err(Error::InvalidArgument {
+                what: "env.ik_prior_view".into(),
+                message: "\"actor\" chooses where the IK prior is solved from, and only \
+                          env.arm_action = \"ik_residual\" has a prior"
+                    .into(),
+            });
+        }
         let gated = &cfg.commands.gated;
         if gated.enabled && cfg.commands.curriculum.enabled {
             return Err(Error::InvalidArgument {
@@ -246,6 +254,7 @@ impl LocoManip {
             arm_delay: cfg.arm_action_delay,
             control_dt: sim.options().sim.control_dt(),
             ik_prior: (cfg.arm_action == ArmAction::IkResidual).then(|| soft_cfg.options.clone()),
+            prior_view: cfg.ik_prior_view,
         };
         action_map.validate()?;
         let max_steps = (cfg.episode_length_s / sim.options().sim.control_dt()).round() as usize;
@@ -712,7 +721,11 @@ impl LocoManip {
             let row = &actions[e * na..(e + 1) * na];
             let a = map.clipped(row, rejected);
             let applied = delay_arm(&a, &self.arm, &mut t.arm_pending, self.cfg.arm_action_delay);
-            map.targets(&applied, &t.q_soft, &mut targets);
+            let prior = match self.cfg.ik_prior_view {
+                PriorView::Privileged => &t.q_soft,
+                PriorView::Actor => &t.q_prior,
+            };
+            map.targets(&applied, prior, &mut targets);
             t.last_actions.push(a);
         }
         targets

@@ -446,6 +446,7 @@ mod tests {
         u.ee_target = mirror_pose(&t.ee_target);
         u.q_ideal = apply64(&items.arm, &t.q_ideal);
         u.q_soft = apply64(&items.arm, &t.q_soft);
+        u.q_prior = apply64(&items.arm, &t.q_prior);
         u.last_actions.current = apply64(&items.joints, &t.last_actions.current);
         u.last_actions.previous = apply64(&items.joints, &t.last_actions.previous);
         let sensors = items.layout(&SENSOR_ITEMS).unwrap();
@@ -685,7 +686,6 @@ mod tests {
             "action_history",
             "foot_position",
             "arm_jacobian",
-            "soft_lean",
         ];
         let velocity = [
             "joint_vel",
@@ -694,6 +694,8 @@ mod tests {
             "ee_lin_vel",
             "ee_ang_vel",
             "planned_ee_twist",
+            // The soft term's gradient, a derivative of the configuration.
+            "soft_lean",
         ];
         for &(err, item, step) in &worst {
             let bound = if step <= 1 {

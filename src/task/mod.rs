@@ -23,6 +23,7 @@ pub mod planner;
 pub mod rewards;
 mod state;
 pub mod terminations;
+mod trunk_estimate;
 
 pub use actuation::{ActionMapSpec, delay_arm, invalid_action_rows};
 pub use blend::RewardBlend;
@@ -32,7 +33,7 @@ pub use commands::{
 };
 pub use config::{
     ArmAction, CommandCurriculum, CommandOptions, GatedCommandCurriculum, LocoManipConfig,
-    NoiseOptions, RewardOptions, SoftFeasibilityTerm, SoftReward, TerminationOptions,
+    NoiseOptions, PriorView, RewardOptions, SoftFeasibilityTerm, SoftReward, TerminationOptions,
 };
 pub use controller::{Controller, IkPrior};
 pub use env::{LocoManip, StageTimes};
@@ -41,3 +42,4 @@ pub use eval::{
 };
 pub use observations::{ACTOR_ITEMS, CRITIC_ITEMS, ObsItem};
 pub use rewards::{PoseError, RewardContext, RewardParams, RewardSet, Stream, VelocityCommand};
+pub use trunk_estimate::estimated_trunk_in_proj;

@@ -223,6 +223,8 @@ impl LocoManip {
             obs.actor.extend(a);
             obs.critic.extend(c);
         }
+        // The prior of the next action, from what the actor just observed (where asked).
+        self.update_actor_prior(&obs)?;
         Ok(obs)
     }
 }

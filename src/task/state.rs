@@ -76,6 +76,10 @@ pub(super) struct EnvTask {
     /// `∂F_soft/∂(trunk pose)`, trunk frame, `(ω, v)`.
     #[serde(default)]
     pub(super) soft_lean: [Real; 6],
+    /// The IK prior solved from the actor's view (`env.ik_prior_view = "actor"`; arm joints,
+    /// chain order; empty in older checkpoints: warm-started from the measured arm).
+    #[serde(default)]
+    pub(super) q_prior: Vec<Real>,
     /// The arm actions chosen but not yet applied, oldest first (`env.arm_action_delay`).
     #[serde(default)]
     pub(super) arm_pending: VecDeque<Vec<Real>>,
@@ -111,6 +115,7 @@ impl EnvTask {
             hold_s,
             ee_target: r.ee_pose,
             q_soft: q_arm.clone(),
+            q_prior: q_arm.clone(),
             soft_value: 0.0,
             soft_lean: [0.0; 6],
             arm_pending: VecDeque::new(),
