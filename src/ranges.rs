@@ -586,6 +586,25 @@ fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
         rp.soft_limit,
         I::open_closed(0.0, 1.0),
     );
+    let b = &e.rewards.blend;
+    c.real("env.rewards.blend.from", b.from, I::NON_NEGATIVE);
+    c.real("env.rewards.blend.to", b.to, I::NON_NEGATIVE);
+    c.int(
+        "env.rewards.blend.start_iteration",
+        b.start_iteration as u64,
+        I::NON_NEGATIVE,
+    );
+    c.int(
+        "env.rewards.blend.end_iteration",
+        b.end_iteration as u64,
+        I::NON_NEGATIVE,
+    );
+    c.require(b.end_iteration >= b.start_iteration, || {
+        format!(
+            "env.rewards.blend: end_iteration = {} is before start_iteration = {}",
+            b.end_iteration, b.start_iteration
+        )
+    });
 
     let te = &e.termination;
     let pi = std::f64::consts::PI;

@@ -11,6 +11,7 @@ fn everything_on() -> TrainConfig {
     let mut cfg = TrainConfig::default();
     cfg.ppo.advantage_mixing = Some(Default::default());
     cfg.ppo.roa = Some(Default::default());
+    cfg.ppo.symmetry = Some(Default::default());
     cfg.policy.init_std_per_action = vec![cfg.policy.init_std; 3];
     cfg.env.sim.nominal_q = Some(vec![0.0; 3]);
     cfg.env
