@@ -353,7 +353,8 @@ fn check_action_map(map: &ActionMapSpec, joints: &SignedPermutation) -> Result<(
 /// The mirror maps of the task's actor observation (`actor_layout`), critic observation
 /// (`critic_layout`) and actions on `robot` with the arm of `fs` and the action map `map`.
 /// Errors where the robot is not left–right symmetric, an item has no mirror rule, the arm's
-/// mount is off the plane, or the action map breaks the mirror ([`check_action_map`]).
+/// mount is off the plane, or the action map breaks the mirror (partners with different action
+/// scales, a nominal stance or arm limits that are not their own mirror).
 pub fn mirror_maps(
     robot: &SimRobot,
     fs: &ArmFeasibility,
