@@ -517,8 +517,9 @@ fn quickstart(
          48 min here), then `cargo run --release -- eval --run runs/final`"
     );
     println!(
-        "         cargo run --release -- train --config configs/unified.toml  (the documented run: \
-         AAC+PFG with the library's extensions, 2600 iterations, 53 min here, results/unified)"
+        "         cargo run --release -- train --config configs/unified_symmetric.toml  (the documented \
+         run: AAC+PFG with the library's extensions and mirror symmetry, 3400 iterations, 68 min \
+         here, results/unified)"
     );
     Ok(())
 }

@@ -1448,7 +1448,7 @@ fn cli_quickstart_tiny() {
         ],
     );
     assert!(out.contains("next:") && out.contains("policy.gif"), "{out}");
-    assert!(out.contains("configs/unified.toml"), "{out}");
+    assert!(out.contains("configs/unified_symmetric.toml"), "{out}");
     assert_eq!(
         std::fs::read_to_string(dir.join("log.csv"))
             .unwrap()
