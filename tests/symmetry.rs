@@ -266,3 +266,41 @@ fn a_symmetry_section_that_turns_nothing_on_is_a_config_error() {
         .to_string();
     assert!(e.contains("augmentaton"), "{e}");
 }
+
+/// A log written before the `mirror_loss` column existed goes on, when its run resumes, with
+/// the columns it started with: every row as wide as its header.
+#[test]
+fn a_log_without_the_mirror_loss_column_resumes_with_its_own_columns() {
+    let dir = std::env::temp_dir().join(format!("pfg-symmetry-log-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let run = RunnerConfig {
+        dir: dir.clone(),
+        checkpoint_every: 2,
+        progress: false,
+        ..RunnerConfig::default()
+    };
+    let ppo = PpoConfig {
+        steps_per_env: 8,
+        ..PpoConfig::default()
+    };
+    let mut r = Runner::new(Pendulum::new(2), ppo, PolicyConfig::default(), run).unwrap();
+    r.train(2).unwrap();
+    drop(r);
+    // The log as an older build wrote it: without the last column.
+    let path = dir.join("log.csv");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let old: Vec<String> = text
+        .lines()
+        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+        .collect();
+    assert!(text.lines().next().unwrap().ends_with(",mirror_loss"));
+    std::fs::write(&path, old.join("\n") + "\n").unwrap();
+    let mut r = Runner::resume(&dir, Pendulum::new(2)).unwrap();
+    r.train(2).unwrap();
+    let text = std::fs::read_to_string(&path).unwrap();
+    let widths: Vec<usize> = text.lines().map(|l| l.split(',').count()).collect();
+    assert_eq!(widths.len(), 5, "{text}");
+    assert!(widths.iter().all(|w| *w == widths[0]), "{widths:?}\n{text}");
+    assert!(!text.contains("mirror_loss"));
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -1088,10 +1088,11 @@ impl Ppo {
                     history: match &self.roa {
                         Some(roa) if roa.cfg.reg_coef(self.iterations) > 0.0 => {
                             let h = roa.cfg.history_len * da;
-                            // A history is `history_len` actor observations: each mirrored.
+                            // A history is `history_len` actor observations: each mirrored (its
+                            // zero padding kept).
                             let hist = match augment {
                                 Some(m) => mirrored(gather(&r.history, h), &|x, o| {
-                                    m.actor.apply_rows(x, o)
+                                    m.actor.apply_rows_keeping_padding(x, o)
                                 }),
                                 None => gather(&r.history, h),
                             };

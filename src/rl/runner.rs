@@ -336,6 +336,18 @@ impl<E: VecEnv> Runner<E> {
         std::fs::create_dir_all(&self.cfg.dir).map_err(io_err(&self.cfg.dir))?;
         let csv_path = self.cfg.dir.join("log.csv");
         let fresh = !csv_path.exists() || self.iteration == 0;
+        // A resumed run keeps the columns its log started with (a log written before a column
+        // was added goes on without it).
+        let log_columns: Vec<&(&str, LogCell)> = if fresh {
+            LOG_COLUMNS.iter().collect()
+        } else {
+            let text = std::fs::read_to_string(&csv_path).map_err(io_err(&csv_path))?;
+            let header: Vec<&str> = text.lines().next().unwrap_or("").split(',').collect();
+            LOG_COLUMNS
+                .iter()
+                .filter(|(name, _)| header.contains(name))
+                .collect()
+        };
         let mut csv = std::fs::OpenOptions::new()
             .create(true)
             .append(!fresh)
@@ -427,7 +439,7 @@ impl<E: VecEnv> Runner<E> {
                 sim_seconds: (t1 - t0).as_secs_f64(),
                 update_seconds: (t2 - t1).as_secs_f64(),
             };
-            let cells: Vec<String> = LOG_COLUMNS.iter().map(|(_, cell)| cell(&row)).collect();
+            let cells: Vec<String> = log_columns.iter().map(|(_, cell)| cell(&row)).collect();
             writeln!(
                 csv,
                 "{},{},{rets},{}",

@@ -202,7 +202,11 @@ impl MirrorMaps {
 /// A mirror acting on *normalised* observations: with `z = (x − μ)/σ` and the mirror
 /// `x'_i = s_i x_{π(i)}`, `z'_i = clamp((s_i (σ_π(i) z_π(i) + μ_π(i)) − μ_i)/σ_i, ±clip)`, an
 /// affine map per entry from the normaliser's statistics (the identity statistics when
-/// observations are not normalised).
+/// observations are not normalised). Two approximations against mirroring the raw observation
+/// (rsl_rl's way, whose rollout keeps raw rows): a stored row was normalised with the statistics
+/// of its step and is mirrored with those of the update's start (they differ by one rollout's
+/// samples, most in the first iterations), and an entry clipped at `±clip` mirrors from the
+/// clip, not from its value.
 #[derive(Clone, Debug)]
 pub struct NormalizedMirror {
     src: Vec<usize>,
@@ -248,6 +252,19 @@ impl NormalizedMirror {
             out.extend((0..self.src.len()).map(|i| {
                 (self.scale[i] * row[self.src[i]] + self.offset[i]).clamp(-self.clip, self.clip)
             }));
+        }
+    }
+
+    /// [`NormalizedMirror::apply_rows`], but a row of zeros stays zeros: the padding of a ROA
+    /// history that is not yet full is no observation, and its mirror is padding too.
+    pub fn apply_rows_keeping_padding(&self, rows: &[NnReal], out: &mut Vec<NnReal>) {
+        let n = self.src.len().max(1);
+        for row in rows.chunks_exact(n) {
+            if row.iter().all(|x| *x == 0.0) {
+                out.extend_from_slice(row);
+            } else {
+                self.apply_rows(row, out);
+            }
         }
     }
 }
@@ -345,6 +362,25 @@ mod tests {
         for (g, w) in got.iter().zip(&want) {
             assert!((g - w).abs() < 1e-5, "{got:?} vs {want:?}");
         }
+    }
+
+    #[test]
+    fn padding_rows_mirror_to_padding() {
+        let p = swap_negate();
+        let mut norm = RunningNormalizer::new(3);
+        norm.update(&[1.0, 2.0, 3.0, 2.0, 5.0, -1.0]).unwrap();
+        let m = NormalizedMirror::new(&p, Some(&norm));
+        let rows = [0.0, 0.0, 0.0, 0.5, -0.2, 0.3];
+        let (mut kept, mut plain) = (Vec::new(), Vec::new());
+        m.apply_rows_keeping_padding(&rows, &mut kept);
+        m.apply_rows(&rows, &mut plain);
+        assert_eq!(&kept[..3], &[0.0, 0.0, 0.0]);
+        assert_eq!(&kept[3..], &plain[3..]);
+        assert_ne!(
+            &plain[..3],
+            &[0.0, 0.0, 0.0],
+            "the affine mirror moves a zero row"
+        );
     }
 
     #[test]

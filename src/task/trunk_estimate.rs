@@ -10,7 +10,7 @@ use crate::sim::SimRobot;
 /// `ᴾT_trunk` estimated from `roll`, `pitch` \[rad\] (x-y-z Euler angles, as
 /// [`crate::sim::Readout`]'s) and the joint positions `q` (actuated-joint order): rotation
 /// `R = R_y(pitch) R_x(roll)`, translation `(0, 0, ĥ)` with `ĥ = r − ½ (z₁ + z₂)`, `z₁ ≤ z₂` the
-/// two lowest foot-sphere centres in the gravity-aligned trunk frame (`R ᵀp` of leg FK) and `r`
+/// two lowest foot-sphere centres in the gravity-aligned trunk frame (`R p`, `p` from leg FK) and `r`
 /// their radius: the height at which the two lowest feet (a trot's stance pair) touch flat
 /// ground. Exact for a robot standing on flat ground with two or more feet down.
 pub fn estimated_trunk_in_proj(robot: &SimRobot, roll: Real, pitch: Real, q: &[Real]) -> Pose {

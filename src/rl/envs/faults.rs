@@ -156,6 +156,10 @@ impl<E: VecEnv> VecEnv for FaultInjector<E> {
         self.inner.reset(seed)
     }
 
+    fn mirror_maps(&self) -> Result<crate::rl::MirrorMaps> {
+        self.inner.mirror_maps()
+    }
+
     fn step(&mut self, actions: &[NnReal]) -> Result<Step> {
         let (n, na) = (self.inner.spec().num_envs, self.inner.spec().actions);
         let mut actions = actions.to_vec();
