@@ -43,10 +43,7 @@ pub fn mirror_pose(t: &Pose) -> Pose {
 }
 
 fn signs(s: &[NnReal]) -> SignedPermutation {
-    match SignedPermutation::new((0..s.len()).collect(), s.to_vec()) {
-        Ok(p) => p,
-        Err(e) => unreachable!("a diagonal of ±1 is a signed permutation: {e}"),
-    }
+    permutation((0..s.len()).collect(), s.to_vec())
 }
 
 /// `(x, y, z)` of a position or linear velocity.
@@ -199,7 +196,7 @@ impl RobotMirror {
 fn permutation(src: Vec<usize>, sign: Vec<NnReal>) -> SignedPermutation {
     match SignedPermutation::new(src, sign) {
         Ok(p) => p,
-        Err(e) => unreachable!("a foot permutation of per-foot maps is a signed permutation: {e}"),
+        Err(e) => unreachable!("the task's item rules build signed permutations: {e}"),
     }
 }
 
