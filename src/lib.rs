@@ -20,6 +20,30 @@ pub mod workflow;
 
 pub use error::{Error, Result};
 
+/// The guides of `docs/`, compiled and run as doc-tests so that their code stays true to the
+/// crate (only under `cargo test`; they are Markdown files to read, not API docs).
+#[cfg(doctest)]
+pub mod guides {
+    #[doc = include_str!("../docs/train-and-evaluate.md")]
+    pub struct TrainAndEvaluate;
+    #[doc = include_str!("../docs/reward-terms-and-observations.md")]
+    pub struct RewardTermsAndObservations;
+    #[doc = include_str!("../docs/ablations.md")]
+    pub struct Ablations;
+    #[doc = include_str!("../docs/deploy.md")]
+    pub struct Deploy;
+    #[doc = include_str!("../docs/simulator.md")]
+    pub struct Simulator;
+    #[doc = include_str!("../docs/extensions.md")]
+    pub struct Extensions;
+    #[doc = include_str!("../docs/performance.md")]
+    pub struct Performance;
+    #[doc = include_str!("../docs/examples.md")]
+    pub struct Examples;
+    #[doc = include_str!("../docs/README.md")]
+    pub struct Index;
+}
+
 /// The process settings of pfg's CPU path, in one call: candle's own elementwise thread pool off
 /// ([`threads::use_one_candle_thread`]) and freed memory kept mapped for reuse
 /// ([`memory::keep_freed_memory`]). `pfg`'s binary, its examples and `benches/ppo.rs` call it

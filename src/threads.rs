@@ -9,7 +9,7 @@
 //! (2 cores) a quarter of the samples were candle's workers spinning or the caller waiting
 //! for them. With `CANDLE_NUM_THREADS=1` that pool has no workers and candle runs those ops on
 //! the calling thread. The values are the same (the pool only splits elementwise maps, each
-//! element computed alike), the update 2.1× faster there (README, Performance).
+//! element computed alike), the update 2.1× faster there (docs/performance.md).
 //!
 //! [`use_one_candle_thread`] sets it; pfg's binary and its training examples and benchmarks
 //! call it first thing, and a program or notebook that trains through the library can do the

@@ -3,25 +3,8 @@
 //! tried are refused before any work starts.
 
 use pfg::config::TrainConfig;
-use pfg::ranges::{Checker, FieldKind, check_train_config};
+use pfg::ranges::{Checker, FieldKind, check_train_config, every_section_on as everything_on};
 use std::collections::BTreeSet;
-
-/// The defaults with every optional section switched on.
-fn everything_on() -> TrainConfig {
-    let mut cfg = TrainConfig::default();
-    cfg.ppo.advantage_mixing = Some(Default::default());
-    cfg.ppo.roa = Some(Default::default());
-    cfg.ppo.symmetry = Some(Default::default());
-    cfg.policy.init_std_per_action = vec![cfg.policy.init_std; 3];
-    cfg.env.sim.nominal_q = Some(vec![0.0; 3]);
-    cfg.env
-        .sim
-        .sim
-        .pd
-        .overrides
-        .insert("joint1".into(), pfg::sim::Gains { kp: 30.0, kd: 1.0 });
-    cfg
-}
 
 /// The numeric fields (numbers and lists holding numbers) of a configuration.
 fn numeric_leaves(cfg: &TrainConfig) -> BTreeSet<String> {

@@ -1,4 +1,7 @@
-//! Reinforcement learning: the pieces of PPO as pure functions and small stateful types.
+//! Reinforcement learning: the pieces of PPO as pure functions and small stateful types, in
+//! four groups as rsl_rl splits them — [`nets`] (the networks and their kernels), [`algorithm`]
+//! (PPO, its losses, ROA, symmetry, the learner's state), [`training`] (storage, GAE, the runner
+//! and its logs) and [`export`] (deployment, ONNX) — beside the env interface and [`envs`].
 //!
 //! - [`VecEnv`]: batched envs with named observation groups and reward streams;
 //! - [`envs::Pendulum`]: gymnasium's Pendulum-v1, vectorised;
@@ -13,29 +16,24 @@
 //! - [`RunningNormalizer`]: the observation normaliser that travels with the policy;
 //! - [`onnx`]: ONNX export of the deployed policy (normaliser and ROA history encoder folded in).
 
-mod deploy;
-mod device;
+pub mod algorithm;
 mod env;
 pub mod envs;
-pub mod fused;
-pub mod fused_loss;
-mod gae;
-mod init;
-mod learner_state;
-pub mod loss;
-mod normalizer;
-pub mod onnx;
+pub mod export;
+pub mod nets;
+pub mod training;
+
+// Each file at its flat path too (`rl::loss`, `rl::onnx`, …), as before the grouping.
+pub use self::algorithm::{fused_loss, loss, roa, symmetry};
+use self::algorithm::{learner_state, ppo, ppo_config};
+use self::export::deploy;
+pub use self::export::onnx;
 #[cfg(feature = "onnx")]
-pub mod onnx_runtime;
-pub mod optim;
-mod policy;
-mod ppo;
-mod ppo_config;
-pub mod roa;
-mod runner;
-pub mod storage;
-pub mod symmetry;
-pub mod tensorboard;
+pub use self::export::onnx_runtime;
+use self::nets::{device, init, normalizer, policy};
+pub use self::nets::{fused, optim};
+use self::training::{gae, runner};
+pub use self::training::{storage, tensorboard};
 
 pub use self::deploy::{ActionSource, DeployedPolicy};
 pub use self::device::ComputeDevice;

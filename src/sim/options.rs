@@ -54,7 +54,7 @@ pub enum PdIntegration {
 /// ([`super::World::mount_residual`], `leg_mounts_keep_the_model_mass_and_hold_to_the_trunk`).
 /// More PGS iterations shrink the spikes only slowly (16: 0.024 rad, 1.5 mm, same speed).
 /// Learning (300 iterations of `configs/aac_pfg.toml`, `pfg eval --targets 1000 --commands
-/// 200`; README, Performance): with 4 PGS iterations the policy learned to fall (779 of 1000
+/// 200`; docs/simulator.md): with 4 PGS iterations the policy learned to fall (779 of 1000
 /// targets against 34 and 56 for `Whole`, seeds 1 and 2); with 16, 139 and 43 — one seed
 /// inside `Whole`'s figures, one not — at 1.32× less simulation time. The split's foot-slip
 /// penalty is about twice `Whole`'s from the first iteration on (cause not pinned down). So
@@ -158,7 +158,7 @@ impl Default for ExplosionLimits {
 /// response against the finely integrated reference (0.087 vs 0.127 rad at 0.2 s, tolerance
 /// 0.03) and the gravity feedforward's hold of the arm (0.040 rad in 1 s, tolerance 0.03).
 /// One 20 ms step would be faster still, but a policy trained on it learned slower
-/// (`examples/sim_settings` and the README list the candidates with their speed, fidelity
+/// (`examples/sim_settings` and docs/simulator.md list the candidates with their speed, fidelity
 /// scenarios and learning results). What was checked to stay the same (`tests/sim.rs`): the
 /// 10 s stance (height within 1 cm, Σ foot force within 5 % of m·g), the PD step response, free
 /// fall, EE kinematics against rapier's links, determinism for any thread count, the drop and

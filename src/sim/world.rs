@@ -203,17 +203,6 @@ impl World {
         (m, c / m)
     }
 
-    /// Rapier's own EE twist: the angular velocity of the EE body and the velocity of the EE
-    /// frame origin, world frame (a check on the kinematic twist of the readout).
-    pub fn ee_twist_rapier(&self) -> (Vec3, Vec3) {
-        let rb = &self.physics.bodies[self.bodies[self.robot.ee_body]];
-        let p = self.ee_pose_rapier().translation.vector;
-        (
-            from_gvec(rb.angvel()),
-            from_gvec(rb.velocity_at_point(to_gvec(&p))),
-        )
-    }
-
     /// Rapier's pose of the end-effector link frame (body pose × fixed offset).
     pub fn ee_pose_rapier(&self) -> Pose {
         self.body_pose(self.robot.ee_body) * self.robot.ee_offset

@@ -22,6 +22,7 @@ mod observe;
 pub mod planner;
 pub mod rewards;
 mod state;
+mod step;
 pub mod terminations;
 mod trunk_estimate;
 

@@ -1,12 +1,13 @@
-//! What the `pfg` commands do, as library functions (the CLI in `src/main.rs` only parses and
-//! prints): a run folder's configuration and training ([`run_dir`]), its evaluation with the
+//! What the `pfg` commands do, as library functions (the CLI in `src/bin/pfg/` only parses
+//! and prints): a run folder's configuration and training ([`run_dir`]), its evaluation with the
 //! paper's metrics and the report files ([`report`]), watching a policy ([`play()`]), the
-//! ablation ([`ablation`]) and the ONNX export ([`export`]). They return what they measured;
+//! ablation ([`ablation`]), the ONNX export ([`export`]) and the quickstart ([`quickstart()`]). They return what they measured;
 //! none prints (training draws the runner's progress bar when `runner.progress` is on).
 
 pub mod ablation;
 pub mod export;
 pub mod play;
+pub mod quickstart;
 pub mod report;
 pub mod run_dir;
 
@@ -16,8 +17,10 @@ pub use ablation::{
 };
 pub use export::{ACTION_MAP_KEY, ExportedRun, action_map_from_metadata, export_run};
 pub use play::{PlayOptions, PlayRow, PlaySummary, Recording, play};
+pub use quickstart::{QuickstartFiles, QuickstartPlan, QuickstartStage, quickstart};
 pub use report::{EvalOutput, Held, ReportFiles, Trained, write_report};
 pub use run_dir::{
-    EvaluatedRun, check_config_matches_checkpoint, evaluate_into, evaluate_loaded, evaluate_run,
-    load_for_evaluation, loco_manip_config, save_config, term_curve, train, write_task_curves,
+    EvaluatedRun, FinalReturn, check_config_matches_checkpoint, evaluate_into, evaluate_loaded,
+    evaluate_run, load_for_evaluation, loco_manip_config, save_config, term_curve, train,
+    train_config, train_configured, write_task_curves,
 };

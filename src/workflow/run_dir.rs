@@ -4,6 +4,7 @@
 use super::report::{EvalOutput, ReportFiles};
 use crate::config::{TaskName, TrainConfig};
 use crate::error::{Error, Result};
+use crate::rl::envs::Pendulum;
 use crate::rl::{DeployedPolicy, IterationRecord, Runner, SavedRun, VecEnv, load_run};
 use crate::task::{EvalOptions, EvalReport, LocoManip};
 use std::path::Path;
@@ -50,6 +51,67 @@ pub fn train<E: VecEnv>(env: E, cfg: &TrainConfig, resume: bool) -> Result<Runne
     };
     runner.train(cfg.task.iterations)?;
     Ok(runner)
+}
+
+/// The configuration `pfg train` runs: the file `config` (or the defaults) with `overrides`
+/// applied. With `resume` it is the run folder's own `config.toml` (the one it trained with),
+/// of which the request may change only what does not touch the networks, learner or env
+/// ([`TrainConfig::for_resume`] names any other field that differs).
+pub fn train_config(
+    config: Option<&Path>,
+    overrides: &[String],
+    resume: bool,
+) -> Result<TrainConfig> {
+    let requested = match config {
+        Some(p) => TrainConfig::load(p, overrides)?,
+        None => TrainConfig::from_toml_str("", "<defaults>", overrides)?,
+    };
+    if !resume {
+        return Ok(requested);
+    }
+    let saved = TrainConfig::load(&requested.runner.dir.join("config.toml"), &[])?;
+    TrainConfig::for_resume(&saved, &requested)
+}
+
+/// A reward stream's mean episode return at the end of training.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FinalReturn {
+    /// The stream's name (`total`, or `legs` / `arm` under advantage mixing).
+    pub stream: String,
+    /// Env steps trained when it was logged.
+    pub env_steps: f64,
+    /// The mean episode return.
+    pub value: f64,
+}
+
+/// `pfg train`: writes `config.toml` into the run folder, builds the configured task and trains
+/// it ([`train`]; with `resume`, `task.iterations` more). Returns each reward stream's last
+/// logged mean episode return (a stream that logged no episode is left out).
+pub fn train_configured(cfg: &TrainConfig, resume: bool) -> Result<Vec<FinalReturn>> {
+    save_config(cfg)?;
+    fn finals<E: VecEnv>(runner: &Runner<E>) -> Vec<FinalReturn> {
+        let streams = &runner.env().spec().reward_streams;
+        (0..streams.len())
+            .filter_map(|s| {
+                runner
+                    .return_curve(s)
+                    .last()
+                    .map(|&(env_steps, value)| FinalReturn {
+                        stream: streams[s].clone(),
+                        env_steps,
+                        value,
+                    })
+            })
+            .collect()
+    }
+    Ok(match cfg.task.name {
+        TaskName::Pendulum => finals(&train(Pendulum::new(cfg.task.num_envs), cfg, resume)?),
+        TaskName::LocoManip => finals(&train(
+            LocoManip::new(cfg.env.clone(), cfg.task.num_envs)?,
+            cfg,
+            resume,
+        )?),
+    })
 }
 
 /// `(iteration, value)` of a logged per-episode diagnostic (`ik_solution_rate`, …).

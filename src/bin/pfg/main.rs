@@ -1,0 +1,182 @@
+//! `pfg`: train and inspect policies from the command line. This binary parses and prints;
+//! the work is the library's (`pfg::workflow`).
+//!
+//! ```text
+//! pfg train --config configs/pendulum.toml [--set ppo.learning_rate=3e-4 ...] [--resume]
+//! pfg config                      # print the default configuration as TOML
+//! pfg eval --run runs/aac_pfg [--targets 5000 --commands 1000]   # the paper's metrics
+//! pfg play --run runs/aac_pfg [--command 0.5,0,0]                # watch the tracking errors
+//! pfg ablate --configs configs/aac.toml,configs/aac_pfg.toml,configs/roa.toml,configs/roa_am.toml
+//! pfg ablate --configs configs/aac_pfg.toml --method 'ik: configs/aac_pfg.toml; env.arm_action="ik_residual"' --seeds 1,2,3
+//! ```
+
+mod args;
+mod print;
+
+use args::{Cli, Command};
+use clap::Parser;
+use pfg::config::TrainConfig;
+use pfg::rl::onnx::{NormalizerPrecision, OnnxOptions};
+use pfg::task::{EvalOptions, VelocityCommand};
+use pfg::workflow;
+
+fn run(cli: Cli) -> pfg::Result<()> {
+    match cli.command {
+        Command::Config { ranges: false } => print!("{}", TrainConfig::default().to_toml()?),
+        Command::Config { ranges: true } => print!("{}", pfg::ranges::full_range_table()),
+        Command::Quickstart {
+            iterations,
+            num_envs,
+            dir,
+            targets,
+            commands,
+            documented,
+        } => {
+            let plan = workflow::QuickstartPlan {
+                iterations,
+                num_envs,
+                dir,
+                targets,
+                commands,
+                documented,
+            };
+            print::quickstart_done(&workflow::quickstart(&plan, print::quickstart_stage)?);
+        }
+        Command::Eval {
+            run,
+            targets,
+            commands,
+            seed,
+            protocol,
+            num_envs,
+            out,
+            name,
+            overwrite,
+            redraw_figures,
+        } => {
+            let options = EvalOptions {
+                targets,
+                commands,
+                seed,
+                protocol,
+                ..Default::default()
+            };
+            let name = name.unwrap_or_else(|| {
+                let stem = run.file_name().and_then(|s| s.to_str());
+                stem.unwrap_or("run").to_string()
+            });
+            let output = workflow::EvalOutput {
+                out: out.unwrap_or_else(|| run.clone()),
+                overwrite,
+                redraw_figures,
+            };
+            let (evaluated, files) =
+                workflow::evaluate_into(&run, &name, &options, num_envs, &output)?;
+            let seconds = evaluated.seconds;
+            eprintln!(
+                "evaluated {name} ({} protocol) in {seconds:.0} s",
+                protocol.name()
+            );
+            print::report(&files);
+        }
+        Command::Play {
+            run,
+            seconds,
+            num_envs,
+            command,
+            gif,
+            frames,
+            fps,
+            seed,
+            onnx,
+        } => {
+            let options = workflow::PlayOptions {
+                seconds,
+                num_envs,
+                command: velocity_command(command)?,
+                seed,
+                onnx,
+            };
+            let recording = workflow::Recording { gif, frames, fps };
+            print::play_header(&run);
+            let summary = workflow::play(&run, &options, &recording, print::play_row)?;
+            print::played(&summary, &recording);
+        }
+        Command::Ablate {
+            configs,
+            methods,
+            seeds,
+            iterations,
+            num_envs,
+            out,
+            targets,
+            commands,
+            overrides,
+        } => {
+            let options = EvalOptions {
+                targets,
+                commands,
+                ..Default::default()
+            };
+            let mut all: Vec<_> = configs
+                .iter()
+                .map(|c| workflow::MethodSpec::from_config(c))
+                .collect();
+            all.extend(methods);
+            let plan = workflow::AblationPlan {
+                methods: all,
+                seeds,
+                iterations,
+                num_envs,
+                out,
+                overrides,
+            };
+            let files = workflow::ablate(&plan, &options, print::ablation_progress)?;
+            print!("{}", files.summary_table);
+            print::report(&files.report);
+            if let Some((md, js)) = &files.summary {
+                println!("wrote {} and {}", md.display(), js.display());
+            }
+        }
+        Command::Export {
+            run,
+            onnx,
+            f32_normalizer,
+        } => {
+            let normalizer = match f32_normalizer {
+                true => NormalizerPrecision::F32,
+                false => NormalizerPrecision::F64,
+            };
+            let e = workflow::export_run(&run, &onnx, &OnnxOptions { normalizer })?;
+            print::exported(&onnx, &e);
+        }
+        Command::Train {
+            config,
+            overrides,
+            resume,
+        } => {
+            let cfg = workflow::train_config(config.as_deref(), &overrides, resume)?;
+            let finals = workflow::train_configured(&cfg, resume)?;
+            print::trained(&cfg.runner.dir, &finals);
+        }
+    }
+    Ok(())
+}
+
+/// `--command vx,vy,wz` as a velocity command.
+fn velocity_command(c: Option<Vec<f64>>) -> pfg::Result<Option<VelocityCommand>> {
+    match c.as_deref() {
+        None => Ok(None),
+        Some(&[vx, vy, wz]) => Ok(Some(VelocityCommand { vx, vy, wz })),
+        Some(c) => Err(pfg::Error::len_mismatch("--command vx,vy,wz", 3, c.len())),
+    }
+}
+
+fn main() {
+    // SAFETY: first thing in main, before any other thread exists.
+    unsafe { pfg::use_cpu_process_settings() }
+    if let Err(e) = run(Cli::parse()) {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}

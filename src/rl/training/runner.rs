@@ -1,0 +1,608 @@
+//! The on-policy training loop: rollout, update, log, checkpoint — and exact resume.
+//!
+//! The rollout loop is [`collect_rollout`] (as in rsl_rl, the runner owns it): the learner
+//! acts ([`Ppo::act`]), the env steps, the learner stores the step ([`Ppo::process_step`]), and
+//! at the end it computes the returns ([`Ppo::finish_rollout`]).
+//!
+//! Per iteration the runner appends a row to `<dir>/log.csv` (returns per stream, losses, KL,
+//! learning rate, std, episodes, time split between simulation and update), shows a progress bar,
+//! and every `checkpoint_every` iterations (and at the end) writes a checkpoint, and TensorBoard
+//! scalars go to `<dir>/events.out.tfevents.*`. [`Runner::resume`] continues bit-for-bit. At the
+//! end of [`Runner::train`] the return curves are drawn to `<dir>/learning_curve.png`.
+//!
+//! **A checkpoint is one unit**: `<dir>/checkpoint.json` (configs, iteration, learner and
+//! environment state, log) names its tensors file `<dir>/checkpoint-<generation>.safetensors`
+//! (parameters and Adam moments), a new name at every save. The tensors are written first (to a
+//! temporary name, synced, renamed), then the JSON the same way; the JSON's rename is the commit
+//! point, and only after it are the previous tensors deleted. A crash at any moment leaves the
+//! JSON naming a complete tensors file: the newest complete checkpoint. (Runs written before
+//! this layout have `checkpoint.safetensors` and a JSON without the name; they load as before.)
+
+use crate::error::{Error, Result};
+use crate::rl::env::{Observations, VecEnv};
+use crate::rl::policy::PolicyConfig;
+use crate::rl::ppo::{Ppo, UpdateStats};
+use crate::rl::ppo_config::PpoConfig;
+use crate::rl::storage::Rollout;
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Runner settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunnerConfig {
+    /// Output folder for the log, checkpoints and figures. Default `runs/default`.
+    pub dir: PathBuf,
+    /// Iterations between checkpoints (0: only at the end). Default 50.
+    pub checkpoint_every: usize,
+    /// Seed for the weights, the action noise and the environment resets. Default 1.
+    pub seed: u64,
+    /// Show a progress bar. Default true.
+    pub progress: bool,
+}
+
+impl Default for RunnerConfig {
+    fn default() -> Self {
+        RunnerConfig {
+            dir: PathBuf::from("runs/default"),
+            checkpoint_every: 50,
+            seed: 1,
+            progress: true,
+        }
+    }
+}
+
+/// One logged iteration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct IterationRecord {
+    /// Iteration index (0-based).
+    pub iteration: usize,
+    /// Environment steps so far.
+    pub env_steps: usize,
+    /// Mean return per reward stream of the episodes finished in this rollout (`None` if none).
+    pub mean_return: Vec<Option<f64>>,
+    /// Episodes finished in this rollout.
+    pub episodes: usize,
+    /// The update's statistics.
+    pub surrogate: f64,
+    /// Value loss.
+    pub value_loss: f64,
+    /// Entropy.
+    pub entropy: f64,
+    /// KL(old ‖ new).
+    pub kl: f64,
+    /// Learning rate after the update.
+    pub learning_rate: f64,
+    /// Mean action std.
+    pub std: f64,
+    /// Minibatch steps skipped for non-finite losses or gradients.
+    pub skipped_non_finite: usize,
+    /// Env steps of the rollout whose simulation diverged and were reset (0 in logs written
+    /// before the field existed).
+    #[serde(default)]
+    pub diverged: usize,
+    /// Env steps whose action row was rejected as non-finite (0 in older logs).
+    #[serde(default)]
+    pub invalid_actions: usize,
+    /// Observation rows replaced for a non-finite or out-of-limit entry (0 in older logs).
+    #[serde(default)]
+    pub bad_observations: usize,
+    /// ROA regularisation term (0 without ROA).
+    pub roa_regularization: f64,
+    /// ROA history-encoder loss of the adaptation pass (0 when none ran).
+    pub adaptation_loss: f64,
+    /// Mean mirror loss of the update (0 without `ppo.symmetry` and in older logs).
+    #[serde(default)]
+    pub mirror_loss: f64,
+    /// Mean per-term reward sums of the episodes that finished (`reward_terms/<name>` in
+    /// TensorBoard).
+    pub episode_terms: Vec<(String, f64)>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct CheckpointMeta {
+    ppo: PpoConfig,
+    policy: PolicyConfig,
+    runner: RunnerConfig,
+    iteration: usize,
+    env_steps: usize,
+    obs_actor: Vec<f32>,
+    obs_critic: Vec<f32>,
+    learner: serde_json::Value,
+    env: serde_json::Value,
+    history: Vec<IterationRecord>,
+    /// The tensors file of this checkpoint, in the run folder.
+    #[serde(default = "legacy_tensors")]
+    tensors: String,
+    /// Saves so far (names the tensors file; carried across resumes).
+    #[serde(default)]
+    generation: u64,
+}
+
+fn legacy_tensors() -> String {
+    "checkpoint.safetensors".into()
+}
+
+/// Reads `<dir>/checkpoint.json`, with errors naming the file.
+fn read_meta(dir: &Path) -> Result<CheckpointMeta> {
+    let meta_path = dir.join("checkpoint.json");
+    let text = std::fs::read_to_string(&meta_path).map_err(io_err(&meta_path))?;
+    serde_json::from_str(&text).map_err(|e| Error::InvalidArgument {
+        what: meta_path.display().to_string(),
+        message: e.to_string(),
+    })
+}
+
+/// Writes `bytes` to the JSON file `path` through a synced `<path>.tmp` and a rename.
+fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("json.tmp");
+    let mut f = std::fs::File::create(&tmp).map_err(io_err(&tmp))?;
+    f.write_all(bytes).map_err(io_err(&tmp))?;
+    f.sync_all().map_err(io_err(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io_err(path))
+}
+
+/// A trained learner read back from a run folder (for evaluation and deployment).
+pub struct SavedRun {
+    /// The learner (policy, normalisers, ROA encoders) as checkpointed.
+    pub ppo: Ppo,
+    /// Iterations trained.
+    pub iteration: usize,
+    /// Environment steps trained.
+    pub env_steps: usize,
+    /// The logged iterations.
+    pub history: Vec<IterationRecord>,
+    /// The network configuration the checkpoint was trained with (what was loaded, whatever a
+    /// run folder's `config.toml` says now).
+    pub policy: PolicyConfig,
+}
+
+/// Loads the learner checkpointed in `dir` (`checkpoint.json` + `checkpoint.safetensors`) for
+/// an environment of `spec`'s sizes (the number of envs may differ from training). A missing or
+/// mismatched checkpoint is an error naming the file.
+pub fn load_run(dir: &Path, spec: &crate::rl::EnvSpec) -> Result<SavedRun> {
+    let meta = read_meta(dir)?;
+    let mut ppo = Ppo::new(meta.ppo.clone(), &meta.policy, spec, meta.runner.seed)?;
+    ppo.load_learner(&dir.join(&meta.tensors), &meta.learner)?;
+    Ok(SavedRun {
+        ppo,
+        iteration: meta.iteration,
+        env_steps: meta.env_steps,
+        history: meta.history,
+        policy: meta.policy,
+    })
+}
+
+/// One `log.csv` row: the iteration's record and its two timings.
+struct LogRow<'a> {
+    rec: &'a IterationRecord,
+    sim_seconds: f64,
+    update_seconds: f64,
+}
+
+/// A `log.csv` cell of a row.
+type LogCell = fn(&LogRow<'_>) -> String;
+
+/// The `log.csv` columns after `iteration,env_steps,return_<stream>…`, each with its cell's
+/// formatting: the header and every row come from this one list, so they cannot drift apart.
+const LOG_COLUMNS: &[(&str, LogCell)] = &[
+    ("episodes", |r| r.rec.episodes.to_string()),
+    ("surrogate", |r| r.rec.surrogate.to_string()),
+    ("value_loss", |r| r.rec.value_loss.to_string()),
+    ("entropy", |r| r.rec.entropy.to_string()),
+    ("kl", |r| r.rec.kl.to_string()),
+    ("learning_rate", |r| r.rec.learning_rate.to_string()),
+    ("std", |r| r.rec.std.to_string()),
+    ("skipped_non_finite", |r| {
+        r.rec.skipped_non_finite.to_string()
+    }),
+    ("roa_regularization", |r| {
+        r.rec.roa_regularization.to_string()
+    }),
+    ("adaptation_loss", |r| r.rec.adaptation_loss.to_string()),
+    ("sim_seconds", |r| format!("{:.4}", r.sim_seconds)),
+    ("update_seconds", |r| format!("{:.4}", r.update_seconds)),
+    ("diverged", |r| r.rec.diverged.to_string()),
+    ("invalid_actions", |r| r.rec.invalid_actions.to_string()),
+    ("bad_observations", |r| r.rec.bad_observations.to_string()),
+    ("mirror_loss", |r| r.rec.mirror_loss.to_string()),
+];
+
+/// PPO on one environment.
+pub struct Runner<E: VecEnv> {
+    env: E,
+    ppo: Ppo,
+    obs: Observations,
+    ppo_cfg: PpoConfig,
+    policy_cfg: PolicyConfig,
+    cfg: RunnerConfig,
+    iteration: usize,
+    env_steps: usize,
+    history: Vec<IterationRecord>,
+    /// Checkpoints written so far, this run and the runs it resumed.
+    generation: u64,
+}
+
+/// One rollout of `ppo`'s `steps_per_env` steps on `env` from `obs` (updated in place): the
+/// loop rsl_rl's runner owns — act, step the env, process the step — then the returns.
+pub fn collect_rollout<E: VecEnv>(
+    ppo: &mut Ppo,
+    env: &mut E,
+    obs: &mut Observations,
+) -> Result<Rollout> {
+    let mut buf = ppo.begin_rollout(env.spec(), obs);
+    for _ in 0..ppo.config().steps_per_env {
+        let actions = ppo.act(obs, &mut buf)?;
+        let step = env.step(&actions)?;
+        buf.lap(|t| &mut t.env);
+        *obs = ppo.process_step(step, &mut buf)?;
+    }
+    ppo.finish_rollout(buf, obs)
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
+    move |source| Error::Io {
+        path: path.into(),
+        source,
+    }
+}
+
+impl<E: VecEnv> Runner<E> {
+    /// A fresh run: builds the learner and resets the environment from `cfg.seed`.
+    pub fn new(
+        mut env: E,
+        ppo_cfg: PpoConfig,
+        policy_cfg: PolicyConfig,
+        cfg: RunnerConfig,
+    ) -> Result<Self> {
+        let mut ppo = Ppo::new(ppo_cfg.clone(), &policy_cfg, env.spec(), cfg.seed)?;
+        if ppo_cfg.symmetry.is_some() {
+            ppo.set_mirror_maps(env.mirror_maps()?)?;
+        }
+        let obs = env.reset(cfg.seed)?;
+        Ok(Runner {
+            env,
+            ppo,
+            obs,
+            ppo_cfg,
+            policy_cfg,
+            cfg,
+            iteration: 0,
+            env_steps: 0,
+            history: Vec::new(),
+            generation: 0,
+        })
+    }
+
+    /// Continues the run saved in `dir` (its `checkpoint.json` and the tensors file it names) on
+    /// `env`, which must be built like the original (same number of envs). The continued run
+    /// writes into `dir`, whatever folder the checkpoint was first written in: a copied run
+    /// folder continues in the copy and leaves the original alone.
+    pub fn resume(dir: &Path, mut env: E) -> Result<Self> {
+        let meta = read_meta(dir)?;
+        let mut ppo = Ppo::new(meta.ppo.clone(), &meta.policy, env.spec(), meta.runner.seed)?;
+        ppo.load_state(&dir.join(&meta.tensors), &meta.learner)?;
+        if meta.ppo.symmetry.is_some() {
+            ppo.set_mirror_maps(env.mirror_maps()?)?;
+        }
+        env.load_state(&meta.env)?;
+        let obs = Observations {
+            actor: meta.obs_actor,
+            critic: meta.obs_critic,
+        };
+        Ok(Runner {
+            env,
+            ppo,
+            obs,
+            ppo_cfg: meta.ppo,
+            policy_cfg: meta.policy,
+            cfg: RunnerConfig {
+                dir: dir.to_path_buf(),
+                ..meta.runner
+            },
+            iteration: meta.iteration,
+            env_steps: meta.env_steps,
+            history: meta.history,
+            generation: meta.generation,
+        })
+    }
+
+    /// Sets how often checkpoints are written and whether a progress bar is shown (what a
+    /// resumed run may change; everything else comes from its checkpoint).
+    pub fn set_reporting(&mut self, checkpoint_every: usize, progress: bool) {
+        self.cfg.checkpoint_every = checkpoint_every;
+        self.cfg.progress = progress;
+    }
+
+    /// The learner.
+    pub fn ppo(&self) -> &Ppo {
+        &self.ppo
+    }
+
+    /// The logged iterations.
+    pub fn history(&self) -> &[IterationRecord] {
+        &self.history
+    }
+
+    /// The environment.
+    pub fn env(&self) -> &E {
+        &self.env
+    }
+
+    /// Runs `iterations` more iterations, logging, checkpointing and showing progress.
+    pub fn train(&mut self, iterations: usize) -> Result<()> {
+        std::fs::create_dir_all(&self.cfg.dir).map_err(io_err(&self.cfg.dir))?;
+        let csv_path = self.cfg.dir.join("log.csv");
+        let fresh = !csv_path.exists() || self.iteration == 0;
+        // A resumed run keeps the columns its log started with (a log written before a column
+        // was added goes on without it).
+        let log_columns: Vec<&(&str, LogCell)> = if fresh {
+            LOG_COLUMNS.iter().collect()
+        } else {
+            let text = std::fs::read_to_string(&csv_path).map_err(io_err(&csv_path))?;
+            let header: Vec<&str> = text.lines().next().unwrap_or("").split(',').collect();
+            LOG_COLUMNS
+                .iter()
+                .filter(|(name, _)| header.contains(name))
+                .collect()
+        };
+        let mut csv = std::fs::OpenOptions::new()
+            .create(true)
+            .append(!fresh)
+            .write(true)
+            .truncate(fresh)
+            .open(&csv_path)
+            .map_err(io_err(&csv_path))?;
+        if fresh {
+            let streams = self
+                .env
+                .spec()
+                .reward_streams
+                .iter()
+                .map(|s| format!("return_{s}"))
+                .collect::<Vec<_>>()
+                .join(",");
+            let columns: Vec<&str> = LOG_COLUMNS.iter().map(|(name, _)| *name).collect();
+            writeln!(csv, "iteration,env_steps,{streams},{}", columns.join(","))
+                .map_err(io_err(&csv_path))?;
+        }
+        // Per-term episode sums (and the env's diagnostics) in their own CSV: the names are
+        // known only once episodes end, and a resumed run keeps the header it started with.
+        let terms_path = self.cfg.dir.join("terms.csv");
+        let mut term_names: Option<Vec<String>> = if fresh {
+            None
+        } else {
+            std::fs::read_to_string(&terms_path).ok().and_then(|t| {
+                t.lines()
+                    .next()
+                    .map(|h| h.split(',').skip(1).map(String::from).collect())
+            })
+        };
+        if fresh {
+            let _ = std::fs::remove_file(&terms_path);
+        }
+        let mut events = crate::rl::tensorboard::EventWriter::create(&self.cfg.dir)?;
+        let bar = if self.cfg.progress {
+            indicatif::ProgressBar::new(iterations as u64)
+        } else {
+            indicatif::ProgressBar::hidden()
+        };
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:30} {pos}/{len} it  {elapsed_precise} < {eta_precise}  {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        let spec = self.env.spec().clone();
+        for _ in 0..iterations {
+            let t0 = Instant::now();
+            self.env.set_training_progress(self.iteration);
+            let rollout = collect_rollout(&mut self.ppo, &mut self.env, &mut self.obs)?;
+            let t1 = Instant::now();
+            let stats: UpdateStats = self.ppo.update(&rollout)?;
+            let t2 = Instant::now();
+            self.env_steps += spec.num_envs * self.ppo_cfg.steps_per_env;
+            let rec = IterationRecord {
+                iteration: self.iteration,
+                env_steps: self.env_steps,
+                mean_return: rollout
+                    .episode_returns
+                    .iter()
+                    .map(|r| r.is_finite().then_some(*r as f64))
+                    .collect(),
+                episodes: rollout.episodes,
+                surrogate: stats.surrogate,
+                value_loss: stats.value,
+                entropy: stats.entropy,
+                kl: stats.kl,
+                learning_rate: stats.learning_rate,
+                std: stats.std,
+                skipped_non_finite: stats.skipped_non_finite,
+                diverged: rollout.diverged,
+                invalid_actions: rollout.invalid_actions,
+                bad_observations: rollout.bad_observations,
+                roa_regularization: stats.roa_regularization,
+                adaptation_loss: stats.adaptation_loss,
+                mirror_loss: stats.mirror_loss,
+                episode_terms: rollout.episode_terms.clone(),
+            };
+            let rets = rec
+                .mean_return
+                .iter()
+                .map(|r| r.map(|v| format!("{v:.3}")).unwrap_or_default())
+                .collect::<Vec<_>>()
+                .join(",");
+            let row = LogRow {
+                rec: &rec,
+                sim_seconds: (t1 - t0).as_secs_f64(),
+                update_seconds: (t2 - t1).as_secs_f64(),
+            };
+            let cells: Vec<String> = log_columns.iter().map(|(_, cell)| cell(&row)).collect();
+            writeln!(
+                csv,
+                "{},{},{rets},{}",
+                rec.iteration,
+                rec.env_steps,
+                cells.join(",")
+            )
+            .map_err(io_err(&csv_path))?;
+            if !rec.episode_terms.is_empty() {
+                let mut f = std::fs::OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(&terms_path)
+                    .map_err(io_err(&terms_path))?;
+                let names = term_names.get_or_insert_with(|| {
+                    rec.episode_terms.iter().map(|(n, _)| n.clone()).collect()
+                });
+                if f.metadata().map(|m| m.len() == 0).unwrap_or(true) {
+                    writeln!(f, "iteration,{}", names.join(",")).map_err(io_err(&terms_path))?;
+                }
+                let row: Vec<String> = names
+                    .iter()
+                    .map(|n| {
+                        rec.episode_terms
+                            .iter()
+                            .find(|(m, _)| m == n)
+                            .map(|(_, v)| format!("{v:.5}"))
+                            .unwrap_or_default()
+                    })
+                    .collect();
+                writeln!(f, "{},{}", rec.iteration, row.join(",")).map_err(io_err(&terms_path))?;
+            }
+            let sps = (spec.num_envs * self.ppo_cfg.steps_per_env) as f64
+                / (t1 - t0).as_secs_f64().max(1e-9);
+            let mut diverged = String::new();
+            for (name, count) in [
+                ("diverged", rec.diverged),
+                ("invalid actions", rec.invalid_actions),
+                ("bad observations", rec.bad_observations),
+            ] {
+                if count > 0 {
+                    diverged.push_str(&format!("  {name} {count}"));
+                }
+            }
+            bar.set_message(format!("return {rets}  lr {:.1e}  kl {:.4}  std {:.3}  value {:.3}  sim {sps:.0} steps/s, update {:.2} s{diverged}", rec.learning_rate, rec.kl, rec.std, rec.value_loss, (t2 - t1).as_secs_f64()));
+            bar.inc(1);
+            let mut scalars: Vec<(String, f64)> = spec
+                .reward_streams
+                .iter()
+                .zip(&rec.mean_return)
+                .filter_map(|(n, r)| r.map(|v| (format!("return/{n}"), v)))
+                .collect();
+            scalars.extend([
+                ("loss/surrogate".to_string(), rec.surrogate),
+                ("loss/value".to_string(), rec.value_loss),
+                ("policy/entropy".to_string(), rec.entropy),
+                ("policy/kl".to_string(), rec.kl),
+                ("policy/learning_rate".to_string(), rec.learning_rate),
+                ("policy/std".to_string(), rec.std),
+                ("time/sim_seconds".to_string(), (t1 - t0).as_secs_f64()),
+                ("time/update_seconds".to_string(), (t2 - t1).as_secs_f64()),
+                ("policy/grad_norm".to_string(), stats.grad_norm),
+                ("faults/diverged".to_string(), rec.diverged as f64),
+                (
+                    "faults/invalid_actions".to_string(),
+                    rec.invalid_actions as f64,
+                ),
+                (
+                    "faults/bad_observations".to_string(),
+                    rec.bad_observations as f64,
+                ),
+            ]);
+            scalars.extend(
+                rec.episode_terms
+                    .iter()
+                    .map(|(n, v)| (format!("reward_terms/{n}"), *v)),
+            );
+            let refs: Vec<(&str, f64)> = scalars.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+            events.scalars(rec.iteration as i64, &refs)?;
+            self.history.push(rec);
+            self.iteration += 1;
+            if self.cfg.checkpoint_every > 0 && self.iteration % self.cfg.checkpoint_every == 0 {
+                self.save_checkpoint()?;
+            }
+        }
+        bar.finish();
+        self.save_checkpoint()?;
+        self.plot_learning_curve()
+    }
+
+    /// `(env steps, mean episode return)` of stream `s` over the logged iterations that finished
+    /// episodes.
+    pub fn return_curve(&self, s: usize) -> Vec<(f64, f64)> {
+        self.history
+            .iter()
+            .filter_map(|r| {
+                r.mean_return
+                    .get(s)
+                    .copied()
+                    .flatten()
+                    .map(|v| (r.env_steps as f64, v))
+            })
+            .collect()
+    }
+
+    /// Writes `<dir>/learning_curve.png`: the mean episode return of every reward stream against
+    /// environment steps.
+    pub fn plot_learning_curve(&self) -> Result<()> {
+        let streams = &self.env.spec().reward_streams;
+        let series: Vec<(&str, Vec<(f64, f64)>)> = streams
+            .iter()
+            .enumerate()
+            .map(|(s, name)| (name.as_str(), self.return_curve(s)))
+            .collect();
+        crate::plot::line_plot(
+            &self.cfg.dir.join("learning_curve.png"),
+            "mean episode return over training",
+            "environment steps",
+            "mean episode return (Σ weighted reward terms)",
+            &series,
+            None,
+        )
+    }
+
+    /// Writes a checkpoint into the run folder as one unit (see the module docs): the tensors
+    /// under a new name, then the JSON naming them, then the previous tensors are removed.
+    pub fn save_checkpoint(&mut self) -> Result<()> {
+        let dir = self.cfg.dir.clone();
+        std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
+        self.generation += 1;
+        let tensors = format!("checkpoint-{:06}.safetensors", self.generation);
+        let learner = self.ppo.save_state(&dir.join(&tensors))?;
+        let meta = CheckpointMeta {
+            ppo: self.ppo_cfg.clone(),
+            policy: self.policy_cfg.clone(),
+            runner: self.cfg.clone(),
+            iteration: self.iteration,
+            env_steps: self.env_steps,
+            obs_actor: self.obs.actor.clone(),
+            obs_critic: self.obs.critic.clone(),
+            learner,
+            env: self.env.save_state()?,
+            history: self.history.clone(),
+            tensors: tensors.clone(),
+            generation: self.generation,
+        };
+        let text = serde_json::to_string(&meta).map_err(|e| Error::InvalidArgument {
+            what: "checkpoint".into(),
+            message: e.to_string(),
+        })?;
+        write_atomically(&dir.join("checkpoint.json"), text.as_bytes())?;
+        // Committed: the older tensors files (and temporaries of interrupted saves) can go.
+        for entry in std::fs::read_dir(&dir).map_err(io_err(&dir))?.flatten() {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let ours = name == "checkpoint.safetensors"
+                || name == "checkpoint.json.tmp"
+                || (name.starts_with("checkpoint-")
+                    && (name.ends_with(".safetensors") || name.ends_with(".safetensors.tmp")));
+            let stale = ours && name != tensors;
+            if stale {
+                let _ = std::fs::remove_file(entry.path());
+            }
+        }
+        Ok(())
+    }
+}
