@@ -72,6 +72,8 @@ pub struct TrainConfig {
     pub runner: RunnerConfig,
     /// The loco-manipulation task (used when `task.name = "loco_manip"`).
     pub env: crate::task::LocoManipConfig,
+    /// The robot of the loco-manipulation task (empty: the built-in Aliengo + Z1).
+    pub robot: crate::task::RobotConfig,
 }
 
 /// One field where two configurations differ ([`TrainConfig::differences`]).

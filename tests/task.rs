@@ -200,6 +200,7 @@ fn arm_fk_targets_follow_the_evaluation_distribution_and_are_reachable() {
     let n = 3000;
     let ours = draw(TargetDistribution::ArmFk, &nominal, n, 1);
     let eval = pose_targets(
+        &pfg::kinematics::ArmFeasibility::aliengo_z1(),
         &nominal,
         &EvalOptions {
             targets: n,

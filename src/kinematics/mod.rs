@@ -5,10 +5,12 @@
 //! [`ik`] → [`ArmFeasibility`]. Twists are ordered `(ω, v)` everywhere (see [`se3`]).
 
 pub(crate) mod chain;
+mod compose;
 mod feasibility;
 mod fk;
 pub mod ik;
 mod jacobian;
+pub mod mesh;
 mod model;
 pub mod robots;
 mod sampling;
@@ -19,5 +21,6 @@ mod urdf;
 pub use self::chain::{Chain, ChainJoint, MAX_DOF};
 pub use self::feasibility::{ArmFeasibility, Feasibility};
 pub use self::ik::{IkOptions, IkReport, IkSolution, LimitColumns};
+pub use self::mesh::{DroppedMesh, MeshReport, MeshResolver, MissingMeshes};
 pub use self::model::{Collision, Inertial, Joint, JointKind, Limits, Link, RobotModel, Shape};
 pub use self::sampling::FkTargets;

@@ -127,11 +127,26 @@ pub enum Shape {
         /// Radius \[m\].
         radius: Real,
     },
-    /// A mesh file, kept by name; the simulator replaces meshes by primitives.
+    /// A mesh file, kept by name as the description writes it. The simulator does not collide
+    /// with it until [`RobotModel::with_resolved_meshes`] turns it into a
+    /// [`Shape::ConvexHull`] (or a foot's sphere).
     Mesh {
         /// File name as written in the description.
         filename: String,
+        /// The `<mesh scale>` per axis (default 1, 1, 1).
+        #[serde(default = "unit_scale")]
+        scale: Vec3,
     },
+    /// The convex hull of a point set (a collision mesh's vertices, scaled), in the link frame
+    /// \[m\]; parry builds the hull when the world is made.
+    ConvexHull {
+        /// The points (at least 4, not all on one plane).
+        points: Vec<Vec3>,
+    },
+}
+
+fn unit_scale() -> Vec3 {
+    Vec3::repeat(1.0)
 }
 
 /// A collision shape placed in its link's frame.

@@ -67,8 +67,9 @@ fn shape(g: &urdf_rs::Geometry) -> Shape {
             length: *length,
         },
         urdf_rs::Geometry::Sphere { radius } => Shape::Sphere { radius: *radius },
-        urdf_rs::Geometry::Mesh { filename, .. } => Shape::Mesh {
+        urdf_rs::Geometry::Mesh { filename, scale } => Shape::Mesh {
             filename: filename.clone(),
+            scale: scale.map_or(Vec3::repeat(1.0), |s| Vec3::new(s[0], s[1], s[2])),
         },
     }
 }

@@ -268,3 +268,28 @@ pub(super) fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
         c.real(&format!("env.sim.reset_noise.{name}"), v, I::NON_NEGATIVE);
     }
 }
+
+/// The `[robot]` section: the mount, the stance height and angles, the gains, and its shape
+/// ([`crate::task::RobotConfig::validate`]: one of its three forms).
+pub(super) fn check_robot(r: &crate::task::RobotConfig, c: &mut Checker) {
+    use Interval as I;
+    use std::f64::consts::PI;
+    c.reals("robot.mount_xyz", &r.mount_xyz, I::closed(-2.0, 2.0));
+    c.reals("robot.mount_rpy", &r.mount_rpy, I::closed(-PI, PI));
+    if let Some(h) = r.trunk_height {
+        c.real("robot.trunk_height", h, I::open_closed(0.0, 2.0));
+    }
+    for (name, &q) in &r.stance {
+        c.real(&format!("robot.stance.{name}"), q, I::FINITE);
+    }
+    for (group, g) in [("leg", &r.gains.leg), ("arm", &r.gains.arm)] {
+        if let Some(g) = g {
+            c.real(&format!("robot.gains.{group}.kp"), g.kp, I::NON_NEGATIVE);
+            c.real(&format!("robot.gains.{group}.kd"), g.kd, I::NON_NEGATIVE);
+        }
+    }
+    let shape = r.validate();
+    c.require(shape.is_ok(), || {
+        shape.err().map(|e| e.to_string()).unwrap_or_default()
+    });
+}

@@ -246,6 +246,11 @@ pub fn every_section_on() -> TrainConfig {
     cfg.env.sim.nominal_q = Some(vec![0.0; 3]);
     let gains = crate::sim::Gains { kp: 30.0, kd: 1.0 };
     cfg.env.sim.sim.pd.overrides.insert("joint1".into(), gains);
+    cfg.robot.urdf = Some("robot.urdf".into());
+    cfg.robot.trunk_height = Some(0.3);
+    cfg.robot.stance.insert("joint1".into(), 0.0);
+    cfg.robot.gains.leg = Some(gains);
+    cfg.robot.gains.arm = Some(gains);
     cfg
 }
 

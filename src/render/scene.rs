@@ -192,6 +192,14 @@ pub fn shape_primitives(pose: &Pose, shape: &Shape, color: Rgb) -> Vec<Primitive
             radius: *radius,
             color,
         }],
+        Shape::ConvexHull { points } => {
+            let (center, size) = crate::kinematics::mesh::bounding_box(points);
+            box_faces(
+                &(pose * Pose::translation(center.x, center.y, center.z)),
+                &size,
+                color,
+            )
+        }
         Shape::Mesh { .. } => Vec::new(),
     }
 }

@@ -344,7 +344,8 @@ pub fn mass_properties(i: &crate::kinematics::Inertial) -> MassProperties {
 
 /// A rapier collider for a primitive and the pose correction to compose on the right of the
 /// shape's origin: URDF cylinders and capsules lie along local z, rapier's cylinder along y.
-/// `None` for a mesh, which the simulator does not load.
+/// `None` for an unresolved mesh (see [`crate::kinematics::RobotModel::with_resolved_meshes`])
+/// and for a degenerate hull (points on one plane).
 pub fn collider_for(shape: &Shape) -> Option<(ColliderBuilder, Pose)> {
     let id = Pose::identity();
     Some(match *shape {
@@ -366,6 +367,10 @@ pub fn collider_for(shape: &Shape) -> Option<(ColliderBuilder, Pose)> {
             // Rx(+90°) takes y to z.
             crate::math::pose_from_xyz_rpy([0.0; 3], [std::f64::consts::FRAC_PI_2, 0.0, 0.0]),
         ),
+        Shape::ConvexHull { ref points } => {
+            let pts: Vec<_> = points.iter().map(to_gvec).collect();
+            (ColliderBuilder::convex_hull(&pts)?, id)
+        }
         Shape::Mesh { .. } => return None,
     })
 }

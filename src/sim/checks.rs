@@ -26,6 +26,9 @@ pub enum Outcome {
 pub struct StanceReport {
     /// Trunk height at the end \[m\].
     pub height: Real,
+    /// The nominal trunk height: where the lowest foot touches the ground at the nominal
+    /// joints \[m\].
+    pub nominal_height: Real,
     /// Peak-to-peak trunk height over the second half \[m\].
     pub height_drift: Real,
     /// Largest horizontal trunk displacement over the second half \[m\].
@@ -46,14 +49,27 @@ pub fn quiet_world(sim: &SimOptions, drop_height: Real) -> Result<BatchSim> {
 /// `worlds` quiet worlds of the built-in robot under `sim` (no randomization, perturbation or
 /// reset noise), dropped from `drop_height` \[m\].
 pub fn quiet_batch(sim: &SimOptions, worlds: usize, drop_height: Real) -> Result<BatchSim> {
+    quiet_batch_of(SimRobot::aliengo_z1(), None, sim, worlds, drop_height)
+}
+
+/// `worlds` quiet worlds of `robot` under `sim` with the nominal joints `nominal_q` (`None`:
+/// [`super::default_nominal_q`]), dropped from `drop_height` \[m\].
+pub fn quiet_batch_of(
+    robot: SimRobot,
+    nominal_q: Option<Vec<Real>>,
+    sim: &SimOptions,
+    worlds: usize,
+    drop_height: Real,
+) -> Result<BatchSim> {
     BatchSim::new(
-        SimRobot::aliengo_z1(),
+        robot,
         BatchSimOptions {
             num_envs: worlds,
             sim: sim.clone(),
             randomization: RandomizationOptions::disabled(),
             perturbation: PerturbationOptions::disabled(),
             reset_noise: ResetNoise::none(),
+            nominal_q,
             drop_height,
             ..Default::default()
         },
@@ -73,7 +89,13 @@ fn diverged(what: &str, d: super::Divergence) -> Error {
 
 /// Holds the nominal stance for `seconds` (a 5 mm drop at the start, as at every reset).
 pub fn stance(sim: &SimOptions, seconds: Real) -> Result<StanceReport> {
-    let mut b = quiet_world(sim, 0.005)?;
+    stance_of(quiet_world(sim, 0.005)?, seconds)
+}
+
+/// [`stance`] on a one-world batch of any robot (e.g. [`quiet_batch_of`]).
+pub fn stance_of(mut b: BatchSim, seconds: Real) -> Result<StanceReport> {
+    let sim = &b.options().sim.clone();
+    let nominal_height = b.nominal_state().trunk_pose.translation.z - b.options().drop_height;
     let q0 = b.nominal_state().q.clone();
     let n = steps(sim, seconds);
     let (mut zmin, mut zmax) = (Real::MAX, Real::MIN);
@@ -96,6 +118,7 @@ pub fn stance(sim: &SimOptions, seconds: Real) -> Result<StanceReport> {
     let force: Real = r.feet.iter().map(|f| f.normal_force).sum();
     Ok(StanceReport {
         height: r.trunk_pose.translation.z,
+        nominal_height,
         height_drift: zmax - zmin,
         xy_drift,
         force_ratio: force / mg,

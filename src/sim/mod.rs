@@ -29,7 +29,9 @@ mod world;
 
 pub use actuation::{Drive, JointGains};
 pub use articulation::MountResidual;
-pub use batch::{BatchSim, BatchSimOptions, ResetNoise, StepReport, WorldSnapshot};
+pub use batch::{
+    BatchSim, BatchSimOptions, ResetNoise, StepReport, WorldSnapshot, default_nominal_q,
+};
 pub use build::{align_x_to, collider_for, mass_properties};
 pub use contacts::{CONTACT_DISTANCE, FootMemory, FootStep, advance_foot};
 pub use convert::{from_gpose, to_gpose};

@@ -86,8 +86,8 @@ pub struct SimBody {
     pub joint: Option<usize>,
     /// Merged mass properties in the body frame.
     pub inertial: Inertial,
-    /// Collision primitives in the body frame, with the link each came from (meshes are left
-    /// out and listed in [`SimRobot::dropped_mesh_collisions`]).
+    /// Collision primitives in the body frame, with the link each came from (unresolved meshes
+    /// are left out and listed in [`SimRobot::dropped_mesh_collisions`]).
     pub collisions: Vec<(String, Collision)>,
     /// Collision class.
     pub class: BodyClass,
@@ -129,10 +129,10 @@ pub struct SimRobot {
     pub ee_chain_joints: Vec<usize>,
     /// Total mass \[kg\].
     pub total_mass: Real,
-    /// The mesh collision shapes left out of the simulation, as `(link, mesh file)`: the
-    /// simulator collides with the URDF's primitives only (boxes, spheres, cylinders, capsules)
-    /// and does not read mesh files. Empty for the built-in robot. Check it after loading a
-    /// vendor description whose collision geometry is meshes.
+    /// The mesh collision shapes left out of the simulation, as `(link, mesh file)`: meshes
+    /// still unresolved in the model (the simulator reads no files; resolve them first with
+    /// [`RobotModel::with_resolved_meshes`], as the task's `[robot]` section does). Empty for
+    /// the built-in robot.
     #[serde(default)]
     pub dropped_mesh_collisions: Vec<(String, String)>,
 }
@@ -177,9 +177,16 @@ impl SimRobot {
                 bodies[body].inertial = bodies[body].inertial.combine(&moved);
             }
             for c in &link.collisions {
-                if let Shape::Mesh { filename } = &c.shape {
+                if let Shape::Mesh { filename, .. } = &c.shape {
                     dropped_mesh_collisions.push((link_name.clone(), filename.clone()));
                     continue;
+                }
+                if matches!(c.shape, Shape::ConvexHull { .. })
+                    && super::build::collider_for(&c.shape).is_none()
+                {
+                    return Err(bad(format!(
+                        "link '{link_name}': the collision mesh's points span no volume (all on                          one plane); parry cannot build its convex hull"
+                    )));
                 }
                 bodies[body].collisions.push((
                     link_name.clone(),

@@ -341,6 +341,11 @@ impl LocoManip {
         &self.cfg
     }
 
+    /// `FS`: the robot's arm chain, its mount on the trunk and the IK options.
+    pub fn arm_feasibility(&self) -> &ArmFeasibility {
+        &self.fs
+    }
+
     /// The simulator.
     pub fn sim(&self) -> &BatchSim {
         &self.sim

@@ -395,11 +395,15 @@ pub fn run_round(
     Ok(fell)
 }
 
-/// The pose-tracking targets in {Proj}: FK of `options.targets` uniform random Z1
-/// configurations placed on the `nominal` trunk, drawn from `options.seed`.
-pub fn pose_targets(nominal: &Pose, options: &EvalOptions) -> Vec<Pose> {
+/// The pose-tracking targets in {Proj}: FK of `options.targets` uniform random configurations
+/// of `fs`'s arm chain (within its joint limits) placed on the `nominal` trunk, drawn from
+/// `options.seed`.
+pub fn pose_targets(
+    fs: &crate::kinematics::ArmFeasibility,
+    nominal: &Pose,
+    options: &EvalOptions,
+) -> Vec<Pose> {
     let mut rng = ChaCha8Rng::seed_from_u64(options.seed ^ POSE_TARGET_SALT);
-    let fs = crate::kinematics::ArmFeasibility::aliengo_z1();
     let (chain, mount) = (fs.chain(), *fs.mount());
     let proj_trunk = proj_frame(nominal).inverse() * nominal;
     (0..options.targets)
@@ -437,7 +441,7 @@ pub fn evaluate_pose_tracking(
     env.reset(options.seed)?;
     let nominal = env.sim().nominal_state().trunk_pose;
     let proj_trunk = proj_frame(&nominal).inverse() * nominal;
-    let targets = pose_targets(&nominal, options);
+    let targets = pose_targets(env.arm_feasibility(), &nominal, options);
     let steps = options.pose_round_steps(cdt);
     let mut samples = Vec::with_capacity(targets.len());
     let (mut feasible, mut counted, mut falls) = (0usize, 0usize, 0usize);

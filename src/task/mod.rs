@@ -21,6 +21,7 @@ pub mod observations;
 mod observe;
 pub mod planner;
 pub mod rewards;
+pub mod robot;
 mod state;
 mod step;
 pub mod terminations;
@@ -43,4 +44,5 @@ pub use eval::{
 };
 pub use observations::{ACTOR_ITEMS, CRITIC_ITEMS, ObsItem};
 pub use rewards::{PoseError, RewardContext, RewardParams, RewardSet, Stream, VelocityCommand};
+pub use robot::{RobotConfig, RobotGains, RobotReport, TaskRobot};
 pub use trunk_estimate::estimated_trunk_in_proj;

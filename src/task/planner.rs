@@ -156,8 +156,8 @@ pub struct ObstacleBox {
 }
 
 /// The collision boxes of the simulated robot's trunk body (body 0, which carries every link
-/// fixed to the trunk), in the trunk frame; its other primitives (spheres, cylinders, capsules)
-/// are left out.
+/// fixed to the trunk), in the trunk frame, a convex hull as its bounding box; its other
+/// primitives (spheres, cylinders, capsules) are left out.
 pub fn trunk_collision_boxes(robot: &crate::sim::SimRobot) -> Vec<ObstacleBox> {
     robot
         .bodies
@@ -171,6 +171,13 @@ pub fn trunk_collision_boxes(robot: &crate::sim::SimRobot) -> Vec<ObstacleBox> {
                         pose: c.origin,
                         half_extents: size * 0.5,
                     }),
+                    crate::kinematics::Shape::ConvexHull { points } => {
+                        let (center, size) = crate::kinematics::mesh::bounding_box(points);
+                        Some(ObstacleBox {
+                            pose: c.origin * Pose::translation(center.x, center.y, center.z),
+                            half_extents: size * 0.5,
+                        })
+                    }
                     _ => None,
                 })
                 .collect()

@@ -471,7 +471,7 @@ fn train_or_reuse(
     run: &AblationRun,
     on_progress: &mut impl FnMut(AblationProgress<'_>),
 ) -> Result<Vec<IterationRecord>> {
-    let env = LocoManip::new(cfg.env.clone(), cfg.task.num_envs)?;
+    let env = LocoManip::for_robot(cfg.env.clone(), cfg.task.num_envs, &cfg.robot)?;
     let saved = saved_run(cfg, env.spec());
     let done = saved.as_ref().map(|s| s.iteration);
     if done != Some(cfg.task.iterations) {

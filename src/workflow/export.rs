@@ -53,7 +53,7 @@ pub fn export_run(run: &Path, onnx: &Path, options: &OnnxOptions) -> Result<Expo
     let (spec, map) = match cfg.task.name {
         TaskName::Pendulum => (Pendulum::new(1).spec().clone(), None),
         TaskName::LocoManip => {
-            let env = LocoManip::new(eval_env_config(&cfg.env), 1)?;
+            let env = LocoManip::for_robot(eval_env_config(&cfg.env), 1, &cfg.robot)?;
             (env.spec().clone(), Some(env.action_map().clone()))
         }
     };

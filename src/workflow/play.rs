@@ -126,7 +126,7 @@ pub fn play(
     if fixed.is_some() {
         env_cfg.commands.resample_s = HOLD_FOREVER;
     }
-    let mut env = LocoManip::new(env_cfg, num_envs)?;
+    let mut env = LocoManip::for_robot(env_cfg, num_envs, &cfg.robot)?;
     let saved = load_run(run, env.spec())?;
     check_config_matches_checkpoint(run, &cfg, &saved)?;
     let mut driver = match &options.onnx {

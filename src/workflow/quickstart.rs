@@ -94,7 +94,11 @@ pub fn quickstart(
         config: &cfg,
         share_of_committed: 100.0 * (iterations * num_envs) as f64 / COMMITTED_RUN_ENV_ITERATIONS,
     });
-    train(LocoManip::new(cfg.env.clone(), num_envs)?, &cfg, false)?;
+    train(
+        LocoManip::for_robot(cfg.env.clone(), num_envs, &cfg.robot)?,
+        &cfg,
+        false,
+    )?;
     let options = EvalOptions {
         targets: plan.targets,
         commands: plan.commands,

@@ -25,7 +25,7 @@ pub fn write_report(out: &Path, reports: &[EvalReport]) -> Result<ReportFiles> {
 
 /// Writes `bytes` to `path` through `<path>.tmp` and a rename, so an interrupted write leaves
 /// the file as it was.
-fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".tmp");
     let tmp = PathBuf::from(tmp);

@@ -106,12 +106,29 @@ pub fn train_configured(cfg: &TrainConfig, resume: bool) -> Result<Vec<FinalRetu
     }
     Ok(match cfg.task.name {
         TaskName::Pendulum => finals(&train(Pendulum::new(cfg.task.num_envs), cfg, resume)?),
-        TaskName::LocoManip => finals(&train(
-            LocoManip::new(cfg.env.clone(), cfg.task.num_envs)?,
-            cfg,
-            resume,
-        )?),
+        TaskName::LocoManip => {
+            let (env, report) =
+                LocoManip::for_robot_reported(cfg.env.clone(), cfg.task.num_envs, &cfg.robot)?;
+            if let Some(report) = report {
+                write_robot_report(&cfg.runner.dir, &report)?;
+            }
+            finals(&train(env, cfg, resume)?)
+        }
     })
+}
+
+/// Keeps what loading a URDF robot found and chose (`robot.json`: mass, joints, stance, gains,
+/// the meshes loaded, turned into foot spheres or dropped) in the run folder.
+fn write_robot_report(dir: &Path, report: &crate::task::RobotReport) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|source| Error::Io {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let text = serde_json::to_string_pretty(report).map_err(|e| Error::InvalidArgument {
+        what: "robot.json".into(),
+        message: e.to_string(),
+    })?;
+    super::report::write_atomically(&dir.join("robot.json"), text.as_bytes())
 }
 
 /// `(iteration, value)` of a logged per-episode diagnostic (`ik_solution_rate`, …).
@@ -219,7 +236,7 @@ pub fn load_for_evaluation(
 ) -> Result<(TrainConfig, LocoManip, SavedRun)> {
     options.validate()?;
     let cfg = loco_manip_config(run)?;
-    let env = LocoManip::new(options.protocol.env_config(&cfg.env), num_envs)?;
+    let env = LocoManip::for_robot(options.protocol.env_config(&cfg.env), num_envs, &cfg.robot)?;
     let saved = load_run(run, env.spec())?;
     check_config_matches_checkpoint(run, &cfg, &saved)?;
     Ok((cfg, env, saved))
