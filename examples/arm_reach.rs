@@ -48,7 +48,11 @@ fn run() -> pfg::Result<()> {
     let mut policy = pfg::rl::DeployedPolicy::new(&saved.ppo, num_envs, env.spec().actor_obs);
     let cdt = env.sim().options().sim.control_dt();
     env.reset(options.seed)?;
-    let targets = eval::pose_targets(&env.sim().nominal_state().trunk_pose, &options);
+    let targets = eval::pose_targets(
+        env.arm_feasibility(),
+        &env.sim().nominal_state().trunk_pose,
+        &options,
+    );
     let steps = options.pose_round_steps(cdt);
     let arm = env.sim().robot().arm_joint_indices().to_vec();
     let q_home = env.q_nominal().to_vec();

@@ -62,7 +62,11 @@ fn run() -> pfg::Result<()> {
     let mut env = LocoManip::new(cfg.clone(), num_envs)?;
     let cdt = env.sim().options().sim.control_dt();
     env.reset(options.seed)?;
-    let targets = eval::pose_targets(&env.sim().nominal_state().trunk_pose, &options);
+    let targets = eval::pose_targets(
+        env.arm_feasibility(),
+        &env.sim().nominal_state().trunk_pose,
+        &options,
+    );
     let steps = options.pose_round_steps(cdt);
     let arm = env.sim().robot().arm_joint_indices();
     let q_nom = env.q_nominal().to_vec();
