@@ -32,6 +32,8 @@ pub mod guides {
     pub struct Ablations;
     #[doc = include_str!("../docs/deploy.md")]
     pub struct Deploy;
+    #[doc = include_str!("../docs/own-robot.md")]
+    pub struct OwnRobot;
     #[doc = include_str!("../docs/simulator.md")]
     pub struct Simulator;
     #[doc = include_str!("../docs/extensions.md")]

@@ -357,8 +357,10 @@ fn go2_z1_steps_through_the_task_with_its_ik_prior_and_rewards() {
     let Some(r) = go2_z1("go2_z1_steps_through_the_task_with_its_ik_prior_and_rewards") else {
         return;
     };
-    let mut cfg = pfg::task::LocoManipConfig::default();
-    cfg.arm_action = pfg::task::ArmAction::IkResidual;
+    let cfg = pfg::task::LocoManipConfig {
+        arm_action: pfg::task::ArmAction::IkResidual,
+        ..Default::default()
+    };
     let mut env = LocoManip::for_robot(cfg, 3, &r).unwrap();
     env.reset(3).unwrap();
     let zeros = vec![0.0; 3 * 18];

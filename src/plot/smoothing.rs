@@ -7,7 +7,7 @@ pub const MIN_SMOOTH_POINTS: usize = 20;
 /// for white noise, about 0 for a densely sampled smooth curve) is at least this.
 pub const ROUGHNESS_THRESHOLD: f64 = 0.5;
 
-/// How [`LinePlot`] and [`band_plot`] smooth a series: a centred moving average (no lag, so
+/// How [`LinePlot`](super::LinePlot) and [`band_plot`](super::band_plot) smooth a series: a centred moving average (no lag, so
 /// curves of different runs stay aligned on x) of `window` points applied twice, i.e. triangular
 /// weights over `2 · window − 1` points (one pass of a box leaves visible ripple). The windows
 /// are truncated at the ends (the last point averages only the points before it), so the ends
@@ -100,7 +100,7 @@ pub(super) fn finite(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
         .collect()
 }
 
-/// What the shaded band of [`band_plot`] spans at each x, across the seeds of one method.
+/// What the shaded band of [`band_plot`](super::band_plot) spans at each x, across the seeds of one method.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum Band {
     /// The default: from the lowest to the highest seed (with the usual 2–5 seeds a standard

@@ -68,7 +68,7 @@ pub struct LocoManip {
     pub(super) times: StageTimes,
 }
 
-/// Wall-clock seconds spent in each stage of [`LocoManip::step`] (all envs together), summed
+/// Wall-clock seconds spent in each stage of [`VecEnv::step`](crate::rl::VecEnv::step) (all envs together), summed
 /// over `steps` control steps: where a control step's time goes.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct StageTimes {

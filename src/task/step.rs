@@ -42,7 +42,7 @@ impl VecEnv for LocoManip {
     }
 
     /// The worlds (state, parameters, random streams) and the task state of every env. A
-    /// restored run continues from the saved states; see [`BatchSim::snapshot`] for why it is
+    /// restored run continues from the saved states; see [`BatchSim::snapshot`](crate::sim::BatchSim::snapshot) for why it is
     /// not bit-identical to an uninterrupted one (the learner's part of a checkpoint is).
     fn save_state(&self) -> Result<serde_json::Value> {
         self.snapshot_json()
@@ -79,7 +79,7 @@ impl VecEnv for LocoManip {
     }
 
     /// Adds the force to env `env`'s trunk during the next control step (world frame, on top
-    /// of the randomized perturbations); see [`BatchSim::add_trunk_force`].
+    /// of the randomized perturbations); see [`BatchSim::add_trunk_force`](crate::sim::BatchSim::add_trunk_force).
     fn push_trunk(&mut self, env: usize, force: [Real; 3]) -> Result<()> {
         self.sim.add_trunk_force(env, Vec3::from(force))
     }

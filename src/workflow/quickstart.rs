@@ -56,7 +56,7 @@ pub enum QuickstartStage<'a> {
     Evaluated {
         /// The name in the table.
         name: &'a str,
-        /// Wall time of its evaluation [s].
+        /// Wall time of its evaluation \[s\].
         seconds: f64,
     },
     /// The committed run is not there (not run from the repository root).

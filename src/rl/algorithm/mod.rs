@@ -1,4 +1,4 @@
-//! The algorithm: the PPO learner ([`ppo`]'s `Ppo`: acting, the loss terms, the update), its
+//! The algorithm: the PPO learner ([`Ppo`](crate::rl::Ppo): acting, the loss terms, the update), its
 //! configuration, the losses as pure functions ([`loss`]) and as fused ops ([`fused_loss`]), the
 //! DWBC baselines' regularized online adaptation ([`roa`]), the left–right mirror ([`symmetry`])
 //! and the learner's checkpointed state.

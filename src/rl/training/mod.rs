@@ -1,5 +1,5 @@
 //! The loop around the learner: the rollout buffer and its minibatches ([`storage`]), GAE
-//! ([`gae`]), the [`Runner`](crate::rl::Runner) (rollouts, updates, logs, checkpoints, exact
+//! ([`gae`](crate::rl::gae())), the [`Runner`](crate::rl::Runner) (rollouts, updates, logs, checkpoints, exact
 //! resume) and its TensorBoard writer ([`tensorboard`]).
 
 pub(super) mod gae;
