@@ -62,7 +62,8 @@ fn go2_z1_loads_its_meshes_as_hulls_and_foot_spheres_with_table_one_sizes() {
     }
     // Base, the two rear hips (the front hips carry no collision), 4 thighs, 8 calf parts.
     assert_eq!(m.hulls.len(), 15, "{:?}", m.hulls);
-    // The Go2 (15.0 kg with its rotors) and the Z1 without gripper (4.3 kg): the URDFs' masses.
+    // The Go2 (16.085 kg with its rotors) and the Z1 without gripper (4.419 kg): the sums of the
+    // URDFs' <mass> entries.
     let go2: Real = pfg::kinematics::RobotModel::from_urdf_file(r.base.as_ref().unwrap())
         .unwrap()
         .total_mass();
@@ -71,7 +72,7 @@ fn go2_z1_loads_its_meshes_as_hulls_and_foot_spheres_with_table_one_sizes() {
         .total_mass();
     assert!((robot.report.mass - (go2 + z1)).abs() < 1e-9);
     assert!(
-        (14.0..17.0).contains(&go2) && (4.0..4.7).contains(&z1),
+        (go2 - 16.085).abs() < 1e-9 && (z1 - 4.41872026).abs() < 1e-9,
         "{go2} {z1}"
     );
     // The Go2's leg efforts (23.7, 23.7, 45.43 N·m) against the Aliengo's (35.278, 35.278,
