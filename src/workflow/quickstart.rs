@@ -33,6 +33,9 @@ pub struct QuickstartPlan {
     pub commands: usize,
     /// The committed run to compare with; skipped where it has no `checkpoint.json`.
     pub documented: PathBuf,
+    /// The configuration to train (`None`: the shipped `configs/aac_pfg.toml`); its
+    /// iterations, envs, folder and checkpoint interval are the plan's.
+    pub config: Option<PathBuf>,
 }
 
 /// A quickstart stage as it starts or ends, for the caller to show.
@@ -88,7 +91,24 @@ pub fn quickstart(
         format!("runner.dir=\"{}\"", dir.display()),
         "runner.checkpoint_every=20".to_string(),
     ];
-    let cfg = TrainConfig::from_toml_str(AAC_PFG, "configs/aac_pfg.toml", &sets)?;
+    let cfg = match &plan.config {
+        None => TrainConfig::from_toml_str(AAC_PFG, "configs/aac_pfg.toml", &sets)?,
+        Some(path) => {
+            let text = std::fs::read_to_string(path).map_err(|source| crate::Error::Io {
+                path: path.clone(),
+                source,
+            })?;
+            TrainConfig::from_toml_str(&text, &path.display().to_string(), &sets)?
+        }
+    };
+    if cfg.task.name != crate::config::TaskName::LocoManip {
+        return Err(crate::Error::InvalidArgument {
+            what: "quickstart --config".into(),
+            message: "the quickstart trains and evaluates the loco-manipulation task; this \
+                      config's task.name is not \"loco_manip\""
+                .into(),
+        });
+    }
     save_config(&cfg)?;
     on_stage(QuickstartStage::Training {
         config: &cfg,
@@ -116,7 +136,14 @@ pub fn quickstart(
         });
         Ok::<_, crate::Error>(e.report)
     };
-    let mine = evaluate(dir, format!("AAC+PFG quickstart ({iterations} it)"), true)?;
+    let label = match &plan.config {
+        None => "AAC+PFG".to_string(),
+        Some(p) => p
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default(),
+    };
+    let mine = evaluate(dir, format!("{label} quickstart ({iterations} it)"), true)?;
     mine.workspace_map(&dir.join("workspace_map.png"), 0.3)?;
     let mut reports = vec![mine];
     let documented = &plan.documented;

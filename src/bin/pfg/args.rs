@@ -58,6 +58,10 @@ pub enum Command {
         /// (skipped if the folder is missing).
         #[arg(long, default_value = "results/aac_pfg")]
         documented: PathBuf,
+        /// Train this configuration instead of the shipped configs/aac_pfg.toml (e.g. one with
+        /// a [robot] section); the options above set its size and folder.
+        #[arg(long)]
+        config: Option<PathBuf>,
     },
     /// Evaluate a trained loco-manipulation run (the paper's metrics) and print the table. The
     /// files are named by the protocol: eval.json, eval.md and workspace_map.png for the paper's

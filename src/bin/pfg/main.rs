@@ -31,6 +31,7 @@ fn run(cli: Cli) -> pfg::Result<()> {
             targets,
             commands,
             documented,
+            config,
         } => {
             let plan = workflow::QuickstartPlan {
                 iterations,
@@ -39,6 +40,7 @@ fn run(cli: Cli) -> pfg::Result<()> {
                 targets,
                 commands,
                 documented,
+                config,
             };
             print::quickstart_done(&workflow::quickstart(&plan, print::quickstart_stage)?);
         }
