@@ -263,7 +263,10 @@ fn unknown_names_and_layouts_the_task_cannot_map_are_named() {
         "{e}"
     );
     let e = with(&|c| c.ee_link = "link05".into());
-    assert!(e.contains("has 5 joints") && e.contains("six"), "{e}");
+    assert!(
+        e.contains("robot.ee_link") && e.contains("every arm joint must be on the chain"),
+        "{e}"
+    );
     let e = with(&|c| c.mount_link = "trunk".into());
     assert!(
         e.contains("the mount link 'trunk' is not a link of 'go2_description'"),
@@ -374,4 +377,45 @@ fn go2_z1_steps_through_the_task_with_its_ik_prior_and_rewards() {
     }
     // Standing still under the IK prior for 2 s: nobody falls.
     assert_eq!(ended, 0);
+}
+
+#[test]
+fn a_seven_joint_arm_sizes_table_one_from_its_joint_count() {
+    let Some(urdf) = vendor_file(
+        "aliengo_z1/aliengo_z1.urdf",
+        "a_seven_joint_arm_sizes_table_one_from_its_joint_count",
+    ) else {
+        return;
+    };
+    // The vendor Aliengo + Z1 with its gripper joint driven: the arm chain to the gripper's
+    // moving jaw has 7 joints, the robot 19.
+    let r = RobotConfig {
+        urdf: Some(urdf),
+        ee_link: "gripperMover".into(),
+        missing_meshes: MissingMeshes::Drop,
+        ..RobotConfig::default()
+    };
+    let mut env = LocoManip::for_robot(quiet_task_cfg(), 2, &r).unwrap();
+    assert_eq!(env.spec().actions, 19);
+    assert_eq!(env.arm_feasibility().chain().dof(), 7);
+    // Actor: 23 + 3 · 19; critic: 230 + 4 + 2 (joint states, action history) + 1 + 1 (desired
+    // arm q, arm link masses) + 6 (one more Jacobian column).
+    assert_eq!(env.spec().actor_obs, 23 + 3 * 19);
+    assert_eq!(env.spec().critic_obs, 230 + 4 + 2 + 1 + 1 + 6);
+    let maps = env.mirror_maps().unwrap();
+    maps.validate(env.spec().actor_obs, env.spec().critic_obs, 19)
+        .unwrap();
+    env.reset(1).unwrap();
+    let zeros = vec![0.0; 2 * 19];
+    for _ in 0..20 {
+        let s = env.step(&zeros).unwrap();
+        assert!(
+            s.obs
+                .actor
+                .iter()
+                .chain(&s.obs.critic)
+                .all(|x| x.is_finite())
+        );
+        assert_eq!(env.q_ideal(0).len(), 7);
+    }
 }

@@ -13,7 +13,7 @@
 use super::actuation::ActionMapSpec;
 use super::commands::{CommandRanges, DrawLevels, GateState};
 use super::config::{ArmAction, LocoManipConfig, PriorView, SoftReward};
-use super::observations::{ACTOR_ITEMS, CRITIC_ITEMS, ObsItem, layout_dim};
+use super::observations::{ObsItem, actor_items, critic_items, layout_dim};
 use super::observe::SOFT_LEAN;
 use super::planner::{EeTrajectory, TargetSampler, proj_frame};
 use super::rewards::{
@@ -123,12 +123,12 @@ impl LocoManip {
         fs: ArmFeasibility,
     ) -> Result<Self> {
         let arm = robot.arm_joint_indices();
-        if robot.dof() != 18 || arm.len() != 6 || fs.chain().dof() != 6 {
+        if robot.dof() != arm.len() + 12 || arm.is_empty() || arm.len() != fs.chain().dof() {
             return Err(Error::InvalidModel {
                 model: robot.name.clone(),
                 message: format!(
-                    "the task (Table I) needs 12 leg + 6 arm joints and a 6-DoF arm chain; got {} \
-                     actuated joints, {} arm joints, a {}-DoF chain",
+                    "the task (Table I) needs 12 leg joints and an arm whose joints are its \
+                     chain's; got {} actuated joints, {} arm joints, a {}-DoF chain",
                     robot.dof(),
                     arm.len(),
                     fs.chain().dof()
@@ -208,8 +208,8 @@ impl LocoManip {
         } else {
             None
         };
-        let mut actor_layout = ACTOR_ITEMS.to_vec();
-        let mut critic_layout = CRITIC_ITEMS.to_vec();
+        let mut actor_layout = actor_items(robot.dof(), arm.len());
+        let mut critic_layout = critic_items(robot.dof(), arm.len());
         if soft_cfg.actor_lean {
             actor_layout.push(SOFT_LEAN);
         }
@@ -257,7 +257,7 @@ impl LocoManip {
             num_envs,
             actor_obs: layout_dim(&actor_layout),
             critic_obs: layout_dim(&critic_layout),
-            actions: 18,
+            actions: robot.dof(),
             reward_streams: streams,
             max_episode_steps: max_steps,
         };

@@ -24,8 +24,8 @@ impl LocoManip {
         let n = ids.len();
         let mut trunks = Vec::with_capacity(n);
         let mut targets = Vec::with_capacity(n);
-        let mut q_ideal = Vec::with_capacity(n * 6);
-        let mut q_real = Vec::with_capacity(n * 6);
+        let mut q_ideal = Vec::with_capacity(n * self.arm.len());
+        let mut q_real = Vec::with_capacity(n * self.arm.len());
         for &i in ids {
             let r = self.sim.readout(i);
             let t = &mut self.tasks[i];
@@ -41,7 +41,8 @@ impl LocoManip {
         for (k, &i) in ids.iter().enumerate() {
             let t = &mut self.tasks[i];
             t.feasible = reports[k].success;
-            t.q_ideal.copy_from_slice(&q_ideal[k * 6..(k + 1) * 6]);
+            let na = self.arm.len();
+            t.q_ideal.copy_from_slice(&q_ideal[k * na..(k + 1) * na]);
         }
         self.update_soft_of(ids)
     }
@@ -61,15 +62,15 @@ impl LocoManip {
         let Some(sf) = &self.soft else {
             return Ok(());
         };
-        let n = ids.len();
+        let (n, na) = (ids.len(), self.arm.len());
         let mut trunks = Vec::with_capacity(n);
         let mut targets = Vec::with_capacity(n);
-        let mut q_soft = Vec::with_capacity(n * 6);
+        let mut q_soft = Vec::with_capacity(n * na);
         for &i in ids {
             let (r, t) = (self.sim.readout(i), &self.tasks[i]);
             trunks.push(r.trunk_pose);
             targets.push(t.ee_target);
-            if t.q_soft.len() == 6 {
+            if t.q_soft.len() == na {
                 q_soft.extend(&t.q_soft);
             } else {
                 q_soft.extend(self.arm.iter().map(|&j| r.q[j]));
@@ -78,7 +79,7 @@ impl LocoManip {
         let points = sf.evaluate_with_lean(&trunks, &targets, &mut q_soft)?;
         for (k, &i) in ids.iter().enumerate() {
             let t = &mut self.tasks[i];
-            t.q_soft = q_soft[k * 6..(k + 1) * 6].to_vec();
+            t.q_soft = q_soft[k * na..(k + 1) * na].to_vec();
             t.soft_value = points[k].value;
             t.soft_lean
                 .copy_from_slice(points[k].trunk_gradient.as_slice());
@@ -111,10 +112,10 @@ impl LocoManip {
         let da = self.spec.actor_obs;
         let q_nom = &self.action_map.q_nominal;
         let robot = self.sim.robot();
-        let n = self.tasks.len();
+        let (n, na) = (self.tasks.len(), self.arm.len());
         let mut trunks = Vec::with_capacity(n);
         let mut targets = Vec::with_capacity(n);
-        let mut q = Vec::with_capacity(n * 6);
+        let mut q = Vec::with_capacity(n * na);
         for (i, t) in self.tasks.iter().enumerate() {
             let row = &obs.actor[i * da..(i + 1) * da];
             let joints: Vec<Real> = row[jp.clone()]
@@ -125,7 +126,7 @@ impl LocoManip {
             let (roll, pitch) = (row[rp.start] as Real, row[rp.start + 1] as Real);
             trunks.push(estimated_trunk_in_proj(robot, roll, pitch, &joints));
             targets.push(t.trajectory.pose(t.trajectory_t));
-            if t.q_prior.len() == 6 {
+            if t.q_prior.len() == na {
                 q.extend(&t.q_prior);
             } else {
                 let r = self.sim.readout(i);
@@ -134,7 +135,7 @@ impl LocoManip {
         }
         sf.evaluate_with_lean(&trunks, &targets, &mut q)?;
         for (i, t) in self.tasks.iter_mut().enumerate() {
-            t.q_prior = q[i * 6..(i + 1) * 6].to_vec();
+            t.q_prior = q[i * na..(i + 1) * na].to_vec();
         }
         self.times.soft += started.elapsed().as_secs_f64();
         Ok(())

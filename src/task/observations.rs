@@ -1,4 +1,5 @@
-//! The observation groups of the paper's Table I, as named items with fixed dimensions.
+//! The observation groups of the paper's Table I, as named items with fixed dimensions (the
+//! built-in robot's; [`actor_items`] and [`critic_items`] size them for another joint count).
 //!
 //! An observation vector is written item by item through an [`ObsWriter`], which checks every
 //! item's name and length against the layout, so nothing is sliced by magic offsets; readers
@@ -59,7 +60,8 @@ pub const ACTOR_ITEMS: [ObsItem; 8] = [
 /// disturbances (force x, y, z, then torque x, y, z, trunk frame); `ee_pose_body` as the
 /// actor's; `ee_lin_vel`, `ee_ang_vel` (the EE frame origin's velocity and the EE's angular
 /// velocity, trunk frame); `arm_link_masses` (simulated, randomization applied);
-/// `arm_jacobian` the arm's 6×6 space Jacobian, row-major, rows (ω, v).
+/// `arm_jacobian` the arm's 6×6 space Jacobian, row-major, rows (ω, v) (6×n for an arm of n
+/// joints, [`critic_items`]).
 pub const CRITIC_ITEMS: [ObsItem; 20] = [
     item("command", 9),
     item("joint_states", 72),
@@ -82,6 +84,36 @@ pub const CRITIC_ITEMS: [ObsItem; 20] = [
     item("arm_link_masses", 6),
     item("arm_jacobian", 36),
 ];
+
+/// The actor's items for a robot with `joints` actuated joints of which `arm` are the arm's:
+/// [`ACTOR_ITEMS`] with the joint items (`joint_pos`, `joint_vel`, `last_action`) `joints`
+/// long, so `23 + 3 · joints` values (77 for the Aliengo + Z1's 18).
+pub fn actor_items(joints: usize, _arm: usize) -> Vec<ObsItem> {
+    ACTOR_ITEMS
+        .iter()
+        .map(|it| match it.name {
+            "joint_pos" | "joint_vel" | "last_action" => item(it.name, joints),
+            _ => *it,
+        })
+        .collect()
+}
+
+/// The critic's items for a robot with `joints` actuated joints of which `arm` are the arm's:
+/// [`CRITIC_ITEMS`] with `joint_states` `4 · joints`, `action_history` `2 · joints`,
+/// `desired_arm_q` and `arm_link_masses` `arm`, `arm_jacobian` `6 · arm` long (230 for the
+/// Aliengo + Z1's 18 and 6).
+pub fn critic_items(joints: usize, arm: usize) -> Vec<ObsItem> {
+    CRITIC_ITEMS
+        .iter()
+        .map(|it| match it.name {
+            "joint_states" => item(it.name, 4 * joints),
+            "action_history" => item(it.name, 2 * joints),
+            "desired_arm_q" | "arm_link_masses" => item(it.name, arm),
+            "arm_jacobian" => item(it.name, 6 * arm),
+            _ => *it,
+        })
+        .collect()
+}
 
 /// Total dimension of a layout.
 pub const fn layout_dim(items: &[ObsItem]) -> usize {
@@ -172,6 +204,12 @@ impl<'a> ObsWriter<'a> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_sized_layouts_of_the_built_in_counts_are_table_one() {
+        assert_eq!(super::actor_items(18, 6), super::ACTOR_ITEMS.to_vec());
+        assert_eq!(super::critic_items(18, 6), super::CRITIC_ITEMS.to_vec());
+    }
+
     use super::*;
 
     #[test]

@@ -4,7 +4,7 @@
 
 use super::config::LocoManipConfig;
 use super::env::LocoManip;
-use super::observations::{ObsItem, ObsWriter, SENSOR_ITEMS, layout_dim};
+use super::observations::{ObsItem, ObsWriter, SENSOR_ITEMS, item_range, layout_dim};
 use super::state::EnvTask;
 use crate::error::Result;
 use crate::kinematics::{ArmFeasibility, so3};
@@ -100,8 +100,10 @@ pub(super) fn actor_one(
     w.push("command", &command)?;
     let mut k = 0;
     for item in &SENSOR_ITEMS {
-        w.push(item.name, &delayed[k..k + item.dim])?;
-        k += item.dim;
+        // The layout's size of the item (the joint items follow the robot's joint count).
+        let dim = item_range(layout, item.name).map_or(item.dim, |r| r.len());
+        w.push(item.name, &delayed[k..k + dim])?;
+        k += dim;
     }
     w.push("last_action", &t.last_actions.current)?;
     if layout.contains(&SOFT_LEAN) {
@@ -183,9 +185,9 @@ pub(super) fn critic_one(
     w.push("arm_link_masses", &sim.world(i).arm_link_masses())?;
     let q_arm: Vec<Real> = arm.iter().map(|&j| r.q[j]).collect();
     let jac = fs.chain().space_jacobian(&q_arm)?;
-    let mut jv = Vec::with_capacity(36);
+    let mut jv = Vec::with_capacity(6 * q_arm.len());
     for row in 0..6 {
-        for col in 0..6 {
+        for col in 0..q_arm.len() {
             jv.push(jac[(row, col)]);
         }
     }

@@ -20,8 +20,10 @@
 //!
 //! Paths are relative to the working directory, as `--config` is. The names the task needs
 //! (feet, arm base, EE link, frozen joints) default to the Unitree naming. The task maps four
-//! legs of three joints (hip, thigh, calf) and a 6-DoF arm: 18 actions, Table I's 77 actor and
-//! 230 critic entries; another layout is an error naming what differs.
+//! legs of three joints (hip, thigh, calf) and an arm of `n` joints, all on the chain to the EE
+//! link: `12 + n` actions, and Table I's items sized from those counts
+//! ([`super::observations::actor_items`]: 77 actor and 230 critic entries for the Aliengo + Z1's
+//! 6-DoF arm); another layout is an error naming what differs.
 //!
 //! Everything downstream reads the loaded robot: `FS` and Algorithm 1 run on the URDF's arm
 //! chain from `arm_base` to `ee_link`; the soft term, the IK prior, the planner's workspace and
@@ -318,6 +320,24 @@ impl RobotConfig {
         let sim = SimRobot::new(&model, &options)?;
         check_legs(&model, &sim, &self.feet, &self.frozen_joints)?;
         let fs = arm_feasibility(&model, &self.arm_base, &self.ee_link)?;
+        let arm: Vec<&str> = sim
+            .arm_joint_indices()
+            .into_iter()
+            .map(|k| sim.joints[k].name.as_str())
+            .collect();
+        if arm != fs.chain().joint_names() {
+            return Err(invalid(
+                "ee_link",
+                format!(
+                    "the arm chain '{}' → '{}' has the joints {:?}, but the actuated joints below \
+                     the arm base are {arm:?}; every arm joint must be on the chain (freeze the \
+                     others with robot.frozen_joints)",
+                    self.arm_base,
+                    self.ee_link,
+                    fs.chain().joint_names()
+                ),
+            ));
+        }
         let nominal_q = self.nominal_q(&sim)?;
         let pd = PdOptions::default();
         let builtin = SimRobot::aliengo_z1();
@@ -439,12 +459,13 @@ fn check_legs(
         }
     }
     let arm = sim.arm_joint_indices();
-    if sim.dof() != 18 || arm.len() != 6 {
+    if sim.dof() != 12 + arm.len() {
         return Err(Error::InvalidModel {
             model: sim.name.clone(),
             message: format!(
-                "the task (Table I) needs 12 leg + 6 arm joints; got {} actuated joints, {} of \
-                 them below the arm base (freeze the others with robot.frozen_joints)",
+                "the task (Table I) needs the 12 leg joints and the arm's; got {} actuated \
+                 joints, {} of them below the arm base (freeze the others with \
+                 robot.frozen_joints)",
                 sim.dof(),
                 arm.len()
             ),
@@ -472,15 +493,10 @@ fn arm_feasibility(model: &RobotModel, arm_base: &str, ee_link: &str) -> Result<
             format!("the arm chain from '{arm_base}' does not reach '{ee_link}': {e}"),
         )
     })?;
-    if chain.dof() != 6 {
+    if chain.dof() == 0 {
         return Err(invalid(
             "ee_link",
-            format!(
-                "the arm chain '{arm_base}' → '{ee_link}' has {} joints ({:?}); the task's arm \
-                 has six",
-                chain.dof(),
-                chain.joint_names()
-            ),
+            format!("the arm chain '{arm_base}' → '{ee_link}' has no joints"),
         ));
     }
     ArmFeasibility::new(chain, *to_base.home(), IkOptions::default())

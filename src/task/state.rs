@@ -121,7 +121,7 @@ impl EnvTask {
             arm_pending: VecDeque::new(),
             q_ideal: q_arm,
             feasible: false,
-            last_actions: LastActions::zeros(18),
+            last_actions: LastActions::zeros(r.q.len()),
             sensors: VecDeque::new(),
             latency,
             steps: 0,

@@ -413,7 +413,7 @@ impl LocoManip {
         // A checkpoint written without the soft options holds no minimisers: compute them now,
         // before a step reads them.
         let missing: Vec<usize> = (0..self.tasks.len())
-            .filter(|&i| self.tasks[i].q_soft.len() != 6)
+            .filter(|&i| self.tasks[i].q_soft.len() != self.arm.len())
             .collect();
         self.update_soft_of(&missing)
     }
