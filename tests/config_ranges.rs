@@ -37,7 +37,11 @@ fn shipped_configs() -> Vec<(String, TrainConfig)> {
 
 #[test]
 fn every_numeric_field_has_a_range() {
-    let mut configs = vec![TrainConfig::default(), everything_on()];
+    let mut configs = vec![
+        TrainConfig::default(),
+        everything_on(),
+        pfg::ranges::robot_section_on(),
+    ];
     configs.extend(shipped_configs().into_iter().map(|(_, c)| c));
     for cfg in &configs {
         let leaves = numeric_leaves(cfg);

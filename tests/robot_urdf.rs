@@ -402,6 +402,23 @@ fn a_seven_joint_arm_sizes_table_one_from_its_joint_count() {
     // arm q, arm link masses) + 6 (one more Jacobian column).
     assert_eq!(env.spec().actor_obs, 23 + 3 * 19);
     assert_eq!(env.spec().critic_obs, 230 + 4 + 2 + 1 + 1 + 6);
+    let len = |layout: &[pfg::task::ObsItem], name: &str| {
+        pfg::task::observations::item_range(layout, name)
+            .unwrap()
+            .len()
+    };
+    for (name, n) in [("joint_pos", 19), ("joint_vel", 19), ("last_action", 19)] {
+        assert_eq!(len(env.actor_layout(), name), n, "{name}");
+    }
+    for (name, n) in [
+        ("joint_states", 76),
+        ("action_history", 38),
+        ("desired_arm_q", 7),
+        ("arm_link_masses", 7),
+        ("arm_jacobian", 42),
+    ] {
+        assert_eq!(len(env.critic_layout(), name), n, "{name}");
+    }
     let maps = env.mirror_maps().unwrap();
     maps.validate(env.spec().actor_obs, env.spec().critic_obs, 19)
         .unwrap();
@@ -418,4 +435,42 @@ fn a_seven_joint_arm_sizes_table_one_from_its_joint_count() {
         );
         assert_eq!(env.q_ideal(0).len(), 7);
     }
+}
+
+#[test]
+fn the_built_in_model_with_its_gripper_driven_is_a_seven_joint_arm_without_files() {
+    use pfg::kinematics::{ArmFeasibility, Chain, IkOptions, robots};
+    use pfg::sim::{RobotOptions, SimRobot};
+    let model = robots::aliengo_z1();
+    let robot = SimRobot::new(
+        &model,
+        &RobotOptions {
+            ee_link: "gripperMover".into(),
+            frozen_joints: Vec::new(),
+            ..RobotOptions::default()
+        },
+    )
+    .unwrap();
+    let chain = Chain::from_model(&model, "link00", "gripperMover").unwrap();
+    let fs = ArmFeasibility::new(chain, robots::arm_mount(), IkOptions::default()).unwrap();
+    let mut env = LocoManip::with_robot(quiet_task_cfg(), 2, robot.clone(), fs).unwrap();
+    assert_eq!(
+        (
+            env.spec().actions,
+            env.spec().actor_obs,
+            env.spec().critic_obs
+        ),
+        (19, 80, 244)
+    );
+    env.reset(2).unwrap();
+    let s = env.step(&[0.0; 2 * 19]).unwrap();
+    assert!(s.obs.critic.iter().all(|x| x.is_finite()));
+    // A chain whose joints are not the arm's, in order, is refused.
+    let six = Chain::from_model(&model, "link00", "link06").unwrap();
+    let fs6 = ArmFeasibility::new(six, robots::arm_mount(), IkOptions::default()).unwrap();
+    let e = LocoManip::with_robot(quiet_task_cfg(), 1, robot, fs6)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("whose joints are its chain's, in order"), "{e}");
 }

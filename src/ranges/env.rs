@@ -269,10 +269,40 @@ pub(super) fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
     }
 }
 
-/// The `[robot]` section: the mount, the stance height and angles, the gains, and its shape
-/// ([`crate::task::RobotConfig::validate`]: one of its three forms).
-pub(super) fn check_robot(r: &crate::task::RobotConfig, c: &mut Checker) {
+/// The `[robot]` section: the mount, the stance height and angles, the gains, its shape
+/// ([`crate::task::RobotConfig::validate`]: one of its three forms), and no stance or gains
+/// in `env.sim` beside a URDF robot (whose own come from the section).
+pub(super) fn check_robot(cfg: &crate::config::TrainConfig, c: &mut Checker) {
     use Interval as I;
+    let r = &cfg.robot;
+    if !r.is_builtin() {
+        let pd = crate::sim::PdOptions::default();
+        let sim = &cfg.env.sim;
+        for (field, set, instead) in [
+            (
+                "env.sim.nominal_q",
+                sim.nominal_q.is_some(),
+                "robot.stance or robot.trunk_height",
+            ),
+            (
+                "env.sim.sim.pd.leg",
+                sim.sim.pd.leg != pd.leg,
+                "robot.gains.leg",
+            ),
+            (
+                "env.sim.sim.pd.arm",
+                sim.sim.pd.arm != pd.arm,
+                "robot.gains.arm",
+            ),
+        ] {
+            c.require(!set, || {
+                format!(
+                    "{field} set beside a robot read from URDF files: its stance and gains come \
+                     from the [robot] section; use {instead}"
+                )
+            });
+        }
+    }
     use std::f64::consts::PI;
     c.reals("robot.mount_xyz", &r.mount_xyz, I::closed(-2.0, 2.0));
     c.reals("robot.mount_rpy", &r.mount_rpy, I::closed(-PI, PI));

@@ -182,7 +182,7 @@ pub fn check_train_config(cfg: &TrainConfig, c: &mut Checker) {
     c.int("runner.seed", cfg.runner.seed, I::NON_NEGATIVE);
 
     check_env(&cfg.env, c);
-    super::env::check_robot(&cfg.robot, c);
+    super::env::check_robot(cfg, c);
 
     // Potential-based shaping γΦ(s′) − Φ(s) keeps the optimal policy only under the discount
     // the learner optimises (Ng, Harada & Russell 1999).

@@ -246,6 +246,14 @@ pub fn every_section_on() -> TrainConfig {
     cfg.env.sim.nominal_q = Some(vec![0.0; 3]);
     let gains = crate::sim::Gains { kp: 30.0, kd: 1.0 };
     cfg.env.sim.sim.pd.overrides.insert("joint1".into(), gains);
+    cfg
+}
+
+/// The default configuration with a URDF robot and every optional field of `[robot]` set
+/// (its stance and gains, which exclude `env.sim`'s).
+pub fn robot_section_on() -> TrainConfig {
+    let mut cfg = TrainConfig::default();
+    let gains = crate::sim::Gains { kp: 30.0, kd: 1.0 };
     cfg.robot.urdf = Some("robot.urdf".into());
     cfg.robot.trunk_height = Some(0.3);
     cfg.robot.stance.insert("joint1".into(), 0.0);
@@ -254,9 +262,14 @@ pub fn every_section_on() -> TrainConfig {
     cfg
 }
 
-/// `pfg config --ranges`: the range table of the defaults and of [`every_section_on`].
+/// `pfg config --ranges`: the range table of the defaults, [`every_section_on`] and
+/// [`robot_section_on`].
 pub fn full_range_table() -> String {
-    range_table(&[TrainConfig::default(), every_section_on()])
+    range_table(&[
+        TrainConfig::default(),
+        every_section_on(),
+        robot_section_on(),
+    ])
 }
 
 /// The range table of every field the default configuration and `extra` configurations hold,

@@ -185,7 +185,8 @@ impl SimRobot {
                     && super::build::collider_for(&c.shape).is_none()
                 {
                     return Err(bad(format!(
-                        "link '{link_name}': the collision mesh's points span no volume (all on                          one plane); parry cannot build its convex hull"
+                        "link '{link_name}': the collision mesh's points span no volume (all on \
+                         one plane); parry cannot build its convex hull"
                     )));
                 }
                 bodies[body].collisions.push((

@@ -123,15 +123,17 @@ impl LocoManip {
         fs: ArmFeasibility,
     ) -> Result<Self> {
         let arm = robot.arm_joint_indices();
-        if robot.dof() != arm.len() + 12 || arm.is_empty() || arm.len() != fs.chain().dof() {
+        let arm_names: Vec<&str> = arm.iter().map(|&k| robot.joints[k].name.as_str()).collect();
+        if robot.dof() != arm.len() + 12 || arm.is_empty() || arm_names != fs.chain().joint_names()
+        {
             return Err(Error::InvalidModel {
                 model: robot.name.clone(),
                 message: format!(
                     "the task (Table I) needs 12 leg joints and an arm whose joints are its \
-                     chain's; got {} actuated joints, {} arm joints, a {}-DoF chain",
+                     chain's, in order; got {} actuated joints, the arm's {:?}, the chain's {:?}",
                     robot.dof(),
-                    arm.len(),
-                    fs.chain().dof()
+                    arm_names,
+                    fs.chain().joint_names()
                 ),
             });
         }

@@ -23,8 +23,9 @@ const fn item(name: &'static str, dim: usize) -> ObsItem {
 
 /// The actor's sensor items (noise and latency applied), in the order the actor writes them
 /// after `command`. Component orders: `roll_pitch` (roll, pitch) \[rad\]; `joint_pos` `q − q_nom`
-/// and `joint_vel` `q̇` in actuated-joint order (12 legs FR, FL, RR, RL × hip, thigh, calf, then
-/// the arm's 6) \[rad, rad/s\]; `trunk_lin_vel` (vx, vy, vz) and `trunk_ang_vel` (ωx, ωy, ωz) in
+/// and `joint_vel` `q̇` in actuated-joint order (the model's joint order: on the built-in robot
+/// 12 legs FR, FL, RR, RL × hip, thigh, calf, then the arm's 6; a URDF robot's as its file lists
+/// them, `robot.json`'s `joints`) \[rad, rad/s\]; `trunk_lin_vel` (vx, vy, vz) and `trunk_ang_vel` (ωx, ωy, ωz) in
 /// the trunk frame \[m/s, rad/s\]; `ee_pose_body` (x, y, z, then the rotation vector `log R`) of
 /// the EE in the trunk frame \[m, rad\].
 pub const SENSOR_ITEMS: [ObsItem; 6] = [

@@ -6,9 +6,12 @@
 //! ```toml
 //! # 1. nothing: the built-in Aliengo + Z1 (seeded runs as before the section existed)
 //!
-//! # 2. one combined description
+//! # 2. one combined description (the vendor file's gripper welded, its two gripper meshes,
+//! #    which are not shipped, left out)
 //! [robot]
 //! urdf = "../shared/robots/aliengo_z1/aliengo_z1.urdf"
+//! frozen_joints = ["jointGripper"]
+//! missing_meshes = "drop"
 //!
 //! # 3. a base and an arm, fixed together at load time
 //! [robot]
@@ -241,10 +244,11 @@ impl RobotConfig {
         Ok(())
     }
 
-    /// The kinematic model the section describes, meshes not yet resolved, and the resolver for
-    /// them (`None` for the built-in robot).
-    fn read_model(&self) -> Result<Option<(RobotModel, MeshResolver)>> {
-        let read = |field: &str, p: &Path| -> Result<RobotModel> {
+    /// The kinematic model the section describes with its meshes resolved (each file's against
+    /// its own folder and the package folders), and what became of them (`None` for the
+    /// built-in robot).
+    fn read_model(&self) -> Result<Option<(RobotModel, MeshReport)>> {
+        let read = |field: &str, p: &Path| -> Result<(RobotModel, MeshReport)> {
             if !p.is_file() {
                 return Err(invalid(
                     field,
@@ -257,31 +261,32 @@ impl RobotConfig {
                     ),
                 ));
             }
-            RobotModel::from_urdf_file(p)
+            let model = RobotModel::from_urdf_file(p)?;
+            for f in &self.feet {
+                if field != "arm" && model.link(f).is_err() {
+                    return Err(invalid(
+                        "feet",
+                        format!("'{f}' is not a link of '{}'", model.name()),
+                    ));
+                }
+            }
+            let resolver = MeshResolver::for_urdf(p, &self.package_dirs);
+            model.with_resolved_meshes(&resolver, self.missing_meshes, &self.feet)
         };
         if let Some(urdf) = &self.urdf {
-            let model = read("urdf", urdf)?;
-            return Ok(Some((
-                model,
-                MeshResolver::for_urdf(urdf, &self.package_dirs),
-            )));
+            return read("urdf", urdf).map(Some);
         }
         let (Some(base), Some(arm)) = (&self.base, &self.arm) else {
             return Ok(None);
         };
-        let base_model = read("base", base)?;
-        let arm_model = read("arm", arm)?;
+        let (base_model, mut report) = read("base", base)?;
+        let (arm_model, arm_report) = read("arm", arm)?;
+        report.hulls.extend(arm_report.hulls);
+        report.foot_spheres.extend(arm_report.foot_spheres);
+        report.dropped.extend(arm_report.dropped);
         let mount = pose_from_xyz_rpy(self.mount_xyz, self.mount_rpy);
         let model = base_model.attach(&arm_model, &self.mount_link, mount, "pfg_arm_mount")?;
-        // Both files' folders serve relative and package paths; the base's first.
-        let mut dirs = self.package_dirs.clone();
-        if let Some(d) = arm.parent() {
-            dirs.push(d.to_path_buf());
-            if let Some(p) = d.parent() {
-                dirs.push(p.to_path_buf());
-            }
-        }
-        Ok(Some((model, MeshResolver::for_urdf(base, &dirs))))
+        Ok(Some((model, report)))
     }
 
     /// Reads the robot: `None` for the built-in one (the task builds it as it always has),
@@ -289,13 +294,10 @@ impl RobotConfig {
     /// gains. Every name and the leg and arm layout are checked here, before any work.
     pub fn load(&self) -> Result<Option<TaskRobot>> {
         self.validate()?;
-        let Some((raw, resolver)) = self.read_model()? else {
+        let Some((model, meshes)) = self.read_model()? else {
             return Ok(None);
         };
-        for f in &self.feet {
-            raw.link(f)
-                .map_err(|_| invalid("feet", format!("'{f}' is not a link of '{}'", raw.name())))?;
-        }
+        let raw = &model;
         for (field, l) in [("arm_base", &self.arm_base), ("ee_link", &self.ee_link)] {
             raw.link(l)
                 .map_err(|_| invalid(field, format!("'{l}' is not a link of '{}'", raw.name())))?;
@@ -308,8 +310,6 @@ impl RobotConfig {
                 ));
             }
         }
-        let (model, meshes) =
-            raw.with_resolved_meshes(&resolver, self.missing_meshes, &self.feet)?;
         let options = RobotOptions {
             feet: self.feet.clone(),
             ee_link: self.ee_link.clone(),
@@ -385,6 +385,18 @@ impl RobotConfig {
             }
             q[k] = angle;
         }
+        for (k, j) in sim.joints.iter().enumerate() {
+            if !self.stance.contains_key(&j.name) && !j.limits.contains(q[k]) {
+                return Err(invalid(
+                    "stance",
+                    format!(
+                        "the default angle {} rad of '{}' is outside its limits [{}, {}]; give it \
+                         in robot.stance",
+                        q[k], j.name, j.limits.lower, j.limits.upper
+                    ),
+                ));
+            }
+        }
         if let Some(h) = self.trunk_height {
             for foot in 0..sim.feet.len() {
                 solve_leg_height(sim, foot, h, &mut q)?;
@@ -425,8 +437,8 @@ fn scaled(g: Gains, sim: &SimRobot, builtin: &SimRobot, arm: bool) -> Gains {
     }
 }
 
-/// Every foot hangs from the trunk through three actuated joints (hip, thigh, calf), and the
-/// arm has six.
+/// Every foot hangs from the trunk through three actuated joints (hip, thigh, calf), and every
+/// other actuated joint is the arm's.
 fn check_legs(
     model: &RobotModel,
     sim: &SimRobot,

@@ -98,7 +98,7 @@ impl VecEnv for LocoManip {
         let na = self.spec.actions;
         if actions.len() != n * na {
             return Err(Error::len_mismatch(
-                "actions (row-major num_envs × 18)",
+                "actions (row-major num_envs × the actuated joints)",
                 n * na,
                 actions.len(),
             ));
@@ -118,7 +118,7 @@ impl VecEnv for LocoManip {
 }
 
 impl LocoManip {
-    /// One control step with the joint PD targets `(N, 18)` \[rad\] given, by a deployed
+    /// One control step with the joint PD targets `(N, n_joints)` \[rad\] given, by a deployed
     /// controller ([`super::Controller`]) instead of the env's own action map: `actions` are the
     /// policy's action rows the targets came from, which the observations' last-action items
     /// hold (clipped as the env clips them; a row with a NaN is held as zeros). Everything after
@@ -128,7 +128,7 @@ impl LocoManip {
         let na = self.spec.actions;
         if targets.len() != n * na || actions.len() != n * na {
             return Err(Error::Shape {
-                what: "step_with_targets targets and actions (row-major num_envs × 18 each)".into(),
+                what: "step_with_targets targets and actions (row-major num_envs × the actuated joints each)".into(),
                 expected: format!("{} each", n * na),
                 got: format!("{} and {}", targets.len(), actions.len()),
             });

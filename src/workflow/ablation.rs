@@ -15,7 +15,7 @@ use super::run_dir::{evaluate_run, io, save_config, term_curve, train};
 use crate::config::{TaskName, TrainConfig};
 use crate::error::{Error, Result};
 use crate::rl::{IterationRecord, VecEnv, load_run};
-use crate::task::{EvalOptions, EvalReport, LocoManip};
+use crate::task::{EvalOptions, EvalReport};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
@@ -471,7 +471,7 @@ fn train_or_reuse(
     run: &AblationRun,
     on_progress: &mut impl FnMut(AblationProgress<'_>),
 ) -> Result<Vec<IterationRecord>> {
-    let env = LocoManip::for_robot(cfg.env.clone(), cfg.task.num_envs, &cfg.robot)?;
+    let env = super::run_dir::robot_env(cfg, cfg.task.num_envs)?;
     let saved = saved_run(cfg, env.spec());
     let done = saved.as_ref().map(|s| s.iteration);
     if done != Some(cfg.task.iterations) {

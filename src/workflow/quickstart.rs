@@ -1,13 +1,14 @@
-//! `pfg quickstart`: the main job on the built-in robot, small — a short AAC+PFG run, its
-//! evaluation next to the committed AAC+PFG policy's on the same targets and commands, and a
-//! GIF of the new policy.
+//! `pfg quickstart`: the main job, small — a short AAC+PFG run on the built-in robot (or any
+//! loco-manipulation config, `--config`), its evaluation next to the committed AAC+PFG policy's
+//! on the same targets and commands (where that policy is of the same robot), and a GIF of the
+//! new policy.
 
 use super::play::{PlayOptions, PlaySummary, Recording, play};
 use super::report::{ReportFiles, write_report};
 use super::run_dir::{evaluate_run, save_config, train};
 use crate::config::TrainConfig;
 use crate::error::Result;
-use crate::task::{EvalOptions, LocoManip, VelocityCommand};
+use crate::task::{EvalOptions, VelocityCommand};
 use std::path::{Path, PathBuf};
 
 /// The shipped AAC+PFG configuration, the quickstart's base.
@@ -64,6 +65,8 @@ pub enum QuickstartStage<'a> {
     },
     /// The committed run is not there (not run from the repository root).
     NoDocumented(&'a Path),
+    /// The committed run was trained on another robot than the configuration's: not compared.
+    OtherRobot(&'a Path),
 }
 
 /// What the quickstart wrote.
@@ -114,11 +117,7 @@ pub fn quickstart(
         config: &cfg,
         share_of_committed: 100.0 * (iterations * num_envs) as f64 / COMMITTED_RUN_ENV_ITERATIONS,
     });
-    train(
-        LocoManip::for_robot(cfg.env.clone(), num_envs, &cfg.robot)?,
-        &cfg,
-        false,
-    )?;
+    train(super::run_dir::robot_env(&cfg, num_envs)?, &cfg, false)?;
     let options = EvalOptions {
         targets: plan.targets,
         commands: plan.commands,
@@ -148,7 +147,11 @@ pub fn quickstart(
     let mut reports = vec![mine];
     let documented = &plan.documented;
     let committed = documented.join("checkpoint.json").exists();
-    if committed {
+    let same_robot = !committed
+        || super::run_dir::loco_manip_config(documented).is_ok_and(|d| d.robot == cfg.robot);
+    if committed && !same_robot {
+        on_stage(QuickstartStage::OtherRobot(documented));
+    } else if committed {
         let name = format!("AAC+PFG, 6.1 M samples ({})", documented.display());
         reports.push(evaluate(documented, name, false)?);
     } else {
@@ -177,6 +180,6 @@ pub fn quickstart(
         report,
         gif,
         play,
-        documented_gif: committed.then(|| documented.join("policy.gif")),
+        documented_gif: (committed && same_robot).then(|| documented.join("policy.gif")),
     })
 }

@@ -106,15 +106,18 @@ pub fn train_configured(cfg: &TrainConfig, resume: bool) -> Result<Vec<FinalRetu
     }
     Ok(match cfg.task.name {
         TaskName::Pendulum => finals(&train(Pendulum::new(cfg.task.num_envs), cfg, resume)?),
-        TaskName::LocoManip => {
-            let (env, report) =
-                LocoManip::for_robot_reported(cfg.env.clone(), cfg.task.num_envs, &cfg.robot)?;
-            if let Some(report) = report {
-                write_robot_report(&cfg.runner.dir, &report)?;
-            }
-            finals(&train(env, cfg, resume)?)
-        }
+        TaskName::LocoManip => finals(&train(robot_env(cfg, cfg.task.num_envs)?, cfg, resume)?),
     })
+}
+
+/// The training env of `cfg` with `num_envs` envs; for a robot read from URDF files, what
+/// loading it found and chose is kept in the run folder as `robot.json`.
+pub(super) fn robot_env(cfg: &TrainConfig, num_envs: usize) -> Result<LocoManip> {
+    let (env, report) = LocoManip::for_robot_reported(cfg.env.clone(), num_envs, &cfg.robot)?;
+    if let Some(report) = report {
+        write_robot_report(&cfg.runner.dir, &report)?;
+    }
+    Ok(env)
 }
 
 /// Keeps what loading a URDF robot found and chose (`robot.json`: mass, joints, stance, gains,

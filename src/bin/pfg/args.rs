@@ -36,8 +36,9 @@ pub enum Command {
         #[arg(long)]
         ranges: bool,
     },
-    /// The main job on the built-in robot, small: train AAC+PFG on the Aliengo + Z1 for a short
-    /// budget (configs/aac_pfg.toml with fewer envs and iterations), then print the eval table.
+    /// The main job, small: train AAC+PFG on the built-in Aliengo + Z1 for a short budget
+    /// (configs/aac_pfg.toml with fewer envs and iterations; --config for another
+    /// configuration or robot), then print the eval table.
     Quickstart {
         /// Training iterations.
         #[arg(long, default_value_t = 60)]

@@ -176,6 +176,11 @@ pub fn quickstart_stage(stage: QuickstartStage) {
             "(no committed run at {}: run from the repository root to compare with it)",
             dir.display()
         ),
+        QuickstartStage::OtherRobot(dir) => println!(
+            "(the committed run at {} is of another robot: not compared; give --documented a \
+             run of this config's robot)",
+            dir.display()
+        ),
     }
 }
 

@@ -58,7 +58,8 @@ pub struct PolicyConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct StdCeiling {
     /// The action dims under the ceiling (indices into the action vector; on the
-    /// loco-manipulation task `12..18` are the arm's). Default empty: off.
+    /// loco-manipulation task's built-in robot `12..18` are the arm's; a URDF robot's follow its
+    /// joint order, `robot.json`). Default empty: off.
     pub actions: Vec<usize>,
     /// The ceiling up to `start_iteration`. Default 1.0.
     pub from: NnReal,
