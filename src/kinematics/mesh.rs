@@ -273,6 +273,16 @@ mod tests {
             Some(dir.join("robot").join("collisions").join("foot.stl"))
         );
         assert_eq!(r.resolve("package://pkg/collisions/hand.stl"), None);
+        // A configured package folder comes first, and `<dir>/<package>/<rest>` before a tail.
+        let pkgs = dir.join("pkgs");
+        let in_pkg = pkgs.join("pkg").join("collisions");
+        std::fs::create_dir_all(&in_pkg).unwrap();
+        std::fs::write(in_pkg.join("foot.stl"), b"solid x\nendsolid x\n").unwrap();
+        let r2 = MeshResolver::for_urdf(&dir.join("robot").join("r.urdf"), &[pkgs.clone()]);
+        assert_eq!(
+            r2.resolve("package://pkg/collisions/foot.stl"),
+            Some(in_pkg.join("foot.stl"))
+        );
         assert_eq!(r.resolve("package://nopath"), None);
         std::fs::remove_dir_all(&dir).unwrap();
     }
