@@ -278,7 +278,7 @@ mod tests {
         let in_pkg = pkgs.join("pkg").join("collisions");
         std::fs::create_dir_all(&in_pkg).unwrap();
         std::fs::write(in_pkg.join("foot.stl"), b"solid x\nendsolid x\n").unwrap();
-        let r2 = MeshResolver::for_urdf(&dir.join("robot").join("r.urdf"), &[pkgs.clone()]);
+        let r2 = MeshResolver::for_urdf(&dir.join("robot").join("r.urdf"), &[pkgs]);
         assert_eq!(
             r2.resolve("package://pkg/collisions/foot.stl"),
             Some(in_pkg.join("foot.stl"))
