@@ -270,7 +270,7 @@ pub(super) fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
 }
 
 /// The `[robot]` section: the mount, the stance height and angles, the gains, its shape
-/// ([`crate::task::RobotConfig::validate`]: one of its three forms), and no stance or gains
+/// ([`crate::task::RobotConfig::validate_shape`]: one of its three forms), and no stance or gains
 /// in `env.sim` beside a URDF robot (whose own come from the section).
 pub(super) fn check_robot(cfg: &crate::config::TrainConfig, c: &mut Checker) {
     use Interval as I;
@@ -318,7 +318,8 @@ pub(super) fn check_robot(cfg: &crate::config::TrainConfig, c: &mut Checker) {
             c.real(&format!("robot.gains.{group}.kd"), g.kd, I::NON_NEGATIVE);
         }
     }
-    let shape = r.validate();
+    // The values are the ranges above; the section's form is checked here.
+    let shape = r.validate_shape();
     c.require(shape.is_ok(), || {
         shape.err().map(|e| e.to_string()).unwrap_or_default()
     });

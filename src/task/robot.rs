@@ -169,7 +169,7 @@ impl RobotConfig {
 
     /// Checks the section's shape without reading files: one of the three forms, and on the
     /// built-in robot nothing else set.
-    pub fn validate(&self) -> Result<()> {
+    pub fn validate_shape(&self) -> Result<()> {
         if self.urdf.is_some() && (self.base.is_some() || self.arm.is_some()) {
             return Err(invalid(
                 "urdf",
@@ -220,6 +220,13 @@ impl RobotConfig {
                 ));
             }
         }
+        Ok(())
+    }
+
+    /// Checks the section: its shape ([`Self::validate_shape`]) and its values (a positive
+    /// trunk height, finite non-negative gains).
+    pub fn validate(&self) -> Result<()> {
+        self.validate_shape()?;
         if let Some(h) = self.trunk_height
             && !(h.is_finite() && h > 0.0)
         {
@@ -537,7 +544,7 @@ fn solve_leg_height(sim: &SimRobot, foot: usize, height: Real, q: &mut [Real]) -
         .vector
         .x;
     let residual = |q: &[Real]| -> (Real, Real) {
-        let p = sim.body_poses(q)[f.body] * nalgebra::Point3::from(f.center);
+        let p = foot_positions(sim, q)[foot];
         (p.x - thigh_x, p.z - f.radius + height)
     };
     for _ in 0..50 {
