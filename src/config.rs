@@ -45,6 +45,12 @@ pub struct TaskConfig {
     pub num_envs: usize,
     /// Training iterations. Default 120.
     pub iterations: usize,
+    /// The processes of a data-parallel run (feature `mpi`: `mpirun -np N pfg train`), each
+    /// with its own `num_envs` envs: set by the launch and recorded in the run's
+    /// `config.toml`, so that a resume on another count is refused. Unset for one process (the
+    /// default); a configuration that sets it must be launched on that many ranks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ranks: Option<usize>,
 }
 
 impl Default for TaskConfig {
@@ -53,6 +59,7 @@ impl Default for TaskConfig {
             name: TaskName::Pendulum,
             num_envs: 16,
             iterations: 120,
+            ranks: None,
         }
     }
 }

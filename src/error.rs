@@ -125,6 +125,17 @@ pub enum Error {
         /// What it holds, what would replace it, and how to go on.
         message: String,
     },
+    /// Data-parallel training across processes failed or found the processes disagreeing
+    /// (feature `mpi`; see [`crate::rl::distributed`]).
+    #[error("distributed training (rank {rank} of {size}): {message}")]
+    Distributed {
+        /// This process's rank.
+        rank: usize,
+        /// The number of processes.
+        size: usize,
+        /// What went wrong.
+        message: String,
+    },
 }
 
 impl Error {

@@ -40,6 +40,8 @@ pub mod guides {
     pub struct Extensions;
     #[doc = include_str!("../docs/performance.md")]
     pub struct Performance;
+    #[doc = include_str!("../docs/distributed.md")]
+    pub struct Distributed;
     #[doc = include_str!("../docs/examples.md")]
     pub struct Examples;
     #[doc = include_str!("../docs/README.md")]

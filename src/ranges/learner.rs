@@ -13,6 +13,9 @@ pub fn check_train_config(cfg: &TrainConfig, c: &mut Checker) {
     let t = &cfg.task;
     c.int("task.num_envs", t.num_envs as u64, I::at_least(1.0));
     c.int("task.iterations", t.iterations as u64, I::at_least(1.0));
+    if let Some(ranks) = t.ranks {
+        c.int("task.ranks", ranks as u64, I::at_least(1.0));
+    }
 
     let p = &cfg.ppo;
     c.real("ppo.gamma", p.gamma, I::open_closed(0.0, 1.0));

@@ -233,11 +233,12 @@ impl Checker {
     }
 }
 
-/// The defaults with every optional section switched on (advantage mixing, ROA, symmetry,
-/// per-action stds and entropy, a nominal stance and a per-joint gain override), so that a
+/// The defaults with every optional section switched on (a rank count, advantage mixing, ROA,
+/// symmetry, per-action stds and entropy, a nominal stance and a per-joint gain override), so that a
 /// range table or check of it lists every field there is.
 pub fn every_section_on() -> TrainConfig {
     let mut cfg = TrainConfig::default();
+    cfg.task.ranks = Some(2);
     cfg.ppo.advantage_mixing = Some(Default::default());
     cfg.ppo.roa = Some(Default::default());
     cfg.ppo.symmetry = Some(Default::default());

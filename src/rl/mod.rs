@@ -14,9 +14,11 @@
 //! - [`symmetry`]: left–right mirror augmentation and the mirror loss;
 //! - [`Runner`]: the training loop with logs, checkpoints and exact resume;
 //! - [`RunningNormalizer`]: the observation normaliser that travels with the policy;
+//! - [`distributed`]: data-parallel training over processes (feature `mpi`);
 //! - [`onnx`]: ONNX export of the deployed policy (normaliser and ROA history encoder folded in).
 
 pub mod algorithm;
+pub mod distributed;
 mod env;
 pub mod envs;
 pub mod export;
@@ -41,7 +43,7 @@ pub use self::env::{EnvSpec, Observations, Step, VecEnv};
 pub use self::gae::{GaeInputs, gae};
 pub use self::init::deterministic_init;
 pub use self::learner_state::LearnerState;
-pub use self::normalizer::{RunningNormalizer, replace_bad_rows, rows_except};
+pub use self::normalizer::{BatchMoments, RunningNormalizer, replace_bad_rows, rows_except};
 pub use self::onnx::{OnnxOptions, OnnxSummary, export_onnx, onnx_bytes};
 pub use self::policy::{ActorCritic, Mlp, MlpKernels, PolicyConfig, StdCeiling};
 pub use self::ppo::{Ppo, UpdateStats};

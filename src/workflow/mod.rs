@@ -22,5 +22,6 @@ pub use report::{EvalOutput, Held, ReportFiles, Trained, write_report};
 pub use run_dir::{
     EvaluatedRun, FinalReturn, check_config_matches_checkpoint, evaluate_into, evaluate_loaded,
     evaluate_run, load_for_evaluation, loco_manip_config, save_config, term_curve, train,
-    train_config, train_configured, write_task_curves,
+    train_config, train_config_on, train_configured, train_configured_on, train_on,
+    write_task_curves,
 };

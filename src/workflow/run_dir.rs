@@ -4,10 +4,12 @@
 use super::report::{EvalOutput, ReportFiles};
 use crate::config::{TaskName, TrainConfig};
 use crate::error::{Error, Result};
+use crate::rl::distributed::Collective;
 use crate::rl::envs::Pendulum;
 use crate::rl::{DeployedPolicy, IterationRecord, Runner, SavedRun, VecEnv, load_run};
 use crate::task::{EvalOptions, EvalReport, LocoManip};
 use std::path::Path;
+use std::sync::Arc;
 
 pub(crate) fn io<T>(path: &Path, r: std::io::Result<T>) -> Result<T> {
     r.map_err(|source| Error::Io {
@@ -42,12 +44,24 @@ pub fn save_config(cfg: &TrainConfig) -> Result<()> {
 /// the checkpoint was copied there from another folder. Returns the runner (its history,
 /// returns and env).
 pub fn train<E: VecEnv>(env: E, cfg: &TrainConfig, resume: bool) -> Result<Runner<E>> {
+    train_on(env, cfg, resume, None)
+}
+
+/// [`train`] on one rank of data-parallel training over `comm` (`None`: one process); every
+/// rank calls it with the same configuration.
+pub fn train_on<E: VecEnv>(
+    env: E,
+    cfg: &TrainConfig,
+    resume: bool,
+    comm: Option<Arc<dyn Collective>>,
+) -> Result<Runner<E>> {
     let mut runner = if resume {
-        let mut r = Runner::resume(&cfg.runner.dir, env)?;
+        let mut r = Runner::resume_on(&cfg.runner.dir, env, comm)?;
         r.set_reporting(cfg.runner.checkpoint_every, cfg.runner.progress);
         r
     } else {
-        Runner::new(env, cfg.ppo.clone(), cfg.policy.clone(), cfg.runner.clone())?
+        let (ppo, policy, runner) = (cfg.ppo.clone(), cfg.policy.clone(), cfg.runner.clone());
+        Runner::new_on(env, ppo, policy, runner, comm)?
     };
     runner.train(cfg.task.iterations)?;
     Ok(runner)
@@ -62,10 +76,36 @@ pub fn train_config(
     overrides: &[String],
     resume: bool,
 ) -> Result<TrainConfig> {
-    let requested = match config {
+    train_config_on(config, overrides, resume, None)
+}
+
+/// [`train_config`] for a launch on `ranks` processes (`None`: one process): `task.ranks` is
+/// set to the launch's count, and a configuration that names another count is an error (so a
+/// resume compares the count too).
+pub fn train_config_on(
+    config: Option<&Path>,
+    overrides: &[String],
+    resume: bool,
+    ranks: Option<usize>,
+) -> Result<TrainConfig> {
+    let mut requested = match config {
         Some(p) => TrainConfig::load(p, overrides)?,
         None => TrainConfig::from_toml_str("", "<defaults>", overrides)?,
     };
+    let launched = ranks.unwrap_or(1);
+    match requested.task.ranks {
+        Some(n) if n != launched && !resume => {
+            return Err(Error::InvalidArgument {
+                what: "task.ranks".into(),
+                message: format!(
+                    "the configuration asks for {n} rank(s) and was launched on {launched}; \
+                     launch it with `mpirun -np {n} pfg train …` (feature `mpi`) or remove \
+                     the field"
+                ),
+            });
+        }
+        _ => requested.task.ranks = ranks,
+    }
     if !resume {
         return Ok(requested);
     }
@@ -88,7 +128,21 @@ pub struct FinalReturn {
 /// it ([`train`]; with `resume`, `task.iterations` more). Returns each reward stream's last
 /// logged mean episode return (a stream that logged no episode is left out).
 pub fn train_configured(cfg: &TrainConfig, resume: bool) -> Result<Vec<FinalReturn>> {
-    save_config(cfg)?;
+    train_configured_on(cfg, resume, None)
+}
+
+/// [`train_configured`] on one rank of data-parallel training over `comm` (`None`: one
+/// process): rank 0 writes `config.toml` (and `robot.json`), every rank trains
+/// ([`train_on`]).
+pub fn train_configured_on(
+    cfg: &TrainConfig,
+    resume: bool,
+    comm: Option<Arc<dyn Collective>>,
+) -> Result<Vec<FinalReturn>> {
+    let root = comm.as_ref().is_none_or(|c| c.rank() == 0);
+    if root {
+        save_config(cfg)?;
+    }
     fn finals<E: VecEnv>(runner: &Runner<E>) -> Vec<FinalReturn> {
         let streams = &runner.env().spec().reward_streams;
         (0..streams.len())
@@ -105,8 +159,19 @@ pub fn train_configured(cfg: &TrainConfig, resume: bool) -> Result<Vec<FinalRetu
             .collect()
     }
     Ok(match cfg.task.name {
-        TaskName::Pendulum => finals(&train(Pendulum::new(cfg.task.num_envs), cfg, resume)?),
-        TaskName::LocoManip => finals(&train(robot_env(cfg, cfg.task.num_envs)?, cfg, resume)?),
+        TaskName::Pendulum => finals(&train_on(
+            Pendulum::new(cfg.task.num_envs),
+            cfg,
+            resume,
+            comm,
+        )?),
+        TaskName::LocoManip => {
+            let env = match root {
+                true => robot_env(cfg, cfg.task.num_envs)?,
+                false => LocoManip::for_robot(cfg.env.clone(), cfg.task.num_envs, &cfg.robot)?,
+            };
+            finals(&train_on(env, cfg, resume, comm)?)
+        }
     })
 }
 

@@ -20,7 +20,20 @@ use pfg::rl::onnx::{NormalizerPrecision, OnnxOptions};
 use pfg::task::{EvalOptions, VelocityCommand};
 use pfg::workflow;
 
-fn run(cli: Cli) -> pfg::Result<()> {
+/// The other processes of a data-parallel launch (`mpirun -np N pfg train`, feature `mpi`);
+/// `None` for one process.
+type Ranks = Option<std::sync::Arc<dyn pfg::rl::distributed::Collective>>;
+
+fn run(cli: Cli, ranks: Ranks) -> pfg::Result<()> {
+    if let (Some(r), false) = (&ranks, matches!(cli.command, Command::Train { .. })) {
+        return Err(pfg::Error::Distributed {
+            rank: r.rank(),
+            size: r.size(),
+            message: "only `pfg train` runs on several processes; run the other commands \
+                      without mpirun"
+                .into(),
+        });
+    }
     match cli.command {
         Command::Config { ranges: false } => print!("{}", TrainConfig::default().to_toml()?),
         Command::Config { ranges: true } => print!("{}", pfg::ranges::full_range_table()),
@@ -157,9 +170,16 @@ fn run(cli: Cli) -> pfg::Result<()> {
             overrides,
             resume,
         } => {
-            let cfg = workflow::train_config(config.as_deref(), &overrides, resume)?;
-            let finals = workflow::train_configured(&cfg, resume)?;
-            print::trained(&cfg.runner.dir, &finals);
+            let size = ranks.as_ref().map(|r| r.size());
+            let cfg = workflow::train_config_on(config.as_deref(), &overrides, resume, size)?;
+            let root = ranks.as_ref().is_none_or(|r| r.rank() == 0);
+            let finals = workflow::train_configured_on(&cfg, resume, ranks.clone())?;
+            if root {
+                print::trained(&cfg.runner.dir, &finals);
+            }
+            if let Some(r) = &ranks {
+                print::communication(r.rank(), r.size(), r.payload_bytes(), cfg.task.iterations);
+            }
         }
     }
     Ok(())
@@ -174,10 +194,46 @@ fn velocity_command(c: Option<Vec<f64>>) -> pfg::Result<Option<VelocityCommand>>
     }
 }
 
+/// MPI's world when this process was started by `mpirun` with more than one rank.
+#[cfg(feature = "mpi")]
+fn mpi_world() -> pfg::Result<Option<std::sync::Arc<pfg::rl::distributed::MpiWorld>>> {
+    use pfg::rl::distributed::{Collective, MpiWorld, launched_by_mpirun};
+    if !launched_by_mpirun() {
+        return Ok(None);
+    }
+    let world = MpiWorld::init()?;
+    Ok((world.size() > 1).then(|| std::sync::Arc::new(world)))
+}
+
 fn main() {
     // SAFETY: first thing in main, before any other thread exists.
     unsafe { pfg::use_cpu_process_settings() }
-    if let Err(e) = run(Cli::parse()) {
+    let cli = Cli::parse();
+    #[cfg(feature = "mpi")]
+    {
+        let world = match mpi_world() {
+            Ok(w) => w,
+            Err(e) => {
+                eprintln!("error: {e}");
+                std::process::exit(1);
+            }
+        };
+        if let Some(w) = world.clone() {
+            let ranks: Ranks = Some(w.clone());
+            if let Err(e) = run(cli, ranks) {
+                // The other ranks wait in a collective: end them all, with this error shown.
+                use pfg::rl::distributed::Collective;
+                match e {
+                    pfg::Error::Distributed { .. } => eprintln!("error: {e}"),
+                    _ => eprintln!("error on rank {} of {}: {e}", w.rank(), w.size()),
+                }
+                eprintln!("stopping every rank (MPI_Abort)");
+                w.abort(1);
+            }
+            return;
+        }
+    }
+    if let Err(e) = run(cli, None) {
         eprintln!("error: {e}");
         std::process::exit(1);
     }

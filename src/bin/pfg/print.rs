@@ -33,6 +33,15 @@ pub fn trained(dir: &Path, finals: &[FinalReturn]) {
     );
 }
 
+/// A data-parallel rank's communication: what it handed to the collectives, per iteration.
+pub fn communication(rank: usize, size: usize, bytes: u64, iterations: usize) {
+    eprintln!(
+        "rank {rank} of {size}: {:.1} MB through the collectives ({:.1} kB per iteration)",
+        bytes as f64 / 1e6,
+        bytes as f64 / 1e3 / iterations.max(1) as f64
+    );
+}
+
 /// `pfg play`'s table header.
 pub fn play_header(run: &Path) {
     println!(

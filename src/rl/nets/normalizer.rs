@@ -88,6 +88,13 @@ impl RunningNormalizer {
     /// Merges a batch `(rows, dim)` row-major. Errors on a shape mismatch or non-finite values
     /// (naming the first offending row and feature), leaving the statistics unchanged.
     pub fn update(&mut self, batch: &[NnReal]) -> Result<()> {
+        let b = self.batch_moments(batch)?;
+        self.merge(&b)
+    }
+
+    /// The moments of a batch `(rows, dim)` row-major, checked as [`RunningNormalizer::update`]
+    /// checks it (what data-parallel training pools across processes before merging).
+    pub fn batch_moments(&self, batch: &[NnReal]) -> Result<BatchMoments> {
         let d = self.dim();
         if d == 0 || batch.len() % d != 0 {
             return Err(Error::Shape {
@@ -103,10 +110,12 @@ impl RunningNormalizer {
             });
         }
         let rows = batch.len() / d;
+        let mut b = BatchMoments::empty(d);
         if rows == 0 {
-            return Ok(());
+            return Ok(b);
         }
         let nb = rows as f64;
+        b.count = nb;
         for j in 0..d {
             let mut mean_b = 0.0;
             for r in 0..rows {
@@ -118,10 +127,31 @@ impl RunningNormalizer {
                 let e = batch[r * d + j] as f64 - mean_b;
                 m2_b += e * e;
             }
+            b.mean[j] = mean_b;
+            b.m2[j] = m2_b;
+        }
+        Ok(b)
+    }
+
+    /// Merges a batch's moments (Chan's update, as in the module docs); a batch of no rows
+    /// changes nothing.
+    pub fn merge(&mut self, b: &BatchMoments) -> Result<()> {
+        if b.dim() != self.dim() {
+            return Err(Error::len_mismatch(
+                "normaliser batch moments",
+                self.dim(),
+                b.dim(),
+            ));
+        }
+        if b.count == 0.0 {
+            return Ok(());
+        }
+        let nb = b.count;
+        for j in 0..self.dim() {
             let n = self.count + nb;
-            let delta = mean_b - self.mean[j];
+            let delta = b.mean[j] - self.mean[j];
             self.mean[j] += delta * nb / n;
-            self.m2[j] += m2_b + delta * delta * self.count * nb / n;
+            self.m2[j] += b.m2[j] + delta * delta * self.count * nb / n;
         }
         self.count += nb;
         Ok(())
@@ -147,6 +177,77 @@ impl RunningNormalizer {
             *v = (((*v as f64) - self.mean[j]) * inv[j]).clamp(-self.clip, self.clip) as NnReal;
         }
         Ok(())
+    }
+}
+
+/// The count, mean and sum of squared deviations `M2` of one batch, per feature.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BatchMoments {
+    /// Rows.
+    pub count: f64,
+    /// Per-feature mean.
+    pub mean: Vec<f64>,
+    /// Per-feature `Σ (x − μ)²`.
+    pub m2: Vec<f64>,
+}
+
+impl BatchMoments {
+    /// No rows, `dim` features.
+    pub fn empty(dim: usize) -> Self {
+        BatchMoments {
+            count: 0.0,
+            mean: vec![0.0; dim],
+            m2: vec![0.0; dim],
+        }
+    }
+
+    /// Number of features.
+    pub fn dim(&self) -> usize {
+        self.mean.len()
+    }
+
+    /// The moments of the two batches together (Chan's rule; `self` first).
+    pub fn combine(&self, other: &BatchMoments) -> BatchMoments {
+        if other.count == 0.0 {
+            return self.clone();
+        }
+        if self.count == 0.0 {
+            return other.clone();
+        }
+        let n = self.count + other.count;
+        let mut out = BatchMoments::empty(self.dim());
+        out.count = n;
+        for j in 0..self.dim() {
+            let delta = other.mean[j] - self.mean[j];
+            out.mean[j] = self.mean[j] + delta * other.count / n;
+            out.m2[j] = self.m2[j] + other.m2[j] + delta * delta * self.count * other.count / n;
+        }
+        out
+    }
+
+    /// `[count, mean…, M2…]`.
+    pub fn to_flat(&self) -> Vec<f64> {
+        let mut v = Vec::with_capacity(1 + 2 * self.dim());
+        v.push(self.count);
+        v.extend(&self.mean);
+        v.extend(&self.m2);
+        v
+    }
+
+    /// The inverse of [`BatchMoments::to_flat`] for `dim` features.
+    pub fn from_flat(flat: &[f64], dim: usize) -> Result<Self> {
+        if flat.len() != 1 + 2 * dim {
+            return Err(Error::len_mismatch(
+                "batch moments",
+                1 + 2 * dim,
+                flat.len(),
+            ));
+        }
+        Ok(BatchMoments {
+            count: flat[0],
+            mean: flat[1..1 + dim].to_vec(),
+            m2: flat[1 + dim..].to_vec(),
+        })
     }
 }
 
@@ -184,4 +285,55 @@ pub fn rows_except(x: &[NnReal], dim: usize, skip: &[usize]) -> Vec<NnReal> {
         .filter(|(i, _)| skip.binary_search(i).is_err())
         .flat_map(|(_, r)| r.iter().copied())
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn batch(rows: usize, dim: usize, shift: f32) -> Vec<NnReal> {
+        (0..rows * dim)
+            .map(|i| ((i * 7919) % 101) as f32 * 0.1 + shift * (i % dim) as f32)
+            .collect()
+    }
+
+    #[test]
+    fn combined_moments_of_a_split_batch_are_the_whole_batch_moments() {
+        let (d, whole) = (3, batch(23, 3, 2.0));
+        let n = RunningNormalizer::new(d);
+        let all = n.batch_moments(&whole).unwrap();
+        let (a, b) = whole.split_at(9 * d);
+        let parts = n
+            .batch_moments(a)
+            .unwrap()
+            .combine(&n.batch_moments(b).unwrap());
+        assert_eq!(parts.count, all.count);
+        for j in 0..d {
+            assert!((parts.mean[j] - all.mean[j]).abs() < 1e-12);
+            assert!((parts.m2[j] - all.m2[j]).abs() < 1e-9 * all.m2[j].max(1.0));
+        }
+        // An empty batch is the identity on either side.
+        let empty = BatchMoments::empty(d);
+        assert_eq!(empty.combine(&all), all);
+        assert_eq!(all.combine(&empty), all);
+        let flat = all.to_flat();
+        assert_eq!(BatchMoments::from_flat(&flat, d).unwrap(), all);
+        assert!(BatchMoments::from_flat(&flat[1..], d).is_err());
+    }
+
+    #[test]
+    fn update_is_the_merge_of_the_batch_moments() {
+        let d = 4;
+        let (mut by_update, mut by_merge) = (RunningNormalizer::new(d), RunningNormalizer::new(d));
+        for k in 0..3 {
+            let b = batch(5 + k, d, k as f32);
+            by_update.update(&b).unwrap();
+            let m = by_merge.batch_moments(&b).unwrap();
+            by_merge.merge(&m).unwrap();
+        }
+        assert_eq!(by_update, by_merge);
+        by_merge.merge(&BatchMoments::empty(d)).unwrap();
+        assert_eq!(by_update, by_merge);
+        assert!(by_merge.merge(&BatchMoments::empty(d + 1)).is_err());
+    }
 }

@@ -19,6 +19,7 @@
 //! this layout have `checkpoint.safetensors` and a JSON without the name; they load as before.)
 
 use crate::error::{Error, Result};
+use crate::rl::distributed::{Collective, check_agreement, rank_seed};
 use crate::rl::env::{Observations, VecEnv};
 use crate::rl::policy::PolicyConfig;
 use crate::rl::ppo::{Ppo, UpdateStats};
@@ -27,6 +28,7 @@ use crate::rl::storage::Rollout;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 /// Runner settings.
@@ -119,6 +121,108 @@ struct CheckpointMeta {
     /// Saves so far (names the tensors file; carried across resumes).
     #[serde(default)]
     generation: u64,
+    /// Data-parallel runs: the own state of ranks 1, 2, … (rank 0's is the fields above); the
+    /// run has `1 + ranks.len()` ranks. Absent for one process.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    ranks: Vec<RankCheckpoint>,
+}
+
+/// What a rank other than 0 keeps of its own in a data-parallel checkpoint: its learner state
+/// (sampling RNG, per-env returns; the tensors are rank 0's, which every rank shares), its
+/// env's state and its last observations.
+#[derive(Serialize, Deserialize)]
+struct RankCheckpoint {
+    learner: serde_json::Value,
+    env: serde_json::Value,
+    obs_actor: Vec<f32>,
+    obs_critic: Vec<f32>,
+}
+
+/// What a rank's rollout adds to the logged record of an iteration, pooled on rank 0.
+#[derive(Serialize, Deserialize)]
+struct RankTally {
+    episodes: usize,
+    /// Mean return per stream of the episodes that ended (`None`: none ended).
+    returns: Vec<Option<f64>>,
+    /// `(name, mean, episodes)` per reward term.
+    terms: Vec<(String, f64, usize)>,
+    diverged: usize,
+    invalid_actions: usize,
+    bad_observations: usize,
+}
+
+impl RankTally {
+    fn of(r: &Rollout) -> Self {
+        RankTally {
+            episodes: r.episodes,
+            returns: r
+                .episode_returns
+                .iter()
+                .map(|v| v.is_finite().then_some(*v as f64))
+                .collect(),
+            terms: r
+                .episode_terms
+                .iter()
+                .zip(
+                    r.episode_term_counts
+                        .iter()
+                        .chain(std::iter::repeat(&r.episodes)),
+                )
+                .map(|((n, v), c)| (n.clone(), *v, *c))
+                .collect(),
+            diverged: r.diverged,
+            invalid_actions: r.invalid_actions,
+            bad_observations: r.bad_observations,
+        }
+    }
+
+    /// The ranks' tallies as one: counts summed, means weighted by their episodes; the terms in
+    /// the order they first appear.
+    fn pooled(all: &[RankTally]) -> RankTally {
+        let streams = all.iter().map(|t| t.returns.len()).max().unwrap_or(0);
+        let returns = (0..streams)
+            .map(|s| {
+                let (mut sum, mut n) = (0.0, 0usize);
+                for t in all {
+                    if let Some(Some(v)) = t.returns.get(s) {
+                        sum += v * t.episodes as f64;
+                        n += t.episodes;
+                    }
+                }
+                (n > 0).then(|| sum / n as f64)
+            })
+            .collect();
+        let mut terms: Vec<(String, f64, usize)> = Vec::new();
+        for t in all {
+            for (name, mean, c) in &t.terms {
+                match terms.iter_mut().find(|(m, _, _)| m == name) {
+                    Some(e) => {
+                        e.1 += mean * *c as f64;
+                        e.2 += c;
+                    }
+                    None => terms.push((name.clone(), mean * *c as f64, *c)),
+                }
+            }
+        }
+        for e in &mut terms {
+            e.1 /= e.2.max(1) as f64;
+        }
+        RankTally {
+            episodes: all.iter().map(|t| t.episodes).sum(),
+            returns,
+            terms,
+            diverged: all.iter().map(|t| t.diverged).sum(),
+            invalid_actions: all.iter().map(|t| t.invalid_actions).sum(),
+            bad_observations: all.iter().map(|t| t.bad_observations).sum(),
+        }
+    }
+}
+
+fn json_err(what: &str) -> impl FnOnce(serde_json::Error) -> Error + '_ {
+    move |e| Error::InvalidArgument {
+        what: what.into(),
+        message: e.to_string(),
+    }
 }
 
 fn legacy_tensors() -> String {
@@ -210,6 +314,173 @@ const LOG_COLUMNS: &[(&str, LogCell)] = &[
     ("mirror_loss", |r| r.rec.mirror_loss.to_string()),
 ];
 
+/// The timings and gradient norm of an iteration, logged beside its record.
+struct LogTiming {
+    sim_seconds: f64,
+    update_seconds: f64,
+    grad_norm: f64,
+}
+
+/// The files a run appends to every iteration: `log.csv`, `terms.csv` (per-term episode sums;
+/// the names are known only once episodes end, and a resumed run keeps the header it started
+/// with) and the TensorBoard events.
+struct RunLogs {
+    csv: std::fs::File,
+    csv_path: PathBuf,
+    columns: Vec<&'static (&'static str, LogCell)>,
+    terms_path: PathBuf,
+    term_names: Option<Vec<String>>,
+    events: crate::rl::tensorboard::EventWriter,
+}
+
+impl RunLogs {
+    /// Opens the logs of the run in `dir` at iteration `iteration` (0: fresh files).
+    fn open(dir: &Path, iteration: usize, spec: &crate::rl::EnvSpec) -> Result<Self> {
+        std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+        let csv_path = dir.join("log.csv");
+        let fresh = !csv_path.exists() || iteration == 0;
+        // A resumed run keeps the columns its log started with (a log written before a column
+        // was added goes on without it).
+        let columns: Vec<&(&str, LogCell)> = if fresh {
+            LOG_COLUMNS.iter().collect()
+        } else {
+            let text = std::fs::read_to_string(&csv_path).map_err(io_err(&csv_path))?;
+            let header: Vec<&str> = text.lines().next().unwrap_or("").split(',').collect();
+            LOG_COLUMNS
+                .iter()
+                .filter(|(name, _)| header.contains(name))
+                .collect()
+        };
+        let mut csv = std::fs::OpenOptions::new()
+            .create(true)
+            .append(!fresh)
+            .write(true)
+            .truncate(fresh)
+            .open(&csv_path)
+            .map_err(io_err(&csv_path))?;
+        if fresh {
+            let streams = spec
+                .reward_streams
+                .iter()
+                .map(|s| format!("return_{s}"))
+                .collect::<Vec<_>>()
+                .join(",");
+            let names: Vec<&str> = LOG_COLUMNS.iter().map(|(name, _)| *name).collect();
+            writeln!(csv, "iteration,env_steps,{streams},{}", names.join(","))
+                .map_err(io_err(&csv_path))?;
+        }
+        let terms_path = dir.join("terms.csv");
+        let term_names: Option<Vec<String>> = if fresh {
+            None
+        } else {
+            std::fs::read_to_string(&terms_path).ok().and_then(|t| {
+                t.lines()
+                    .next()
+                    .map(|h| h.split(',').skip(1).map(String::from).collect())
+            })
+        };
+        if fresh {
+            let _ = std::fs::remove_file(&terms_path);
+        }
+        Ok(RunLogs {
+            csv,
+            csv_path,
+            columns,
+            terms_path,
+            term_names,
+            events: crate::rl::tensorboard::EventWriter::create(dir)?,
+        })
+    }
+
+    /// Appends the iteration to every log; returns the formatted returns (for the progress bar).
+    fn write(
+        &mut self,
+        rec: &IterationRecord,
+        timing: &LogTiming,
+        spec: &crate::rl::EnvSpec,
+    ) -> Result<String> {
+        let rets = rec
+            .mean_return
+            .iter()
+            .map(|r| r.map(|v| format!("{v:.3}")).unwrap_or_default())
+            .collect::<Vec<_>>()
+            .join(",");
+        let row = LogRow {
+            rec,
+            sim_seconds: timing.sim_seconds,
+            update_seconds: timing.update_seconds,
+        };
+        let cells: Vec<String> = self.columns.iter().map(|(_, cell)| cell(&row)).collect();
+        writeln!(
+            self.csv,
+            "{},{},{rets},{}",
+            rec.iteration,
+            rec.env_steps,
+            cells.join(",")
+        )
+        .map_err(io_err(&self.csv_path))?;
+        if !rec.episode_terms.is_empty() {
+            let path = &self.terms_path;
+            let mut f = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(path)
+                .map_err(io_err(path))?;
+            let names = self
+                .term_names
+                .get_or_insert_with(|| rec.episode_terms.iter().map(|(n, _)| n.clone()).collect());
+            if f.metadata().map(|m| m.len() == 0).unwrap_or(true) {
+                writeln!(f, "iteration,{}", names.join(",")).map_err(io_err(path))?;
+            }
+            let row: Vec<String> = names
+                .iter()
+                .map(|n| {
+                    rec.episode_terms
+                        .iter()
+                        .find(|(m, _)| m == n)
+                        .map(|(_, v)| format!("{v:.5}"))
+                        .unwrap_or_default()
+                })
+                .collect();
+            writeln!(f, "{},{}", rec.iteration, row.join(",")).map_err(io_err(path))?;
+        }
+        let mut scalars: Vec<(String, f64)> = spec
+            .reward_streams
+            .iter()
+            .zip(&rec.mean_return)
+            .filter_map(|(n, r)| r.map(|v| (format!("return/{n}"), v)))
+            .collect();
+        scalars.extend([
+            ("loss/surrogate".to_string(), rec.surrogate),
+            ("loss/value".to_string(), rec.value_loss),
+            ("policy/entropy".to_string(), rec.entropy),
+            ("policy/kl".to_string(), rec.kl),
+            ("policy/learning_rate".to_string(), rec.learning_rate),
+            ("policy/std".to_string(), rec.std),
+            ("time/sim_seconds".to_string(), timing.sim_seconds),
+            ("time/update_seconds".to_string(), timing.update_seconds),
+            ("policy/grad_norm".to_string(), timing.grad_norm),
+            ("faults/diverged".to_string(), rec.diverged as f64),
+            (
+                "faults/invalid_actions".to_string(),
+                rec.invalid_actions as f64,
+            ),
+            (
+                "faults/bad_observations".to_string(),
+                rec.bad_observations as f64,
+            ),
+        ]);
+        scalars.extend(
+            rec.episode_terms
+                .iter()
+                .map(|(n, v)| (format!("reward_terms/{n}"), *v)),
+        );
+        let refs: Vec<(&str, f64)> = scalars.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+        self.events.scalars(rec.iteration as i64, &refs)?;
+        Ok(rets)
+    }
+}
+
 /// PPO on one environment.
 pub struct Runner<E: VecEnv> {
     env: E,
@@ -223,6 +494,8 @@ pub struct Runner<E: VecEnv> {
     history: Vec<IterationRecord>,
     /// Checkpoints written so far, this run and the runs it resumed.
     generation: u64,
+    /// The ranks of data-parallel training (`None`: one process).
+    comm: Option<Arc<dyn Collective>>,
 }
 
 /// One rollout of `ppo`'s `steps_per_env` steps on `env` from `obs` (updated in place): the
@@ -252,16 +525,38 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
 impl<E: VecEnv> Runner<E> {
     /// A fresh run: builds the learner and resets the environment from `cfg.seed`.
     pub fn new(
-        mut env: E,
+        env: E,
         ppo_cfg: PpoConfig,
         policy_cfg: PolicyConfig,
         cfg: RunnerConfig,
     ) -> Result<Self> {
+        Self::new_on(env, ppo_cfg, policy_cfg, cfg, None)
+    }
+
+    /// A fresh run on one rank of data-parallel training over `comm`
+    /// ([`crate::rl::distributed`]; `None`: one process, as [`Runner::new`]). Every rank
+    /// draws the weights from `cfg.seed`; rank `r` resets its envs and samples its actions
+    /// from [`rank_seed`]`(cfg.seed, r)`. Only rank 0 writes files and shows progress.
+    pub fn new_on(
+        mut env: E,
+        ppo_cfg: PpoConfig,
+        policy_cfg: PolicyConfig,
+        cfg: RunnerConfig,
+        comm: Option<Arc<dyn Collective>>,
+    ) -> Result<Self> {
+        let rank = comm.as_ref().map_or(0, |c| c.rank());
+        let seed = rank_seed(cfg.seed, rank);
         let mut ppo = Ppo::new(ppo_cfg.clone(), &policy_cfg, env.spec(), cfg.seed)?;
+        if rank > 0 {
+            ppo.reseed_sampling(seed);
+        }
+        if let Some(c) = &comm {
+            ppo.set_collective(c.clone())?;
+        }
         if ppo_cfg.symmetry.is_some() {
             ppo.set_mirror_maps(env.mirror_maps()?)?;
         }
-        let obs = env.reset(cfg.seed)?;
+        let obs = env.reset(seed)?;
         Ok(Runner {
             env,
             ppo,
@@ -273,6 +568,7 @@ impl<E: VecEnv> Runner<E> {
             env_steps: 0,
             history: Vec::new(),
             generation: 0,
+            comm,
         })
     }
 
@@ -280,17 +576,55 @@ impl<E: VecEnv> Runner<E> {
     /// `env`, which must be built like the original (same number of envs). The continued run
     /// writes into `dir`, whatever folder the checkpoint was first written in: a copied run
     /// folder continues in the copy and leaves the original alone.
-    pub fn resume(dir: &Path, mut env: E) -> Result<Self> {
-        let meta = read_meta(dir)?;
+    pub fn resume(dir: &Path, env: E) -> Result<Self> {
+        Self::resume_on(dir, env, None)
+    }
+
+    /// [`Runner::resume`] on one rank of data-parallel training: a run of `N` ranks continues
+    /// on `N` ranks (anything else is an error naming both counts), each rank from its own
+    /// state in the checkpoint.
+    pub fn resume_on(dir: &Path, mut env: E, comm: Option<Arc<dyn Collective>>) -> Result<Self> {
+        let mut meta = read_meta(dir)?;
+        let (rank, size) = comm.as_ref().map_or((0, 1), |c| (c.rank(), c.size()));
+        let trained_on = 1 + meta.ranks.len();
+        if trained_on != size {
+            return Err(Error::InvalidArgument {
+                what: dir.join("checkpoint.json").display().to_string(),
+                message: format!(
+                    "the run was trained on {trained_on} rank(s) and is resumed on {size}; \
+                     continue it with the same number of ranks (`mpirun -np {trained_on} \
+                     pfg train --resume …`{})",
+                    if trained_on == 1 {
+                        ", or without mpirun"
+                    } else {
+                        ""
+                    }
+                ),
+            });
+        }
         let mut ppo = Ppo::new(meta.ppo.clone(), &meta.policy, env.spec(), meta.runner.seed)?;
-        ppo.load_state(&dir.join(&meta.tensors), &meta.learner)?;
+        let own = if rank == 0 {
+            RankCheckpoint {
+                learner: std::mem::take(&mut meta.learner),
+                env: std::mem::take(&mut meta.env),
+                obs_actor: std::mem::take(&mut meta.obs_actor),
+                obs_critic: std::mem::take(&mut meta.obs_critic),
+            }
+        } else {
+            meta.ranks.remove(rank - 1)
+        };
+        meta.ranks.clear();
+        ppo.load_state(&dir.join(&meta.tensors), &own.learner)?;
+        if let Some(c) = &comm {
+            ppo.set_collective(c.clone())?;
+        }
         if meta.ppo.symmetry.is_some() {
             ppo.set_mirror_maps(env.mirror_maps()?)?;
         }
-        env.load_state(&meta.env)?;
+        env.load_state(&own.env)?;
         let obs = Observations {
-            actor: meta.obs_actor,
-            critic: meta.obs_critic,
+            actor: own.obs_actor,
+            critic: own.obs_critic,
         };
         Ok(Runner {
             env,
@@ -306,7 +640,18 @@ impl<E: VecEnv> Runner<E> {
             env_steps: meta.env_steps,
             history: meta.history,
             generation: meta.generation,
+            comm,
         })
+    }
+
+    /// Whether this process writes the run's files: rank 0, or the only process.
+    fn is_root(&self) -> bool {
+        self.comm.as_ref().is_none_or(|c| c.rank() == 0)
+    }
+
+    /// The ranks of data-parallel training this runner is one of.
+    pub fn collective(&self) -> Option<&Arc<dyn Collective>> {
+        self.comm.as_ref()
     }
 
     /// Sets how often checkpoints are written and whether a progress bar is shown (what a
@@ -332,59 +677,22 @@ impl<E: VecEnv> Runner<E> {
     }
 
     /// Runs `iterations` more iterations, logging, checkpointing and showing progress.
+    ///
+    /// Data-parallel: every rank runs the same iterations; rank 0 pools the ranks' episode
+    /// statistics into the logged record and alone writes the logs, the checkpoints and the
+    /// figures and shows the progress bar.
     pub fn train(&mut self, iterations: usize) -> Result<()> {
-        std::fs::create_dir_all(&self.cfg.dir).map_err(io_err(&self.cfg.dir))?;
-        let csv_path = self.cfg.dir.join("log.csv");
-        let fresh = !csv_path.exists() || self.iteration == 0;
-        // A resumed run keeps the columns its log started with (a log written before a column
-        // was added goes on without it).
-        let log_columns: Vec<&(&str, LogCell)> = if fresh {
-            LOG_COLUMNS.iter().collect()
+        let root = self.is_root();
+        let mut logs = if root {
+            Some(RunLogs::open(
+                &self.cfg.dir,
+                self.iteration,
+                self.env.spec(),
+            )?)
         } else {
-            let text = std::fs::read_to_string(&csv_path).map_err(io_err(&csv_path))?;
-            let header: Vec<&str> = text.lines().next().unwrap_or("").split(',').collect();
-            LOG_COLUMNS
-                .iter()
-                .filter(|(name, _)| header.contains(name))
-                .collect()
-        };
-        let mut csv = std::fs::OpenOptions::new()
-            .create(true)
-            .append(!fresh)
-            .write(true)
-            .truncate(fresh)
-            .open(&csv_path)
-            .map_err(io_err(&csv_path))?;
-        if fresh {
-            let streams = self
-                .env
-                .spec()
-                .reward_streams
-                .iter()
-                .map(|s| format!("return_{s}"))
-                .collect::<Vec<_>>()
-                .join(",");
-            let columns: Vec<&str> = LOG_COLUMNS.iter().map(|(name, _)| *name).collect();
-            writeln!(csv, "iteration,env_steps,{streams},{}", columns.join(","))
-                .map_err(io_err(&csv_path))?;
-        }
-        // Per-term episode sums (and the env's diagnostics) in their own CSV: the names are
-        // known only once episodes end, and a resumed run keeps the header it started with.
-        let terms_path = self.cfg.dir.join("terms.csv");
-        let mut term_names: Option<Vec<String>> = if fresh {
             None
-        } else {
-            std::fs::read_to_string(&terms_path).ok().and_then(|t| {
-                t.lines()
-                    .next()
-                    .map(|h| h.split(',').skip(1).map(String::from).collect())
-            })
         };
-        if fresh {
-            let _ = std::fs::remove_file(&terms_path);
-        }
-        let mut events = crate::rl::tensorboard::EventWriter::create(&self.cfg.dir)?;
-        let bar = if self.cfg.progress {
+        let bar = if self.cfg.progress && root {
             indicatif::ProgressBar::new(iterations as u64)
         } else {
             indicatif::ProgressBar::hidden()
@@ -396,6 +704,7 @@ impl<E: VecEnv> Runner<E> {
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
         let spec = self.env.spec().clone();
+        let ranks = self.comm.as_ref().map_or(1, |c| c.size());
         for _ in 0..iterations {
             let t0 = Instant::now();
             self.env.set_training_progress(self.iteration);
@@ -403,16 +712,37 @@ impl<E: VecEnv> Runner<E> {
             let t1 = Instant::now();
             let stats: UpdateStats = self.ppo.update(&rollout)?;
             let t2 = Instant::now();
-            self.env_steps += spec.num_envs * self.ppo_cfg.steps_per_env;
+            self.env_steps += spec.num_envs * self.ppo_cfg.steps_per_env * ranks;
+            let tally = match &self.comm {
+                Some(c) => {
+                    let own = serde_json::to_vec(&RankTally::of(&rollout))
+                        .map_err(json_err("rank tally"))?;
+                    match c.gather_bytes(&own)? {
+                        Some(all) => {
+                            let all: Vec<RankTally> = all
+                                .iter()
+                                .map(|b| serde_json::from_slice(b).map_err(json_err("rank tally")))
+                                .collect::<Result<_>>()?;
+                            RankTally::pooled(&all)
+                        }
+                        None => RankTally::of(&rollout),
+                    }
+                }
+                None => RankTally::of(&rollout),
+            };
             let rec = IterationRecord {
                 iteration: self.iteration,
                 env_steps: self.env_steps,
-                mean_return: rollout
-                    .episode_returns
-                    .iter()
-                    .map(|r| r.is_finite().then_some(*r as f64))
-                    .collect(),
-                episodes: rollout.episodes,
+                mean_return: match &self.comm {
+                    Some(_) => tally.returns,
+                    // The one-process record as before (f32 means, NaN → None).
+                    None => rollout
+                        .episode_returns
+                        .iter()
+                        .map(|r| r.is_finite().then_some(*r as f64))
+                        .collect(),
+                },
+                episodes: tally.episodes,
                 surrogate: stats.surrogate,
                 value_loss: stats.value,
                 entropy: stats.entropy,
@@ -420,105 +750,39 @@ impl<E: VecEnv> Runner<E> {
                 learning_rate: stats.learning_rate,
                 std: stats.std,
                 skipped_non_finite: stats.skipped_non_finite,
-                diverged: rollout.diverged,
-                invalid_actions: rollout.invalid_actions,
-                bad_observations: rollout.bad_observations,
+                diverged: tally.diverged,
+                invalid_actions: tally.invalid_actions,
+                bad_observations: tally.bad_observations,
                 roa_regularization: stats.roa_regularization,
                 adaptation_loss: stats.adaptation_loss,
                 mirror_loss: stats.mirror_loss,
-                episode_terms: rollout.episode_terms.clone(),
+                episode_terms: match &self.comm {
+                    Some(_) => tally.terms.into_iter().map(|(n, v, _)| (n, v)).collect(),
+                    None => rollout.episode_terms.clone(),
+                },
             };
-            let rets = rec
-                .mean_return
-                .iter()
-                .map(|r| r.map(|v| format!("{v:.3}")).unwrap_or_default())
-                .collect::<Vec<_>>()
-                .join(",");
-            let row = LogRow {
-                rec: &rec,
+            let timing = LogTiming {
                 sim_seconds: (t1 - t0).as_secs_f64(),
                 update_seconds: (t2 - t1).as_secs_f64(),
+                grad_norm: stats.grad_norm,
             };
-            let cells: Vec<String> = log_columns.iter().map(|(_, cell)| cell(&row)).collect();
-            writeln!(
-                csv,
-                "{},{},{rets},{}",
-                rec.iteration,
-                rec.env_steps,
-                cells.join(",")
-            )
-            .map_err(io_err(&csv_path))?;
-            if !rec.episode_terms.is_empty() {
-                let mut f = std::fs::OpenOptions::new()
-                    .create(true)
-                    .append(true)
-                    .open(&terms_path)
-                    .map_err(io_err(&terms_path))?;
-                let names = term_names.get_or_insert_with(|| {
-                    rec.episode_terms.iter().map(|(n, _)| n.clone()).collect()
-                });
-                if f.metadata().map(|m| m.len() == 0).unwrap_or(true) {
-                    writeln!(f, "iteration,{}", names.join(",")).map_err(io_err(&terms_path))?;
+            if let Some(logs) = logs.as_mut() {
+                let rets = logs.write(&rec, &timing, &spec)?;
+                let sps = (spec.num_envs * self.ppo_cfg.steps_per_env * ranks) as f64
+                    / timing.sim_seconds.max(1e-9);
+                let mut faults = String::new();
+                for (name, count) in [
+                    ("diverged", rec.diverged),
+                    ("invalid actions", rec.invalid_actions),
+                    ("bad observations", rec.bad_observations),
+                ] {
+                    if count > 0 {
+                        faults.push_str(&format!("  {name} {count}"));
+                    }
                 }
-                let row: Vec<String> = names
-                    .iter()
-                    .map(|n| {
-                        rec.episode_terms
-                            .iter()
-                            .find(|(m, _)| m == n)
-                            .map(|(_, v)| format!("{v:.5}"))
-                            .unwrap_or_default()
-                    })
-                    .collect();
-                writeln!(f, "{},{}", rec.iteration, row.join(",")).map_err(io_err(&terms_path))?;
+                bar.set_message(format!("return {rets}  lr {:.1e}  kl {:.4}  std {:.3}  value {:.3}  sim {sps:.0} steps/s, update {:.2} s{faults}", rec.learning_rate, rec.kl, rec.std, rec.value_loss, timing.update_seconds));
             }
-            let sps = (spec.num_envs * self.ppo_cfg.steps_per_env) as f64
-                / (t1 - t0).as_secs_f64().max(1e-9);
-            let mut diverged = String::new();
-            for (name, count) in [
-                ("diverged", rec.diverged),
-                ("invalid actions", rec.invalid_actions),
-                ("bad observations", rec.bad_observations),
-            ] {
-                if count > 0 {
-                    diverged.push_str(&format!("  {name} {count}"));
-                }
-            }
-            bar.set_message(format!("return {rets}  lr {:.1e}  kl {:.4}  std {:.3}  value {:.3}  sim {sps:.0} steps/s, update {:.2} s{diverged}", rec.learning_rate, rec.kl, rec.std, rec.value_loss, (t2 - t1).as_secs_f64()));
             bar.inc(1);
-            let mut scalars: Vec<(String, f64)> = spec
-                .reward_streams
-                .iter()
-                .zip(&rec.mean_return)
-                .filter_map(|(n, r)| r.map(|v| (format!("return/{n}"), v)))
-                .collect();
-            scalars.extend([
-                ("loss/surrogate".to_string(), rec.surrogate),
-                ("loss/value".to_string(), rec.value_loss),
-                ("policy/entropy".to_string(), rec.entropy),
-                ("policy/kl".to_string(), rec.kl),
-                ("policy/learning_rate".to_string(), rec.learning_rate),
-                ("policy/std".to_string(), rec.std),
-                ("time/sim_seconds".to_string(), (t1 - t0).as_secs_f64()),
-                ("time/update_seconds".to_string(), (t2 - t1).as_secs_f64()),
-                ("policy/grad_norm".to_string(), stats.grad_norm),
-                ("faults/diverged".to_string(), rec.diverged as f64),
-                (
-                    "faults/invalid_actions".to_string(),
-                    rec.invalid_actions as f64,
-                ),
-                (
-                    "faults/bad_observations".to_string(),
-                    rec.bad_observations as f64,
-                ),
-            ]);
-            scalars.extend(
-                rec.episode_terms
-                    .iter()
-                    .map(|(n, v)| (format!("reward_terms/{n}"), *v)),
-            );
-            let refs: Vec<(&str, f64)> = scalars.iter().map(|(k, v)| (k.as_str(), *v)).collect();
-            events.scalars(rec.iteration as i64, &refs)?;
             self.history.push(rec);
             self.iteration += 1;
             if self.cfg.checkpoint_every > 0 && self.iteration % self.cfg.checkpoint_every == 0 {
@@ -527,7 +791,10 @@ impl<E: VecEnv> Runner<E> {
         }
         bar.finish();
         self.save_checkpoint()?;
-        self.plot_learning_curve()
+        if root {
+            self.plot_learning_curve()?;
+        }
+        Ok(())
     }
 
     /// `(env steps, mean episode return)` of stream `s` over the logged iterations that finished
@@ -566,10 +833,38 @@ impl<E: VecEnv> Runner<E> {
 
     /// Writes a checkpoint into the run folder as one unit (see the module docs): the tensors
     /// under a new name, then the JSON naming them, then the previous tensors are removed.
+    ///
+    /// Data-parallel: every rank calls it at the same iterations; the ranks first check that
+    /// their parameters still agree, each hands rank 0 its own state, and rank 0 writes the one
+    /// checkpoint of the run.
     pub fn save_checkpoint(&mut self) -> Result<()> {
+        self.generation += 1;
+        let mut ranks = Vec::new();
+        if let Some(c) = &self.comm {
+            check_agreement(
+                &**c,
+                "the parameters (Σp, Σp²)",
+                &self.ppo.parameter_sums()?,
+            )?;
+            let own = RankCheckpoint {
+                learner: serde_json::to_value(self.ppo.learner_state())
+                    .map_err(json_err("learner state"))?,
+                env: self.env.save_state()?,
+                obs_actor: self.obs.actor.clone(),
+                obs_critic: self.obs.critic.clone(),
+            };
+            let bytes = serde_json::to_vec(&own).map_err(json_err("rank checkpoint"))?;
+            match c.gather_bytes(&bytes)? {
+                None => return Ok(()),
+                Some(all) => {
+                    for b in &all[1..] {
+                        ranks.push(serde_json::from_slice(b).map_err(json_err("rank checkpoint"))?);
+                    }
+                }
+            }
+        }
         let dir = self.cfg.dir.clone();
         std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
-        self.generation += 1;
         let tensors = format!("checkpoint-{:06}.safetensors", self.generation);
         let learner = self.ppo.save_state(&dir.join(&tensors))?;
         let meta = CheckpointMeta {
@@ -585,6 +880,7 @@ impl<E: VecEnv> Runner<E> {
             history: self.history.clone(),
             tensors: tensors.clone(),
             generation: self.generation,
+            ranks,
         };
         let text = serde_json::to_string(&meta).map_err(|e| Error::InvalidArgument {
             what: "checkpoint".into(),
@@ -604,5 +900,49 @@ impl<E: VecEnv> Runner<E> {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tally(episodes: usize, ret: Option<f64>, terms: &[(&str, f64, usize)]) -> RankTally {
+        RankTally {
+            episodes,
+            returns: vec![ret],
+            terms: terms
+                .iter()
+                .map(|(n, v, c)| (n.to_string(), *v, *c))
+                .collect(),
+            diverged: 1,
+            invalid_actions: 2,
+            bad_observations: episodes,
+        }
+    }
+
+    #[test]
+    fn pooled_tallies_weigh_each_rank_by_its_episodes() {
+        let all = [
+            tally(3, Some(10.0), &[("a", 1.0, 3), ("b", 4.0, 3)]),
+            tally(0, None, &[]),
+            tally(1, Some(-2.0), &[("b", 0.0, 1), ("c", 5.0, 1)]),
+        ];
+        let p = RankTally::pooled(&all);
+        assert_eq!(p.episodes, 4);
+        // (3·10 − 2) / 4.
+        assert_eq!(p.returns, vec![Some(7.0)]);
+        let terms: Vec<(&str, f64, usize)> = p
+            .terms
+            .iter()
+            .map(|(n, v, c)| (n.as_str(), *v, *c))
+            .collect();
+        assert_eq!(terms, vec![("a", 1.0, 3), ("b", 3.0, 4), ("c", 5.0, 1)]);
+        assert_eq!(
+            (p.diverged, p.invalid_actions, p.bad_observations),
+            (3, 6, 4)
+        );
+        let none = RankTally::pooled(&[tally(0, None, &[])]);
+        assert_eq!(none.returns, vec![None]);
     }
 }

@@ -48,6 +48,9 @@ pub struct Rollout {
     pub bad_observations: usize,
     /// Mean per-term reward sums of the finished episodes, as the environment reports them.
     pub episode_terms: Vec<(String, f64)>,
+    /// The finished episodes each of `episode_terms`' means is over (what data-parallel
+    /// training weighs the ranks' means by).
+    pub episode_term_counts: Vec<usize>,
     /// Where the rollout's wall time went.
     pub times: CollectTimes,
 }
@@ -243,6 +246,7 @@ impl RolloutBuffer {
     pub(in crate::rl) fn into_rollout(self) -> Rollout {
         let mut r = self.rollout;
         r.times = self.times;
+        r.episode_term_counts = self.term_sums.values().map(|(_, c)| *c).collect();
         r.episode_terms = self
             .term_sums
             .into_iter()

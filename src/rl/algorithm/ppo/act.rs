@@ -22,7 +22,12 @@ impl Ppo {
             .iter()
             .map(|x| *x as NnReal)
             .collect();
-        self.return_norm.update(&batch)?;
+        match self.collective.clone() {
+            Some(comm) => {
+                crate::rl::distributed::update_normalizer(&*comm, &mut self.return_norm, &batch)?
+            }
+            None => self.return_norm.update(&batch)?,
+        }
         let std: Vec<f64> = self
             .return_norm
             .variance()
@@ -63,13 +68,14 @@ impl Ppo {
     }
 
     /// One pass of the history encoder over the rollout on `‖sg(z) - ẑ‖²`; returns its mean.
+    /// With `comm`, each step's gradient is averaged over the ranks (and a step skipped on
+    /// every rank where any rank's loss is not finite).
     pub(super) fn adapt(
         roa: &mut RoaState,
         r: &Rollout,
-        da: usize,
-        dc: usize,
-        mb: usize,
+        (da, dc, mb): (usize, usize, usize),
         dev: &Device,
+        comm: Option<&dyn Collective>,
     ) -> Result<f64> {
         let h = roa.cfg.history_len * da;
         let total = r.log_probs.len();
@@ -84,10 +90,22 @@ impl Ppo {
                 .sum(1)?
                 .mean_all()?;
             let value = loss.to_scalar::<NnReal>()? as f64;
-            if !value.is_finite() {
+            let all_finite = match comm {
+                Some(c) => {
+                    let mut v = [value];
+                    c.sum_f64(&mut v)?;
+                    v[0].is_finite()
+                }
+                None => value.is_finite(),
+            };
+            if !all_finite {
                 continue;
             }
-            roa.opt.step(&loss.backward()?)?;
+            let mut grads = loss.backward()?;
+            if let Some(c) = comm {
+                average_gradients(c, &roa.vars, &mut grads)?;
+            }
+            roa.opt.step(&grads)?;
             sum += value;
             count += 1;
         }
@@ -185,10 +203,20 @@ impl Ppo {
     pub fn act(&mut self, obs: &Observations, buf: &mut RolloutBuffer) -> Result<Vec<NnReal>> {
         let (n, da, dc) = (buf.num_envs, buf.actor_obs, buf.critic_obs);
         if self.cfg.normalize_observations {
-            self.actor_norm
-                .update(&rows_except(&obs.actor, da, &buf.bad_actor))?;
-            self.critic_norm
-                .update(&rows_except(&obs.critic, dc, &buf.bad_critic))?;
+            let actor = rows_except(&obs.actor, da, &buf.bad_actor);
+            let critic = rows_except(&obs.critic, dc, &buf.bad_critic);
+            match self.collective.clone() {
+                // Every rank merges the statistics of the union of the ranks' batches.
+                Some(comm) => {
+                    use crate::rl::distributed::update_normalizer;
+                    update_normalizer(&*comm, &mut self.actor_norm, &actor)?;
+                    update_normalizer(&*comm, &mut self.critic_norm, &critic)?;
+                }
+                None => {
+                    self.actor_norm.update(&actor)?;
+                    self.critic_norm.update(&critic)?;
+                }
+            }
         }
         let a_obs = self.normalized(&self.actor_norm, &obs.actor)?;
         let c_obs = self.normalized(&self.critic_norm, &obs.critic)?;

@@ -11,6 +11,7 @@
 
 use crate::error::{Error, Result};
 use crate::math::NnReal;
+use crate::rl::distributed::{Collective, average_gradients, check_agreement};
 use crate::rl::env::{EnvSpec, Observations, Step};
 use crate::rl::init::deterministic_init;
 use crate::rl::loss;
@@ -32,6 +33,7 @@ use candle_nn::{Module, VarBuilder, VarMap};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
+use std::sync::Arc;
 
 /// Salt of the action-sampling RNG's seed (`seed ^ salt`), apart from the env's streams.
 const SAMPLING_SEED_SALT: u64 = 0x5eed;
@@ -101,6 +103,9 @@ pub struct Ppo {
     pub(in crate::rl) fused_losses_allowed: bool,
     /// The env's mirror maps, for `cfg.symmetry` ([`Ppo::set_mirror_maps`]).
     pub(in crate::rl) mirror: Option<MirrorMaps>,
+    /// The other ranks of data-parallel training ([`Ppo::set_collective`]); `None` for one
+    /// process.
+    pub(in crate::rl) collective: Option<Arc<dyn Collective>>,
 }
 
 pub(in crate::rl) struct RoaState {
@@ -239,6 +244,7 @@ impl Ppo {
             separate_backward: true,
             fused_losses_allowed: true,
             mirror: None,
+            collective: None,
         })
     }
 
@@ -294,5 +300,58 @@ impl Ppo {
         maps.validate(self.actor_norm.dim(), self.critic_norm.dim(), self.actions)?;
         self.mirror = Some(maps);
         Ok(())
+    }
+
+    /// Makes this learner one rank of data-parallel training ([`crate::rl::distributed`]): from
+    /// now on the observation and return normalisers merge the statistics of every rank's
+    /// batch, and the update averages the minibatch gradients, pools the advantage statistics
+    /// and the KL over the ranks. Errors, on every rank, unless all ranks have the same sizes,
+    /// PPO settings and parameters (the weights are drawn from the run's seed on every rank).
+    pub fn set_collective(&mut self, comm: Arc<dyn Collective>) -> Result<()> {
+        let c = &self.cfg;
+        let sizes = [
+            self.episode_acc.len() / self.heads.max(1),
+            self.actor_norm.dim(),
+            self.critic_norm.dim(),
+            self.actions,
+            self.heads,
+            c.steps_per_env,
+            c.minibatches,
+            c.epochs,
+        ];
+        check_agreement(
+            &*comm,
+            "(num_envs, actor obs, critic obs, actions, reward streams, steps_per_env, \
+             minibatches, epochs)",
+            &sizes.map(|v| v as f64),
+        )?;
+        check_agreement(&*comm, "the parameters (Σp, Σp²)", &self.parameter_sums()?)?;
+        self.collective = Some(comm);
+        Ok(())
+    }
+
+    /// The ranks this learner trains with, if any.
+    pub fn collective(&self) -> Option<&Arc<dyn Collective>> {
+        self.collective.as_ref()
+    }
+
+    /// Restarts the action-sampling RNG from `seed` (what a rank other than 0 does with its
+    /// [`crate::rl::distributed::rank_seed`]; the weights stay those drawn from the run's seed).
+    pub fn reseed_sampling(&mut self, seed: u64) {
+        self.rng = ChaCha8Rng::seed_from_u64(seed ^ SAMPLING_SEED_SALT);
+    }
+
+    /// `[Σ p, Σ p²]` over every trained parameter (ROA's history encoder included), in f64: a
+    /// checksum data-parallel ranks compare.
+    pub fn parameter_sums(&self) -> Result<Vec<f64>> {
+        let mut sums = [0.0f64; 2];
+        let roa = self.roa.iter().flat_map(|r| r.vars.iter());
+        for var in self.vars.iter().chain(roa) {
+            for v in var.as_tensor().flatten_all()?.to_vec1::<NnReal>()? {
+                sums[0] += v as f64;
+                sums[1] += (v as f64) * (v as f64);
+            }
+        }
+        Ok(sums.to_vec())
     }
 }

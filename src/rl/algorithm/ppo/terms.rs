@@ -21,6 +21,35 @@ pub(super) struct Minibatch {
     pub(super) raw: Option<RawMinibatch>,
     /// Under `ppo.symmetry`: how the rows mirror ([`MinibatchMirror`]).
     pub(super) mirror: Option<MinibatchMirror>,
+    /// Data-parallel training: the advantage statistics of the union of the ranks'
+    /// minibatches, used instead of this minibatch's own.
+    pub(super) adv_norm: Option<AdvantageNorm>,
+}
+
+/// Mean and std `(μ, σ + 1e-8)` of the advantages over the union of the ranks' minibatches:
+/// of the sum over the streams, and of each stream (advantage mixing).
+pub(super) struct AdvantageNorm {
+    pub(super) summed: (NnReal, NnReal),
+    pub(super) streams: Vec<(NnReal, NnReal)>,
+}
+
+impl AdvantageNorm {
+    /// `(a − μ) / σ` with the pooled statistics of `which` (`None`: the summed advantages).
+    fn apply(&self, which: Option<usize>, adv: &[NnReal]) -> Vec<NnReal> {
+        let (mean, std) = match which {
+            Some(s) => self.streams[s],
+            None => self.summed,
+        };
+        adv.iter().map(|a| (a - mean) / std).collect()
+    }
+
+    fn apply_tensor(&self, which: Option<usize>, adv: &Tensor) -> Result<Tensor> {
+        let (mean, std) = match which {
+            Some(s) => self.streams[s],
+            None => self.summed,
+        };
+        Ok(adv.affine(1.0 / std as f64, -(mean as f64) / std as f64)?)
+    }
 }
 
 /// The mirror of a minibatch of `original_rows` rows: with augmentation the minibatch holds
@@ -91,17 +120,21 @@ impl Ppo {
     pub(super) fn actor_terms_fused(
         &self,
         raw: &RawMinibatch,
+        adv_norm: Option<&AdvantageNorm>,
         mean: Tensor,
         std: Tensor,
     ) -> Result<ActorTerms> {
         use crate::rl::fused_loss::{ActorLoss, ActorOut, SurrogateGroup, normalize};
         let (na, k) = (self.actions, self.heads);
         let rows = raw.old_lp.len();
+        let by_rows = |v: Vec<NnReal>, which: Option<usize>| match adv_norm {
+            Some(n) => n.apply(which, &v),
+            None => normalize(&v),
+        };
         let stream = |s: usize| -> Vec<NnReal> {
-            normalize(
-                &(0..rows)
-                    .map(|i| raw.adv_streams[i * k + s])
-                    .collect::<Vec<_>>(),
+            by_rows(
+                (0..rows).map(|i| raw.adv_streams[i * k + s]).collect(),
+                Some(s),
             )
         };
         let groups = match &self.cfg.advantage_mixing {
@@ -137,7 +170,7 @@ impl Ppo {
                     start: 0,
                     len: na,
                     old_log_prob: raw.old_lp.clone(),
-                    advantages: normalize(&summed),
+                    advantages: by_rows(summed, None),
                 }]
             }
         };
@@ -180,7 +213,7 @@ impl Ppo {
             .action_mean(&self.actor_input(&b.a_obs, &b.c_obs)?)?;
         let std = self.policy.std_at(self.iterations)?;
         let terms = match &b.raw {
-            Some(raw) => self.actor_terms_fused(raw, mean, std)?,
+            Some(raw) => self.actor_terms_fused(raw, b.adv_norm.as_ref(), mean, std)?,
             None => self.actor_terms_tensor(b, mean, std)?,
         };
         self.with_mirror_loss(b, terms)
@@ -220,9 +253,11 @@ impl Ppo {
             (Some(m), Some(old_groups)) => {
                 let beta = m.beta(self.iterations);
                 let stream = |s: usize| -> Result<Tensor> {
-                    Ok(loss::normalize_advantages(
-                        &b.adv_streams.narrow(1, s, 1)?.flatten_all()?,
-                    )?)
+                    let a = b.adv_streams.narrow(1, s, 1)?.flatten_all()?;
+                    match &b.adv_norm {
+                        Some(n) => n.apply_tensor(Some(s), &a),
+                        None => Ok(loss::normalize_advantages(&a)?),
+                    }
                 };
                 let (a_leg, a_arm) =
                     loss::mix_advantages(&stream(m.leg_stream)?, &stream(m.arm_stream)?, beta)?;
@@ -254,7 +289,10 @@ impl Ppo {
             _ => {
                 // The whole action's log-probability (under mixing, each group has its own).
                 let lp = loss::gaussian_log_prob(&b.act, &mean, &std)?;
-                let adv = loss::normalize_advantages(&b.adv_streams.sum(1)?)?;
+                let adv = match &b.adv_norm {
+                    Some(n) => n.apply_tensor(None, &b.adv_streams.sum(1)?)?,
+                    None => loss::normalize_advantages(&b.adv_streams.sum(1)?)?,
+                };
                 loss::surrogate_loss(&lp, &b.old_lp, &adv, self.cfg.clip)?
             }
         };

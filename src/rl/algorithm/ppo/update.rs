@@ -2,6 +2,7 @@
 
 use super::terms::*;
 use super::*;
+use crate::rl::distributed::{pooled_mean_std, sums};
 
 impl Ppo {
     /// `epochs × minibatches` gradient steps on a rollout.
@@ -12,10 +13,48 @@ impl Ppo {
     /// threads this takes 15 % off the update of `configs/aac_pfg.toml` (docs/performance.md).
     /// Where the steps run changes no value.
     pub fn update(&mut self, r: &Rollout) -> Result<UpdateStats> {
-        rayon::scope(|_| self.update_steps(r))
+        rayon::scope(|_| self.update_steps(r, None))
     }
 
-    pub(super) fn update_steps(&mut self, r: &Rollout) -> Result<UpdateStats> {
+    /// [`Ppo::update`] with the minibatch partition given: `orders[e]` is the permutation of
+    /// the rollout's rows that epoch `e` cuts into minibatches (instead of one drawn from the
+    /// learner's RNG, which is left untouched). What the data-parallel tests compare: the
+    /// ranks' update against the one-process update on the union with the same partition.
+    #[doc(hidden)]
+    pub fn update_with_orders(
+        &mut self,
+        r: &Rollout,
+        orders: &[Vec<usize>],
+    ) -> Result<UpdateStats> {
+        let total = r.log_probs.len();
+        if orders.len() != self.cfg.epochs {
+            return Err(Error::len_mismatch(
+                "update orders (one per epoch)",
+                self.cfg.epochs,
+                orders.len(),
+            ));
+        }
+        for (e, o) in orders.iter().enumerate() {
+            let mut seen = vec![false; total];
+            let ok = o.len() == total
+                && o.iter()
+                    .all(|&i| i < total && !std::mem::replace(&mut seen[i], true));
+            if !ok {
+                return Err(Error::InvalidArgument {
+                    what: format!("update order of epoch {e}"),
+                    message: format!("must be a permutation of the {total} rollout rows"),
+                });
+            }
+        }
+        rayon::scope(|_| self.update_steps(r, Some(orders)))
+    }
+
+    pub(super) fn update_steps(
+        &mut self,
+        r: &Rollout,
+        orders: Option<&[Vec<usize>]>,
+    ) -> Result<UpdateStats> {
+        let comm = self.collective.clone();
         let total = r.log_probs.len();
         let mb = (total / self.cfg.minibatches).max(1);
         let (da, dc, na, k) = (
@@ -29,11 +68,17 @@ impl Ppo {
         let vars = self.vars.clone();
         let mirror = self.update_mirror()?;
         let augment = mirror.as_ref().filter(|m| m.augmentation);
-        for _ in 0..self.cfg.epochs {
-            let mut idx: Vec<usize> = (0..total).collect();
-            for i in (1..total).rev() {
-                idx.swap(i, self.rng.random_range(0..=i));
-            }
+        for epoch in 0..self.cfg.epochs {
+            let idx: Vec<usize> = match orders {
+                Some(o) => o[epoch].clone(),
+                None => {
+                    let mut idx: Vec<usize> = (0..total).collect();
+                    for i in (1..total).rev() {
+                        idx.swap(i, self.rng.random_range(0..=i));
+                    }
+                    idx
+                }
+            };
             for chunk in idx.chunks(mb) {
                 let gather = |src: &[NnReal], w: usize| gather_rows(src, w, chunk);
                 // Under augmentation every row is followed by its mirror: observations and
@@ -102,6 +147,25 @@ impl Ppo {
                     self.policy.std_at(self.iterations)?.detach()
                 };
 
+                // Data-parallel: the advantages are normalised with the statistics of the
+                // union of the ranks' minibatches (of the summed streams and of each stream).
+                let adv_norm = match &comm {
+                    Some(c) => {
+                        let rows = chunk.len();
+                        let adv = gather(&r.advantages, k);
+                        let row_sum = |i: usize| adv[i * k..(i + 1) * k].iter().sum::<NnReal>();
+                        let mut local: Vec<f64> = sums((0..rows).map(row_sum)).to_vec();
+                        for s in 0..k {
+                            local.extend(sums((0..rows).map(|i| adv[i * k + s])));
+                        }
+                        let st = pooled_mean_std(&**c, &mut local)?;
+                        Some(AdvantageNorm {
+                            summed: st[0],
+                            streams: st[1..].to_vec(),
+                        })
+                    }
+                    None => None,
+                };
                 let batch = Minibatch {
                     a_obs,
                     c_obs,
@@ -149,6 +213,7 @@ impl Ppo {
                         original_rows: chunk.len(),
                         observations: mirror_obs,
                     }),
+                    adv_norm,
                 };
                 let (actor, critic, mut grads, loss_value, roa_reg) =
                     if self.separate_backward && self.roa.is_none() {
@@ -208,6 +273,17 @@ impl Ppo {
                         .to_scalar::<NnReal>()? as f64
                     }
                 };
+                // Data-parallel: the mean gradient, the summed loss (finite only if every
+                // rank's is) and the mean KL of the ranks, the same on every rank.
+                let (loss_value, kl) = match &comm {
+                    Some(c) => {
+                        average_gradients(&**c, &vars, &mut grads)?;
+                        let mut v = [loss_value as f64, kl];
+                        c.sum_f64(&mut v)?;
+                        (v[0] as NnReal, v[1] / c.size() as f64)
+                    }
+                    None => (loss_value, kl),
+                };
                 let mut sq = 0.0f64;
                 for var in &vars {
                     if let Some(g) = grads.get(var) {
@@ -249,7 +325,8 @@ impl Ppo {
         }
         if let Some(roa) = self.roa.as_mut() {
             if self.iterations % roa.cfg.adaptation_every == 0 {
-                stats.adaptation_loss = Self::adapt(roa, r, da, dc, mb, &self.dev)?;
+                stats.adaptation_loss =
+                    Self::adapt(roa, r, (da, dc, mb), &self.dev, comm.as_deref())?;
             }
         }
         self.iterations += 1;
@@ -263,6 +340,29 @@ impl Ppo {
         stats.grad_norm /= c;
         stats.roa_regularization /= c;
         stats.mirror_loss /= c;
+        // Data-parallel: the rank-local means averaged (KL, learning rate and gradient norm are
+        // already the ranks' own common values).
+        if let Some(comm) = &comm {
+            let skipped = stats.skipped_non_finite as f64;
+            let mut means = [
+                &mut stats.surrogate,
+                &mut stats.value,
+                &mut stats.entropy,
+                &mut stats.clip_fraction,
+                &mut stats.roa_regularization,
+                &mut stats.mirror_loss,
+                &mut stats.adaptation_loss,
+            ];
+            let mut v: Vec<f64> = means.iter().map(|m| **m).collect();
+            v.push(skipped);
+            comm.sum_f64(&mut v)?;
+            let size = comm.size() as f64;
+            for (m, total) in means.iter_mut().zip(&v) {
+                **m = total / size;
+            }
+            // Every rank skipped the same steps (the skip reads reduced values).
+            stats.skipped_non_finite = (v[7] / size).round() as usize;
+        }
         let std: Vec<NnReal> = self.policy.std_at(self.iterations)?.to_vec1()?;
         stats.std = std.iter().map(|s| *s as f64).sum::<f64>() / std.len().max(1) as f64;
         if std.iter().any(|s| !s.is_finite()) {
