@@ -19,7 +19,9 @@
 //!   seed's moving average, band min–max over seeds) for the 300-iteration methods that have
 //!   `terms.csv` in at least two seed folders (`<method>_s<N>`);
 //! - `sim_defaults/return_seed_bands.png`: the mean episode return with seed bands for the
-//!   simulator settings with at least two seeds (these folders hold `log.csv` only).
+//!   simulator settings with at least two seeds (these folders hold `log.csv` only);
+//! - `mpi/learning_curves.png`: the one-process and the two-rank run of the data-parallel
+//!   comparison.
 //!
 //! Folders without the logs a figure needs are skipped and named on the output.
 
@@ -420,6 +422,33 @@ fn return_bands(args: &Args) -> pfg::Result<()> {
     Ok(())
 }
 
+/// `mpi/learning_curves.png`: the mean episode return of the one-process run and the two-rank
+/// run of the same global envs against environment steps (the data-parallel comparison).
+fn data_parallel(args: &Args) -> pfg::Result<()> {
+    let runs = [
+        ("one process, 2 threads, 128 envs", "mpi/one_process"),
+        ("mpirun -np 2, 1 thread each, 2 × 64 envs", "mpi/two_ranks"),
+    ];
+    let mut series = Vec::new();
+    for (name, rel) in runs {
+        let log = args.results.join(rel).join("log.csv");
+        if !log.exists() {
+            println!("skipped {}: no log.csv", log.display());
+            return Ok(());
+        }
+        series.push((name, Csv::read(&log)?.curve("env_steps", "return_total")?));
+    }
+    let out = target(args, "mpi/learning_curves.png")?;
+    LinePlot::new(
+        "configs/aac_pfg.toml, 300 iterations: one process against two ranks",
+        "environment steps",
+        "mean episode return (Σ weighted reward terms)",
+    )
+    .write(&out, &series)?;
+    println!("wrote {}", out.display());
+    Ok(())
+}
+
 fn run() -> pfg::Result<()> {
     let args = Args::parse();
     if pfg::plot::register_system_font().is_none() {
@@ -429,7 +458,8 @@ fn run() -> pfg::Result<()> {
     single_run(&args, "aac_pfg_soft", "AAC+PFG + extensions")?;
     ablation(&args)?;
     fig5_bands(&args)?;
-    return_bands(&args)
+    return_bands(&args)?;
+    data_parallel(&args)
 }
 
 fn main() {
