@@ -31,11 +31,12 @@ pub fn loco_manip_config(run: &Path) -> Result<TrainConfig> {
     Ok(cfg)
 }
 
-/// Creates the run folder and writes the configuration beside the run (`config.toml`).
+/// Creates the run folder and writes the configuration beside the run (`config.toml`), through
+/// a temporary file and a rename (the other ranks of a resumed data-parallel run read it).
 pub fn save_config(cfg: &TrainConfig) -> Result<()> {
     io(&cfg.runner.dir, std::fs::create_dir_all(&cfg.runner.dir))?;
     let path = cfg.runner.dir.join("config.toml");
-    io(&path, std::fs::write(&path, cfg.to_toml()?))
+    super::report::write_atomically(&path, cfg.to_toml()?.as_bytes())
 }
 
 /// Trains `cfg.task.iterations` iterations on `env` into `cfg.runner.dir`: a fresh run, or with

@@ -219,6 +219,15 @@ fn main() {
             }
         };
         if let Some(w) = world.clone() {
+            // A panic on one rank must end them all too (MPI_Finalize would wait for the
+            // others, which wait in a collective).
+            let on_panic = w.clone();
+            let report = std::panic::take_hook();
+            std::panic::set_hook(Box::new(move |info| {
+                report(info);
+                eprintln!("stopping every rank (MPI_Abort)");
+                on_panic.abort(2);
+            }));
             let ranks: Ranks = Some(w.clone());
             if let Err(e) = run(cli, ranks) {
                 // The other ranks wait in a collective: end them all, with this error shown.
@@ -230,8 +239,20 @@ fn main() {
                 eprintln!("stopping every rank (MPI_Abort)");
                 w.abort(1);
             }
+            // The hook holds a reference to the world: dropped here, so that MPI is finalised
+            // when `w` goes.
+            drop(std::panic::take_hook());
             return;
         }
+    }
+    #[cfg(not(feature = "mpi"))]
+    if let Some(n) = pfg::rl::distributed::launcher_ranks().filter(|&n| n != 1) {
+        eprintln!(
+            "error: started by an MPI launcher ({n} processes) but built without the `mpi` \
+             feature: every process would train the same run alone. Build with \
+             `cargo build --release --features mpi`, or run without mpirun"
+        );
+        std::process::exit(1);
     }
     if let Err(e) = run(cli, None) {
         eprintln!("error: {e}");

@@ -51,6 +51,19 @@ pub trait Collective: Send + Sync {
     fn payload_bytes(&self) -> u64;
 }
 
+/// The number of processes the MPI launcher that started this process says it started
+/// (`OMPI_COMM_WORLD_SIZE` of Open MPI, `PMI_SIZE` of MPICH/PMI, or `PMIX_RANK` present:
+/// unknown count, `Some(0)`); `None` when no launcher started it. Read without MPI, so that a
+/// build without the `mpi` feature can refuse a multi-process launch.
+pub fn launcher_ranks() -> Option<usize> {
+    for var in ["OMPI_COMM_WORLD_SIZE", "PMI_SIZE"] {
+        if let Some(v) = std::env::var_os(var) {
+            return Some(v.to_str().and_then(|s| s.parse().ok()).unwrap_or(0));
+        }
+    }
+    std::env::var_os("PMIX_RANK").map(|_| 0)
+}
+
 /// The seed of rank `rank`'s envs and action sampling: `seed` for rank 0 (so rank 0 of a
 /// distributed run draws as a one-process run of the same seed), a SplitMix64 hash of
 /// `(seed, rank)` for the others.
@@ -140,31 +153,40 @@ pub fn pooled_mean_std(comm: &dyn Collective, local: &mut [f64]) -> Result<Vec<(
 }
 
 /// Replaces the gradient of every variable in `vars` by its mean over the ranks, `ḡ = (1/R)
-/// Σ_r g_r` (a variable without a gradient on a rank counts zero there), in one all-reduce of
-/// the flattened gradients in `vars`' order.
+/// Σ_r g_r` (a variable without a gradient on a rank counts zero there; one without a gradient
+/// on every rank gets none), in one all-reduce of the flattened gradients in `vars`' order.
 pub fn average_gradients(
     comm: &dyn Collective,
     vars: &[candle_core::Var],
     grads: &mut candle_core::backprop::GradStore,
 ) -> Result<()> {
     let total: usize = vars.iter().map(|v| v.elem_count()).sum();
-    let mut flat: Vec<NnReal> = Vec::with_capacity(total);
+    // The gradients, then one flag per variable: how many ranks had a gradient for it.
+    let mut flat: Vec<NnReal> = Vec::with_capacity(total + vars.len());
     for var in vars {
         match grads.get(var) {
             Some(g) => flat.extend(g.flatten_all()?.to_vec1::<NnReal>()?),
             None => flat.extend(std::iter::repeat_n(0.0, var.elem_count())),
         }
     }
+    flat.extend(
+        vars.iter()
+            .map(|v| NnReal::from(u8::from(grads.get(v).is_some()))),
+    );
     comm.sum_f32(&mut flat)?;
     let size = comm.size() as NnReal;
     let mut offset = 0;
-    for var in vars {
+    for (i, var) in vars.iter().enumerate() {
         let n = var.elem_count();
-        let mean: Vec<NnReal> = flat[offset..offset + n].iter().map(|g| g / size).collect();
-        grads.insert(
-            var,
-            candle_core::Tensor::from_vec(mean, var.shape(), var.device())?,
-        );
+        // A variable no rank has a gradient for stays without one (the optimiser skips it, as
+        // in one process).
+        if flat[total + i] > 0.0 {
+            let mean: Vec<NnReal> = flat[offset..offset + n].iter().map(|g| g / size).collect();
+            grads.insert(
+                var,
+                candle_core::Tensor::from_vec(mean, var.shape(), var.device())?,
+            );
+        }
         offset += n;
     }
     Ok(())

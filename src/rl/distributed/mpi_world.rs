@@ -28,16 +28,10 @@ unsafe impl Send for MpiWorld {}
 unsafe impl Sync for MpiWorld {}
 
 /// Whether this process was started by an MPI launcher (`mpirun`, `mpiexec`, `srun`): its
-/// environment carries the rank variables of Open MPI, MPICH/PMI or Slurm.
+/// environment carries the rank variables of Open MPI or of PMI/PMIx (what the launchers set
+/// for each process; a Slurm batch job's own variables do not count).
 pub fn launched_by_mpirun() -> bool {
-    [
-        "OMPI_COMM_WORLD_SIZE",
-        "PMI_SIZE",
-        "PMIX_RANK",
-        "SLURM_NTASKS",
-    ]
-    .iter()
-    .any(|v| std::env::var_os(v).is_some())
+    super::launcher_ranks().is_some()
 }
 
 impl MpiWorld {

@@ -126,6 +126,13 @@ pub(in crate::rl) fn tensor2(v: &[NnReal], cols: usize, dev: &Device) -> Result<
     Ok(Tensor::from_slice(v, (v.len() / cols.max(1), cols), dev)?)
 }
 
+/// FNV-1a, 64 bits: a hash the ranks compare (stable across processes and builds).
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(*b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
 /// A standard normal draw (Box–Muller) from a seeded generator, so sampling is reproducible.
 pub(in crate::rl) fn normal(rng: &mut ChaCha8Rng) -> NnReal {
     let u1: f64 = rng.random::<f64>().max(f64::MIN_POSITIVE);
@@ -324,6 +331,18 @@ impl Ppo {
             "(num_envs, actor obs, critic obs, actions, reward streams, steps_per_env, \
              minibatches, epochs)",
             &sizes.map(|v| v as f64),
+        )?;
+        // The settings that decide which collectives the learner calls (a rank that read
+        // another configuration would wait in a different call).
+        let settings = serde_json::to_string(&self.cfg).map_err(|e| Error::InvalidArgument {
+            what: "PpoConfig".into(),
+            message: e.to_string(),
+        })?;
+        let h = fnv1a(settings.as_bytes());
+        check_agreement(
+            &*comm,
+            "the PPO settings (a hash of [ppo]: did every rank read the same configuration?)",
+            &[(h >> 32) as f64, (h & 0xffff_ffff) as f64],
         )?;
         check_agreement(&*comm, "the parameters (Σp, Σp²)", &self.parameter_sums()?)?;
         self.collective = Some(comm);
