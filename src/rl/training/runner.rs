@@ -713,11 +713,12 @@ impl<E: VecEnv> Runner<E> {
             let stats: UpdateStats = self.ppo.update(&rollout)?;
             let t2 = Instant::now();
             self.env_steps += spec.num_envs * self.ppo_cfg.steps_per_env * ranks;
+            // This rank's tally, or on rank 0 of a data-parallel run every rank's pooled.
+            let own = RankTally::of(&rollout);
             let tally = match &self.comm {
                 Some(c) => {
-                    let own = serde_json::to_vec(&RankTally::of(&rollout))
-                        .map_err(json_err("rank tally"))?;
-                    match c.gather_bytes(&own)? {
+                    let bytes = serde_json::to_vec(&own).map_err(json_err("rank tally"))?;
+                    match c.gather_bytes(&bytes)? {
                         Some(all) => {
                             let all: Vec<RankTally> = all
                                 .iter()
@@ -725,23 +726,15 @@ impl<E: VecEnv> Runner<E> {
                                 .collect::<Result<_>>()?;
                             RankTally::pooled(&all)
                         }
-                        None => RankTally::of(&rollout),
+                        None => own,
                     }
                 }
-                None => RankTally::of(&rollout),
+                None => own,
             };
             let rec = IterationRecord {
                 iteration: self.iteration,
                 env_steps: self.env_steps,
-                mean_return: match &self.comm {
-                    Some(_) => tally.returns,
-                    // The one-process record as before (f32 means, NaN → None).
-                    None => rollout
-                        .episode_returns
-                        .iter()
-                        .map(|r| r.is_finite().then_some(*r as f64))
-                        .collect(),
-                },
+                mean_return: tally.returns,
                 episodes: tally.episodes,
                 surrogate: stats.surrogate,
                 value_loss: stats.value,
@@ -756,10 +749,7 @@ impl<E: VecEnv> Runner<E> {
                 roa_regularization: stats.roa_regularization,
                 adaptation_loss: stats.adaptation_loss,
                 mirror_loss: stats.mirror_loss,
-                episode_terms: match &self.comm {
-                    Some(_) => tally.terms.into_iter().map(|(n, v, _)| (n, v)).collect(),
-                    None => rollout.episode_terms.clone(),
-                },
+                episode_terms: tally.terms.into_iter().map(|(n, v, _)| (n, v)).collect(),
             };
             let timing = LogTiming {
                 sim_seconds: (t1 - t0).as_secs_f64(),
