@@ -12,7 +12,7 @@
 //!   online adaptation);
 //! - [`storage`]: the rollout buffer, the minibatch gather, per-stream GAE assembly;
 //! - [`symmetry`]: left–right mirror augmentation and the mirror loss;
-//! - [`Runner`]: the training loop with logs, checkpoints and exact resume;
+//! - [`Runner`]: the training loop with logs, checkpoints and resume;
 //! - [`RunningNormalizer`]: the observation normaliser that travels with the policy;
 //! - [`distributed`]: data-parallel training over processes (feature `mpi`);
 //! - [`onnx`]: ONNX export of the deployed policy (normaliser and ROA history encoder folded in).
@@ -50,7 +50,8 @@ pub use self::ppo::{Ppo, UpdateStats};
 pub use self::ppo_config::{AdvantageMixing, LrSchedule, PpoConfig};
 pub use self::roa::{HistoryBuffer, RoaConfig, RoaNets};
 pub use self::runner::{
-    IterationRecord, Runner, RunnerConfig, SavedRun, collect_rollout, load_run,
+    CheckpointSummary, IterationRecord, Runner, RunnerConfig, SavedRun, checkpoint_summary,
+    collect_rollout, load_run,
 };
 pub use self::storage::{CollectTimes, FinalObservation, Rollout, RolloutBuffer};
 pub use self::symmetry::{MirrorMaps, SignedPermutation, SymmetryConfig};

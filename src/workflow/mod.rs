@@ -1,10 +1,11 @@
 //! What the `pfg` commands do, as library functions (the CLI in `src/bin/pfg/` only parses
 //! and prints): a run folder's configuration and training ([`run_dir`]), its evaluation with the
 //! paper's metrics and the report files ([`report`]), watching a policy ([`play()`]), the
-//! ablation ([`ablation`]), the ONNX export ([`export`]) and the quickstart ([`quickstart()`]). They return what they measured;
+//! ablation ([`ablation`]), branching a run from another's checkpoint ([`branch`]), the ONNX export ([`export`]) and the quickstart ([`quickstart()`]). They return what they measured;
 //! none prints (training draws the runner's progress bar when `runner.progress` is on).
 
 pub mod ablation;
+pub mod branch;
 pub mod export;
 pub mod play;
 pub mod quickstart;
@@ -15,6 +16,7 @@ pub use ablation::{
     AblationFiles, AblationPlan, AblationProgress, AblationRun, MethodSpec, MethodSummary,
     SeedStat, ablate,
 };
+pub use branch::{BRANCHABLE_FIELDS, BranchRecord, prepare_branch, train_branched};
 pub use export::{ACTION_MAP_KEY, ExportedRun, action_map_from_metadata, export_run};
 pub use play::{PlayOptions, PlayRow, PlaySummary, Recording, play};
 pub use quickstart::{QuickstartFiles, QuickstartPlan, QuickstartStage, quickstart};

@@ -144,6 +144,16 @@ pub fn train_configured_on(
     if root {
         save_config(cfg)?;
     }
+    train_task_on(cfg, resume, comm)
+}
+
+/// Builds the task `cfg` names and trains it ([`train_on`]; the config file is the caller's).
+pub(super) fn train_task_on(
+    cfg: &TrainConfig,
+    resume: bool,
+    comm: Option<Arc<dyn Collective>>,
+) -> Result<Vec<FinalReturn>> {
+    let root = comm.as_ref().is_none_or(|c| c.rank() == 0);
     fn finals<E: VecEnv>(runner: &Runner<E>) -> Vec<FinalReturn> {
         let streams = &runner.env().spec().reward_streams;
         (0..streams.len())

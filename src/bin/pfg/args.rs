@@ -29,6 +29,13 @@ pub enum Command {
         /// `runner.progress` may differ from the run's saved `config.toml`.
         #[arg(long)]
         resume: bool,
+        /// Start a new run in the configured `runner.dir` from the checkpoint in this run
+        /// folder and train it to `task.iterations` in total, under the configuration given
+        /// (`--config`, `--set`): `[env]` may differ from the source run's (reward weights and
+        /// blends, curricula, command ranges), the learner, networks, task and seed may not.
+        /// The folder gets the source's logs up to the branch point and `branch.json`.
+        #[arg(long, value_name = "RUN", conflicts_with = "resume")]
+        branch_from: Option<PathBuf>,
     },
     /// Print the default configuration as TOML (or, with --ranges, every numeric field's range).
     Config {

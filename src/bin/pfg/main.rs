@@ -169,11 +169,22 @@ fn run(cli: Cli, ranks: Ranks) -> pfg::Result<()> {
             config,
             overrides,
             resume,
+            branch_from,
         } => {
             let size = ranks.as_ref().map(|r| r.size());
             let cfg = workflow::train_config_on(config.as_deref(), &overrides, resume, size)?;
             let root = ranks.as_ref().is_none_or(|r| r.rank() == 0);
-            let finals = workflow::train_configured_on(&cfg, resume, ranks.clone())?;
+            let finals = match (&branch_from, &ranks) {
+                (Some(_), Some(r)) => {
+                    return Err(pfg::Error::Distributed {
+                        rank: r.rank(),
+                        size: r.size(),
+                        message: "--branch-from runs in one process; branch without mpirun".into(),
+                    });
+                }
+                (Some(from), None) => workflow::train_branched(from, &cfg)?,
+                (None, _) => workflow::train_configured_on(&cfg, resume, ranks.clone())?,
+            };
             if root {
                 print::trained(&cfg.runner.dir, &finals);
             }

@@ -1,4 +1,4 @@
-//! The on-policy training loop: rollout, update, log, checkpoint — and exact resume.
+//! The on-policy training loop: rollout, update, log, checkpoint — and resume.
 //!
 //! The rollout loop is [`collect_rollout`] (as in rsl_rl, the runner owns it): the learner
 //! acts ([`Ppo::act`]), the env steps, the learner stores the step ([`Ppo::process_step`]), and
@@ -7,7 +7,11 @@
 //! Per iteration the runner appends a row to `<dir>/log.csv` (returns per stream, losses, KL,
 //! learning rate, std, episodes, time split between simulation and update), shows a progress bar,
 //! and every `checkpoint_every` iterations (and at the end) writes a checkpoint, and TensorBoard
-//! scalars go to `<dir>/events.out.tfevents.*`. [`Runner::resume`] continues bit-for-bit. At the
+//! scalars go to `<dir>/events.out.tfevents.*`. [`Runner::resume`] continues from the checkpoint:
+//! bit for bit for an env whose [`VecEnv::save_state`] holds its whole state (the pendulum);
+//! the loco-manipulation task restores every world's state but not rapier's contact caches
+//! ([`crate::sim::BatchSim::snapshot`]), so its continuation starts from the same state and
+//! learner and then leaves the uninterrupted run's trajectory (the learner's part is exact). At the
 //! end of [`Runner::train`] the return curves are drawn to `<dir>/learning_curve.png`.
 //!
 //! **A checkpoint is one unit**: `<dir>/checkpoint.json` (configs, iteration, learner and
@@ -246,6 +250,42 @@ fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     f.write_all(bytes).map_err(io_err(&tmp))?;
     f.sync_all().map_err(io_err(&tmp))?;
     std::fs::rename(&tmp, path).map_err(io_err(path))
+}
+
+/// What a run folder's checkpoint says of itself, without loading its tensors: how far it
+/// trained, with which learner and networks, on how many ranks (what branching a run from it,
+/// `workflow::branch`, checks first).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CheckpointSummary {
+    /// Iterations trained.
+    pub iteration: usize,
+    /// Environment steps trained.
+    pub env_steps: usize,
+    /// The learner's configuration it trained with.
+    pub ppo: PpoConfig,
+    /// The networks it trained.
+    pub policy: PolicyConfig,
+    /// Its runner settings (its seed, and the folder it was written in).
+    pub runner: RunnerConfig,
+    /// The tensors file it names, in its folder.
+    pub tensors: String,
+    /// Ranks of data-parallel training it was saved from (1: one process).
+    pub ranks: usize,
+}
+
+/// Reads `<dir>/checkpoint.json` into a [`CheckpointSummary`]; a missing or malformed file is
+/// an error naming it.
+pub fn checkpoint_summary(dir: &Path) -> Result<CheckpointSummary> {
+    let meta = read_meta(dir)?;
+    Ok(CheckpointSummary {
+        iteration: meta.iteration,
+        env_steps: meta.env_steps,
+        ppo: meta.ppo,
+        policy: meta.policy,
+        runner: meta.runner,
+        tensors: meta.tensors,
+        ranks: 1 + meta.ranks.len(),
+    })
 }
 
 /// A trained learner read back from a run folder (for evaluation and deployment).
