@@ -11,13 +11,19 @@
 //!
 //! AVTE (the mean of |ω_z − c_ωz|) is at least the bias and at most bias + wobble; the table says
 //! which of the two a change to training has to remove.
+//!
+//! Then the same for the trunk while the arm reaches (the pose protocol's first `--targets`
+//! targets under the zero velocity command): the mean |ω_z| over each round and the trunk's net
+//! yaw turn [rad] at its end, against the final EE position error (the targets live in the
+//! body-projected frame, which turns with the trunk) — how much the trunk turns while the arm
+//! reaches, which the yaw-rate term charges for.
 
 mod common;
 
 use clap::Parser;
 use pfg::math::Real;
 use pfg::rl::{DeployedPolicy, VecEnv};
-use pfg::task::eval::{EvalOptions, run_round};
+use pfg::task::eval::{EvalOptions, ee_errors, pose_targets, run_round, start_pose_round};
 use pfg::task::{HOLD_FOREVER, VelocityCommand};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -34,9 +40,12 @@ struct Args {
     /// Parallel envs.
     #[arg(long, default_value_t = 200)]
     num_envs: usize,
-    /// Seed of the commands.
+    /// Seed of the commands and targets.
     #[arg(long, default_value_t = 2024)]
     seed: u64,
+    /// Pose targets of the reaching section (0: skip it).
+    #[arg(long, default_value_t = 400)]
+    targets: usize,
 }
 
 /// One command's measured figures.
@@ -63,6 +72,7 @@ fn run() -> pfg::Result<()> {
     let args = Args::parse();
     let options = EvalOptions {
         commands: args.commands,
+        targets: args.targets.max(1),
         seed: args.seed,
         ..EvalOptions::default()
     };
@@ -164,6 +174,77 @@ fn run() -> pfg::Result<()> {
             .filter(|x| (lo..hi).contains(&x.command.vx.hypot(x.command.vy)))
             .collect();
         row(&format!("|c_v| in [{lo}, {hi})"), &f);
+    }
+    if args.targets > 0 {
+        reaching(&mut env, &mut policy, &options)?;
+    }
+    Ok(())
+}
+
+/// The trunk's yaw while the arm reaches: per target round the mean |ω_z| and the net yaw turn.
+fn reaching(
+    env: &mut pfg::task::LocoManip,
+    policy: &mut DeployedPolicy,
+    options: &EvalOptions,
+) -> pfg::Result<()> {
+    let n = env.spec().num_envs;
+    let cdt = env.sim().options().sim.control_dt();
+    env.reset(options.seed)?;
+    let nominal = env.sim().nominal_state().trunk_pose;
+    let targets = pose_targets(env.arm_feasibility(), &nominal, options);
+    let steps = options.pose_round_steps(cdt);
+    // Per target: (mean |ω_z|, |net yaw turn|, final position error).
+    let mut rows: Vec<(Real, Real, Real)> = Vec::new();
+    let mut falls = 0;
+    for chunk in targets.chunks(n) {
+        start_pose_round(env, chunk, options);
+        let yaw0: Vec<Real> = (0..chunk.len())
+            .map(|i| env.sim().readout(i).trunk_pose.rotation.euler_angles().2)
+            .collect();
+        let mut abs_wz = vec![0.0; chunk.len()];
+        let fell = run_round(env, policy, steps, |e, _| {
+            for (i, a) in abs_wz.iter_mut().enumerate() {
+                *a += e.sim().readout(i).trunk_ang_vel_body.z.abs() / steps as Real;
+            }
+        })?;
+        for (i, t) in chunk.iter().enumerate() {
+            if fell[i] {
+                falls += 1;
+                continue;
+            }
+            let r = env.sim().readout(i);
+            let turn = r.trunk_pose.rotation.euler_angles().2 - yaw0[i];
+            let turn = (turn + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
+                - std::f64::consts::PI;
+            let err = ee_errors(r, t).0;
+            rows.push((abs_wz[i], turn.abs(), err));
+        }
+    }
+    let m = |f: fn(&(Real, Real, Real)) -> Real, sel: &[&(Real, Real, Real)]| {
+        mean(&sel.iter().map(|x| f(x)).collect::<Vec<_>>())
+    };
+    println!();
+    println!(
+        "{} targets, {falls} fell: the trunk while the arm reaches",
+        targets.len()
+    );
+    println!("| targets | n | mean abs(ω_z) [rad/s] | net yaw turn [rad] | final pos. error [m] |");
+    println!("|---|---|---|---|---|");
+    let mut sorted: Vec<&(Real, Real, Real)> = rows.iter().collect();
+    sorted.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let half = sorted.len() / 2;
+    for (label, sel) in [
+        ("all", &sorted[..]),
+        ("the half that turned less", &sorted[..half]),
+        ("the half that turned more", &sorted[half..]),
+    ] {
+        println!(
+            "| {label} | {} | {:.3} | {:.3} | {:.3} |",
+            sel.len(),
+            m(|x| x.0, sel),
+            m(|x| x.1, sel),
+            m(|x| x.2, sel)
+        );
     }
     Ok(())
 }
