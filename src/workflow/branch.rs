@@ -44,7 +44,7 @@ pub const BRANCHABLE_FIELDS: [&str; 4] = [
 /// A branch's provenance, kept in the branch folder as `branch.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BranchRecord {
-    /// The run folder branched from.
+    /// The run folder branched from, as given.
     pub from: PathBuf,
     /// Iterations the source had trained (the branch point).
     pub iteration: usize,
@@ -161,7 +161,7 @@ pub fn prepare_branch(from: &Path, cfg: &TrainConfig) -> Result<BranchRecord> {
     }
     save_config(cfg)?;
     let record = BranchRecord {
-        from: std::fs::canonicalize(from).unwrap_or_else(|_| from.to_path_buf()),
+        from: from.to_path_buf(),
         iteration: summary.iteration,
         env_steps: summary.env_steps,
         differences: differences
