@@ -185,6 +185,18 @@ fn what_a_branch_may_not_change_is_refused_before_anything_is_written() {
     );
     let e = message(&config(&stage1, 4, &[]));
     assert!(e.contains("is the run branched from"), "{e}");
+    // An [env] change the checkpoint does not load into (an extension reward term, the actor's
+    // lean item: other reward terms or observation sizes) is refused up front too.
+    for env in [
+        "env.rewards.weights.position_fine=0.3",
+        "env.soft_feasibility.actor_lean=true",
+    ] {
+        let e = message(&config(&dest, 4, &[env]));
+        assert!(
+            e.contains("does not load into the branch's env"),
+            "{env}: {e}"
+        );
+    }
     let missing = b.join("no-such-run");
     let e = prepare_branch(&missing, &config(&dest, 4, &[]))
         .unwrap_err()

@@ -15,8 +15,9 @@
 //! configuration are one run (`tests/branch.rs`).
 //!
 //! What may differ from the source run: anything under `[env]` that keeps the observation and
-//! action layouts (reward weights and blends, curricula, command ranges, randomisation, the
-//! planner), `task.iterations` (the branch ends at that many iterations *in total*, as the
+//! action layouts and the reward terms and streams (reward weights and blends, curricula,
+//! command ranges, randomisation, the planner; checked by loading the checkpoint into the new
+//! env before anything is written), `task.iterations` (the branch ends at that many iterations *in total*, as the
 //! configuration trained from scratch would) and the runner's folder, checkpoint interval
 //! and progress bar. The learner (`[ppo]`), the networks (`[policy]`), the task, its env count,
 //! the robot and the seed are the checkpoint's, and a difference there is an error naming each
@@ -27,9 +28,11 @@
 //! (the source folder, the iteration and the configuration differences).
 
 use super::run_dir::{io, save_config, train_task_on};
-use crate::config::{FieldDifference, TrainConfig};
+use crate::config::{FieldDifference, TaskName, TrainConfig};
 use crate::error::{Error, Result};
-use crate::rl::checkpoint_summary;
+use crate::rl::envs::Pendulum;
+use crate::rl::{Runner, checkpoint_summary};
+use crate::task::LocoManip;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -70,9 +73,10 @@ fn refuse(what: impl Into<String>, message: impl Into<String>) -> Error {
 /// source's checkpoint and its logs up to the branch point, the new `config.toml` and
 /// `branch.json`. Refused, before anything is written: a `from` without a checkpoint or
 /// `config.toml`, a source of several ranks, a branch folder that is the source or already
-/// holds a checkpoint, `task.iterations` not beyond the branch point, and any difference outside
+/// holds a checkpoint, `task.iterations` not beyond the branch point, any difference outside
 /// `[env]` and [`BRANCHABLE_FIELDS`] (the learner and network fields compared against what the
-/// checkpoint trained).
+/// checkpoint trained), and an `[env]` the checkpoint does not load into (other observation or
+/// action layouts, reward terms or streams: the checkpoint is loaded into the new env first).
 pub fn prepare_branch(from: &Path, cfg: &TrainConfig) -> Result<BranchRecord> {
     let dest = &cfg.runner.dir;
     let summary = checkpoint_summary(from)?;
@@ -149,6 +153,18 @@ pub fn prepare_branch(from: &Path, cfg: &TrainConfig) -> Result<BranchRecord> {
             ),
         ));
     }
+    // The checkpoint must load into the branch's env (observation and action layouts, reward
+    // terms and streams): tried on the source folder, which loading does not write to.
+    check_loads(from, cfg).map_err(|e| {
+        refuse(
+            "--branch-from",
+            format!(
+                "{}'s checkpoint does not load into the branch's env ({e}); a branch may change \
+                 [env] only where the observations, actions and reward terms stay the same",
+                from.display()
+            ),
+        )
+    })?;
     io(dest, std::fs::create_dir_all(dest))?;
     copy_atomically(&from.join(&summary.tensors), &dest.join(&summary.tensors))?;
     for log in ["log.csv", "terms.csv"] {
@@ -157,6 +173,8 @@ pub fn prepare_branch(from: &Path, cfg: &TrainConfig) -> Result<BranchRecord> {
             let text = io(&path, std::fs::read_to_string(&path))?;
             let kept = rows_before(&text, summary.iteration, &path)?;
             super::report::write_atomically(&dest.join(log), kept.as_bytes())?;
+        } else if dest.join(log).exists() {
+            io(&dest.join(log), std::fs::remove_file(dest.join(log)))?;
         }
     }
     save_config(cfg)?;
@@ -188,9 +206,22 @@ pub fn train_branched(from: &Path, cfg: &TrainConfig) -> Result<Vec<super::Final
     train_task_on(&leg, true, None)
 }
 
+/// Loads the checkpoint in `from` into the env `cfg` builds, writing nothing.
+fn check_loads(from: &Path, cfg: &TrainConfig) -> Result<()> {
+    match cfg.task.name {
+        TaskName::Pendulum => Runner::resume(from, Pendulum::new(cfg.task.num_envs)).map(|_| ()),
+        TaskName::LocoManip => {
+            let env = LocoManip::for_robot(cfg.env.clone(), cfg.task.num_envs, &cfg.robot)?;
+            Runner::resume(from, env).map(|_| ())
+        }
+    }
+}
+
 /// Copies `from` to `to` through `<to>.tmp` and a rename.
 fn copy_atomically(from: &Path, to: &Path) -> Result<()> {
-    let tmp = to.with_extension("tmp");
+    let mut tmp = to.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
     io(from, std::fs::copy(from, &tmp))?;
     io(to, std::fs::rename(&tmp, to))
 }
