@@ -23,10 +23,10 @@ mod common;
 use clap::Parser;
 use pfg::math::Real;
 use pfg::rl::{DeployedPolicy, VecEnv};
-use pfg::task::eval::{EvalOptions, ee_errors, pose_targets, run_round, start_pose_round};
+use pfg::task::eval::{
+    EvalOptions, ee_errors, pose_targets, run_round, start_pose_round, velocity_commands,
+};
 use pfg::task::{HOLD_FOREVER, VelocityCommand};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 
 #[derive(Parser, Debug)]
 #[command(about = "Splits a run's velocity-tracking errors into bias and wobble")]
@@ -83,15 +83,8 @@ fn run() -> pfg::Result<()> {
     let cdt = env.sim().options().sim.control_dt();
     let steps = (options.command_s / cdt).round() as usize;
     let measure_from = steps.saturating_sub((options.measure_s / cdt).round() as usize);
-    let c = options.command_range;
-    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
-    let commands: Vec<VelocityCommand> = (0..args.commands)
-        .map(|_| VelocityCommand {
-            vx: rng.random_range(-c..=c),
-            vy: rng.random_range(-c..=c),
-            wz: rng.random_range(-c..=c),
-        })
-        .collect();
+    // The evaluation's own commands (`pfg eval --seed` draws the same set).
+    let commands = velocity_commands(&options);
     env.reset(args.seed.wrapping_add(1))?;
     let mut figures = Vec::new();
     let mut falls = 0;

@@ -502,6 +502,20 @@ pub fn evaluate_pose_tracking(
     })
 }
 
+/// The velocity-tracking commands: `options.commands` draws uniform in `±command_range` on vx,
+/// vy and ω_z, from `options.seed` (the same set for every run evaluated with the same options).
+pub fn velocity_commands(options: &EvalOptions) -> Vec<VelocityCommand> {
+    let mut rng = ChaCha8Rng::seed_from_u64(options.seed ^ VELOCITY_COMMAND_SALT);
+    let c = options.command_range;
+    (0..options.commands)
+        .map(|_| VelocityCommand {
+            vx: rng.random_range(-c..=c),
+            vy: rng.random_range(-c..=c),
+            wz: rng.random_range(-c..=c),
+        })
+        .collect()
+}
+
 /// Velocity tracking: each command (uniform in `±command_range` on vx, vy, ω_z) is run for
 /// `command_s` with the arm holding its pose; errors are averaged over the last `measure_s`.
 pub fn evaluate_velocity_tracking(
@@ -513,16 +527,8 @@ pub fn evaluate_velocity_tracking(
     let n = env.spec().num_envs;
     let cdt = env.sim().options().sim.control_dt();
     let sigma = env.config().rewards.params.lin_vel_sigma;
-    let mut rng = ChaCha8Rng::seed_from_u64(options.seed ^ VELOCITY_COMMAND_SALT);
     env.reset(options.seed.wrapping_add(1))?;
-    let c = options.command_range;
-    let commands: Vec<VelocityCommand> = (0..options.commands)
-        .map(|_| VelocityCommand {
-            vx: rng.random_range(-c..=c),
-            vy: rng.random_range(-c..=c),
-            wz: rng.random_range(-c..=c),
-        })
-        .collect();
+    let commands = velocity_commands(options);
     let steps = (options.command_s / cdt).round() as usize;
     let measure_from = steps.saturating_sub((options.measure_s / cdt).round() as usize);
     let (mut lin, mut ang, mut rew) = (Vec::new(), Vec::new(), Vec::new());
