@@ -2,8 +2,9 @@
 //! pendulum (whose state the checkpoint holds whole) a branch with the source's own
 //! configuration is the uninterrupted run, row for row and tensor for tensor; on the
 //! loco-manipulation task two branches of one source are identical, and one under a changed
-//! reward weight pays that term more (every other alike) on the same first rollout; what a
-//! branch may not change is refused, naming the field.
+//! reward weight pays that term more (every other alike) on the same first rollout; a branch
+//! under a new std ceiling acts under it and is the uninterrupted run of its configuration;
+//! what a branch may not change is refused, naming the field.
 
 use pfg::config::TrainConfig;
 use pfg::workflow::{prepare_branch, train_branched, train_configured};
@@ -105,6 +106,67 @@ fn a_branch_with_the_source_configuration_is_the_uninterrupted_run() {
     assert_eq!(record.differences, ["task.iterations: 3 → 6"]);
     // The source is left as it was.
     assert_eq!(log_rows(&stage1).len(), 3);
+    let _ = std::fs::remove_dir_all(&b);
+}
+
+#[test]
+fn a_branch_under_a_new_std_ceiling_acts_and_resumes_under_it() {
+    let b = base().join("ceiling");
+    let (stage1, branch, whole) = (b.join("stage1"), b.join("branch"), b.join("whole"));
+    // A ceiling of 0.2 on the pendulum's one action from iteration 3: the source never had one.
+    let ceiling = [
+        "policy.std_ceiling.actions=[0]",
+        "policy.std_ceiling.from=5.0",
+        "policy.std_ceiling.to=0.2",
+        "policy.std_ceiling.start_iteration=3",
+        "policy.std_ceiling.end_iteration=3",
+    ];
+    let pendulum = |dir: &Path, n, extra: &[&str]| small("pendulum", dir, n, extra);
+    train_configured(&pendulum(&stage1, 3, &[]), false).unwrap();
+    train_branched(&stage1, &pendulum(&branch, 6, &ceiling)).unwrap();
+    // The uninterrupted run of the branch's configuration is the branch (the ceiling is 5.0,
+    // above the pendulum's std, until the branch point), row for row and tensor for tensor.
+    train_configured(&pendulum(&whole, 6, &ceiling), false).unwrap();
+    assert_eq!(log_rows(&branch), log_rows(&whole));
+    assert_eq!(tensors(&branch), tensors(&whole));
+    let std_column = |dir: &Path| -> Vec<f64> {
+        let text = std::fs::read_to_string(dir.join("log.csv")).unwrap();
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let c = header.iter().position(|h| *h == "std").unwrap();
+        lines
+            .map(|l| l.split(',').nth(c).unwrap().parse().unwrap())
+            .collect()
+    };
+    let s = std_column(&branch);
+    assert!(s[..3].iter().all(|&x| x > 0.2 + 1e-3), "{s:?}");
+    assert!(s[3..].iter().all(|&x| (x - 0.2).abs() < 1e-6), "{s:?}");
+    // The branch's checkpoint carries the ceiling, so a resume of it continues under it.
+    let summary = pfg::rl::checkpoint_summary(&branch).unwrap();
+    assert_eq!(summary.policy.std_ceiling.to, 0.2);
+    assert_eq!(summary.policy.std_ceiling.actions, vec![0]);
+    let record: pfg::workflow::BranchRecord =
+        serde_json::from_str(&std::fs::read_to_string(branch.join("branch.json")).unwrap())
+            .unwrap();
+    assert!(
+        record
+            .differences
+            .contains(&"policy.std_ceiling.actions: [] → [0]".to_string()),
+        "{:?}",
+        record.differences
+    );
+    // A ceiling on an action the env lacks is refused before the folder is written.
+    let bad = b.join("bad");
+    let mut wrong = ceiling.to_vec();
+    wrong[0] = "policy.std_ceiling.actions=[3]";
+    let e = prepare_branch(&stage1, &pendulum(&bad, 6, &wrong))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("policy.std_ceiling.actions") && e.contains("action 3"),
+        "{e}"
+    );
+    assert!(!bad.exists());
     let _ = std::fs::remove_dir_all(&b);
 }
 

@@ -100,7 +100,7 @@ fn every_range_refuses_a_value_outside_it() {
         refused += 1;
     }
     assert!(refused > 100, "only {refused} ranges probed");
-    // Seeds and iteration counts that may be anything from 0 up.
+    // Seeds, iteration counts and action indices that may be anything from 0 up.
     for p in &unbounded {
         assert!(
             [
@@ -111,7 +111,10 @@ fn every_range_refuses_a_value_outside_it() {
                 "curriculum_iterations",
                 "start_iteration",
                 "end_iteration",
-                "checkpoint_every"
+                "checkpoint_every",
+                // Action indices: bounded by the robot's action count, checked when the
+                // learner is built (`std_ceiling_caps_only_its_dims_and_stops_their_gradient`).
+                "std_ceiling.actions"
             ]
             .iter()
             .any(|s| p.ends_with(s)),

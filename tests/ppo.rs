@@ -634,6 +634,7 @@ fn std_ceiling_falls_linearly_over_its_window() {
         to: 0.3,
         start_iteration: 10,
         end_iteration: 20,
+        ..StdCeiling::default()
     };
     for (t, want) in [
         (0, 1.0f32),
@@ -667,6 +668,7 @@ fn std_ceiling_caps_only_its_dims_and_stops_their_gradient() {
             to: 0.3,
             start_iteration: 0,
             end_iteration: 4,
+            ..pfg::rl::StdCeiling::default()
         },
         ..PolicyConfig::default()
     };
@@ -713,6 +715,54 @@ fn std_ceiling_caps_only_its_dims_and_stops_their_gradient() {
 }
 
 #[test]
+fn std_ceiling_moves_each_listed_dim_between_its_own_values() {
+    let cfg = PolicyConfig {
+        actor_hidden: vec![8],
+        critic_hidden: vec![8],
+        init_std: 0.8,
+        std_ceiling: pfg::rl::StdCeiling {
+            actions: vec![0, 2],
+            from: 1.0,
+            from_per_action: vec![1.0, 0.6],
+            to: 0.3,
+            to_per_action: vec![0.5, 0.2],
+            start_iteration: 0,
+            end_iteration: 4,
+        },
+        ..PolicyConfig::default()
+    };
+    let vb = VarBuilder::from_varmap(&VarMap::new(), DType::F32, &Device::Cpu);
+    let ac = ActorCritic::new(&cfg, 3, 3, 3, 1, vb).unwrap();
+    // Dim 2 starts under its own ceiling 0.6; halfway the ceilings are 0.75 and 0.4; at the
+    // end 0.5 and 0.2; dim 1 is not listed.
+    for (t, want) in [
+        (0u64, [0.8f32, 0.8, 0.6]),
+        (2, [0.75, 0.8, 0.4]),
+        (4, [0.5, 0.8, 0.2]),
+    ] {
+        let s: Vec<f32> = ac.std_at(t).unwrap().to_vec1().unwrap();
+        for (g, w) in s.iter().zip(want) {
+            assert!((g - w).abs() < 1e-6, "t = {t}: {s:?}");
+        }
+    }
+    let mut bad = cfg.clone();
+    bad.std_ceiling.to_per_action = vec![0.5];
+    let e = bad.validate().unwrap_err().to_string();
+    assert!(
+        e.contains("policy.std_ceiling.to_per_action") && e.contains("1 values for 2"),
+        "{e}"
+    );
+    let mut bad = cfg.clone();
+    bad.std_ceiling.from_per_action = vec![1.0, 0.6, 0.6];
+    let e = bad.validate().unwrap_err().to_string();
+    assert!(e.contains("policy.std_ceiling.from_per_action"), "{e}");
+    let mut bad = cfg;
+    bad.std_ceiling.to_per_action = vec![0.5, 0.001];
+    let e = bad.validate().unwrap_err().to_string();
+    assert!(e.contains("std_ceiling") && e.contains("0.001"), "{e}");
+}
+
+#[test]
 fn rollouts_act_under_the_std_ceiling_of_their_iteration() {
     let (cfg, mut pol) = small();
     pol.std_ceiling = pfg::rl::StdCeiling {
@@ -721,6 +771,7 @@ fn rollouts_act_under_the_std_ceiling_of_their_iteration() {
         to: 0.2,
         start_iteration: 0,
         end_iteration: 2,
+        ..pfg::rl::StdCeiling::default()
     };
     let mut env = Pendulum::new(4);
     let mut ppo = Ppo::new(cfg, &pol, env.spec(), 3).unwrap();

@@ -171,6 +171,13 @@ pub(super) fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
     let b = &e.rewards.blend;
     c.real("env.rewards.blend.from", b.from, I::NON_NEGATIVE);
     c.real("env.rewards.blend.to", b.to, I::NON_NEGATIVE);
+    for (name, to) in &b.to_by_term {
+        c.real(
+            &format!("env.rewards.blend.to_by_term.{name}"),
+            *to,
+            I::NON_NEGATIVE,
+        );
+    }
     c.int(
         "env.rewards.blend.start_iteration",
         b.start_iteration as u64,

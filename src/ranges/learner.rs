@@ -146,6 +146,15 @@ pub fn check_train_config(cfg: &TrainConfig, c: &mut Checker) {
     let ceil = &pol.std_ceiling;
     c.real("policy.std_ceiling.from", ceil.from as f64, I::POSITIVE);
     c.real("policy.std_ceiling.to", ceil.to as f64, I::POSITIVE);
+    for (name, v) in [
+        ("from_per_action", &ceil.from_per_action),
+        ("to_per_action", &ceil.to_per_action),
+    ] {
+        if !v.is_empty() {
+            let v: Vec<f64> = v.iter().map(|&x| x as f64).collect();
+            c.reals(&format!("policy.std_ceiling.{name}"), &v, I::POSITIVE);
+        }
+    }
     c.int(
         "policy.std_ceiling.start_iteration",
         ceil.start_iteration,

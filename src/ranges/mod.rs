@@ -234,7 +234,8 @@ impl Checker {
 }
 
 /// The defaults with every optional section switched on (a rank count, advantage mixing, ROA,
-/// symmetry, per-action stds and entropy, a nominal stance and a per-joint gain override), so that a
+/// symmetry, per-action stds and entropy, a nominal stance, a per-joint gain override, a
+/// per-term blend target and a per-action std ceiling), so that a
 /// range table or check of it lists every field there is.
 pub fn every_section_on() -> TrainConfig {
     let mut cfg = TrainConfig::default();
@@ -247,6 +248,14 @@ pub fn every_section_on() -> TrainConfig {
     cfg.env.sim.nominal_q = Some(vec![0.0; 3]);
     let gains = crate::sim::Gains { kp: 30.0, kd: 1.0 };
     cfg.env.sim.sim.pd.overrides.insert("joint1".into(), gains);
+    cfg.env
+        .rewards
+        .blend
+        .to_by_term
+        .insert("pose_tracking".into(), 1.0);
+    cfg.policy.std_ceiling.actions = vec![0];
+    cfg.policy.std_ceiling.from_per_action = vec![1.0];
+    cfg.policy.std_ceiling.to_per_action = vec![0.3];
     cfg
 }
 

@@ -5,27 +5,41 @@
 use crate::error::{Error, Result};
 use crate::math::Real;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 
 /// `[env.rewards.blend]`: the listed terms' weights are multiplied by
 /// `s = from + (to − from) · h(x)`, `x = (iteration − start_iteration) / (end_iteration −
 /// start_iteration)` clamped to \[0, 1\], `h(x) = 3x² − 2x³` (smoothstep: no kink where the
-/// window opens or closes; `start_iteration = end_iteration` is a step). The scale follows
-/// from the iterations done, so a resumed run continues it; it is logged per iteration as
-/// `reward_blend` in `terms.csv`, and the per-term sums there are of the scaled weights (what
-/// the policy was paid). Off by default.
+/// window opens or closes; `start_iteration = end_iteration` is a step). A term named in
+/// `to_by_term` ends at its own scale there, `s_t = from + (to_t − from) · h(x)`, over the same
+/// window. The scale follows from the iterations done, so a resumed run continues it; `s` (of
+/// `to`) is logged per iteration as `reward_blend` in `terms.csv`, and the per-term sums there
+/// are of the scaled weights (what the policy was paid). Off by default.
+///
+/// ```toml
+/// [env.rewards.blend]            # yaw rate and pose doubled, linear velocity × 1.5
+/// enabled = true
+/// terms = ["angular_velocity", "pose_tracking", "linear_velocity"]
+/// from = 1.0
+/// to = 2.0
+/// to_by_term = { linear_velocity = 1.5 }
+/// start_iteration = 2000
+/// end_iteration = 2200
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RewardBlend {
     /// Master switch (default false).
     pub enabled: bool,
-    /// The blended terms, by name (default: `pose_tracking`, Table II's pose term;
-    /// `linear_velocity` cannot be blended — the velocity-tracking logs and the gated
-    /// curriculum read its weight).
+    /// The blended terms, by name (default: `pose_tracking`, Table II's pose term).
     pub terms: Vec<String>,
     /// Scale before the window (default 0).
     pub from: Real,
     /// Scale after it (default 1).
     pub to: Real,
+    /// Scales after the window of some of `terms`, by name, in place of `to` (default none).
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub to_by_term: BTreeMap<String, Real>,
     /// Iterations done when the window opens (default 0).
     pub start_iteration: usize,
     /// Iterations done when it closes (default 0).
@@ -39,6 +53,7 @@ impl Default for RewardBlend {
             terms: vec!["pose_tracking".into()],
             from: 0.0,
             to: 1.0,
+            to_by_term: BTreeMap::new(),
             start_iteration: 0,
             end_iteration: 0,
         }
@@ -46,8 +61,25 @@ impl Default for RewardBlend {
 }
 
 impl RewardBlend {
-    /// The scale after `iteration` training iterations (1 when off).
+    /// The scale of the terms that end at `to`, after `iteration` training iterations (1 when
+    /// off).
     pub fn scale(&self, iteration: usize) -> Real {
+        self.scale_towards(self.to, iteration)
+    }
+
+    /// The scale of term `name` after `iteration` training iterations: towards its
+    /// `to_by_term` entry, else `to` (1 when off).
+    pub fn term_scale(&self, name: &str, iteration: usize) -> Real {
+        self.scale_towards(self.term_to(name), iteration)
+    }
+
+    /// Term `name`'s scale after the window.
+    pub fn term_to(&self, name: &str) -> Real {
+        self.to_by_term.get(name).copied().unwrap_or(self.to)
+    }
+
+    /// `from + (to − from) · h(x)` after `iteration` iterations (1 when off).
+    pub fn scale_towards(&self, to: Real, iteration: usize) -> Real {
         if !self.enabled {
             return 1.0;
         }
@@ -59,11 +91,11 @@ impl RewardBlend {
             (iteration - self.start_iteration) as Real
                 / (self.end_iteration - self.start_iteration) as Real
         };
-        self.from + (self.to - self.from) * x * x * (3.0 - 2.0 * x)
+        self.from + (to - self.from) * x * x * (3.0 - 2.0 * x)
     }
 
-    /// Checks the window and scales, and that every term is one of `known` (the env's terms)
-    /// and not `linear_velocity`; returns the blended terms' indices in `known`.
+    /// Checks the window and scales, that every term is one of `known` (the env's terms) and
+    /// every `to_by_term` name one of `terms`; returns the blended terms' indices in `known`.
     pub fn validate(&self, known: &[&str]) -> Result<Vec<usize>> {
         let bad = |what: &str, message: String| {
             Err(Error::InvalidArgument {
@@ -92,16 +124,25 @@ impl RewardBlend {
         if self.terms.is_empty() {
             return bad("terms", "no term to blend".into());
         }
-        let mut out = Vec::with_capacity(self.terms.len());
-        for name in &self.terms {
-            if name == "linear_velocity" {
+        for (name, &to) in &self.to_by_term {
+            if !(to.is_finite() && to >= 0.0) {
                 return bad(
-                    "terms",
-                    "linear_velocity cannot be blended: the velocity-tracking reward of the logs \
-                     and of the gated command curriculum is its sum over its weight"
-                        .into(),
+                    &format!("to_by_term.{name}"),
+                    format!("must be finite and ≥ 0, got {to}"),
                 );
             }
+            if !self.terms.contains(name) {
+                return bad(
+                    &format!("to_by_term.{name}"),
+                    format!(
+                        "'{name}' is not one of the blended terms ({}): add it to terms",
+                        self.terms.join(", ")
+                    ),
+                );
+            }
+        }
+        let mut out = Vec::with_capacity(self.terms.len());
+        for name in &self.terms {
             match known.iter().position(|k| k == name) {
                 Some(i) if !out.contains(&i) => out.push(i),
                 Some(_) => return bad("terms", format!("'{name}' is listed twice")),
@@ -167,6 +208,29 @@ mod tests {
     }
 
     #[test]
+    fn a_term_s_own_target_follows_the_same_window() {
+        let b = RewardBlend {
+            terms: vec!["pose_tracking".into(), "linear_velocity".into()],
+            to_by_term: [("linear_velocity".to_string(), 0.6)].into(),
+            ..blend()
+        };
+        for it in [0, 100, 150, 200, 250, 300, 400] {
+            assert_eq!(b.term_scale("pose_tracking", it), b.scale(it));
+            // Same h(x): (s_t − from) / (to_t − from) = (s − from) / (to − from).
+            let h = (b.scale(it) - 0.2) / 0.8;
+            assert!((b.term_scale("linear_velocity", it) - (0.2 + 0.4 * h)).abs() < 1e-12);
+        }
+        assert_eq!(b.term_scale("linear_velocity", 300), 0.6);
+        assert_eq!(b.term_to("linear_velocity"), 0.6);
+        assert_eq!(b.term_to("pose_tracking"), 1.0);
+        let off = RewardBlend {
+            enabled: false,
+            ..b
+        };
+        assert_eq!(off.term_scale("linear_velocity", 300), 1.0);
+    }
+
+    #[test]
     fn bad_blends_are_refused_by_field() {
         let known = ["linear_velocity", "pose_tracking", "kinematics"];
         assert_eq!(blend().validate(&known).unwrap(), vec![1]);
@@ -184,11 +248,25 @@ mod tests {
             e.contains("'pose_trackng' is not a reward term") && e.contains("kinematics"),
             "{e}"
         );
-        let e = err(RewardBlend {
+        let lin = RewardBlend {
             terms: vec!["linear_velocity".into()],
             ..blend()
+        };
+        assert_eq!(lin.validate(&known).unwrap(), vec![0]);
+        let e = err(RewardBlend {
+            to_by_term: [("kinematics".to_string(), 1.5)].into(),
+            ..blend()
         });
-        assert!(e.contains("linear_velocity cannot be blended"), "{e}");
+        assert!(
+            e.contains("env.rewards.blend.to_by_term.kinematics")
+                && e.contains("not one of the blended terms (pose_tracking)"),
+            "{e}"
+        );
+        let e = err(RewardBlend {
+            to_by_term: [("pose_tracking".to_string(), Real::NAN)].into(),
+            ..blend()
+        });
+        assert!(e.contains("to_by_term.pose_tracking"), "{e}");
         let e = err(RewardBlend {
             end_iteration: 10,
             ..blend()

@@ -7,11 +7,19 @@ use super::state::EnvTask;
 use crate::math::{NnReal, Real};
 
 /// An episode's mean per-step velocity-tracking reward: its `linear_velocity` term's sum,
-/// unweighted, over its steps (`None` when the term is absent or weighted 0).
+/// unweighted, over its steps (`None` when the term is absent, or weighted 0 in an episode
+/// resumed from a checkpoint that predates the unweighted sum, where the weighted sum over
+/// the current weight stands in).
 pub(super) fn velocity_tracking_reward(terms: &[Term], t: &EnvTask) -> Option<Real> {
     let l = terms.iter().position(|t| t.name == "linear_velocity")?;
-    let w = terms[l].weight;
-    (w != 0.0).then(|| t.term_sums[l] / w / t.steps.max(1) as Real)
+    let steps = t.steps.max(1) as Real;
+    match t.velocity_sum {
+        Some(sum) => Some(sum / steps),
+        None => {
+            let w = terms[l].weight;
+            (w != 0.0).then(|| t.term_sums[l] / w / steps)
+        }
+    }
 }
 
 /// The means over `ended` of each term's weighted episode sum (log order), then

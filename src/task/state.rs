@@ -83,6 +83,10 @@ pub(super) struct EnvTask {
     /// The arm actions chosen but not yet applied, oldest first (`env.arm_action_delay`).
     #[serde(default)]
     pub(super) arm_pending: VecDeque<Vec<Real>>,
+    /// The episode's sum of the unweighted `linear_velocity` term (the velocity-tracking
+    /// reward's numerator, whatever a blend does to the weight; `None` in older checkpoints).
+    #[serde(default)]
+    pub(super) velocity_sum: Option<Real>,
 }
 
 impl EnvTask {
@@ -127,6 +131,7 @@ impl EnvTask {
             steps: 0,
             term_sums: vec![0.0; terms],
             feasible_steps: 0,
+            velocity_sum: Some(0.0),
             rng,
         }
     }

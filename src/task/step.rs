@@ -72,8 +72,9 @@ impl VecEnv for LocoManip {
         }
         if !self.blend.is_empty() {
             self.blend_scale = self.cfg.rewards.blend.scale(iteration);
-            for &(k, w) in &self.blend {
-                self.rewards.set_weight(k, w * self.blend_scale);
+            for &(k, w, to) in &self.blend {
+                let scale = self.cfg.rewards.blend.scale_towards(to, iteration);
+                self.rewards.set_weight(k, w * scale);
             }
         }
     }
@@ -306,6 +307,12 @@ impl LocoManip {
                     soft_feasibility: soft,
                 };
                 let rewards = rewards.evaluate(&ctx, &mut t.term_sums);
+                if let Some(sum) = t.velocity_sum.as_mut() {
+                    let v = super::rewards::linear_velocity(&ctx);
+                    if v.is_finite() {
+                        *sum += v;
+                    }
+                }
                 t.steps += 1;
                 if t.feasible {
                     t.feasible_steps += 1;

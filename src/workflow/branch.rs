@@ -31,7 +31,7 @@ use super::run_dir::{io, save_config, train_task_on};
 use crate::config::{FieldDifference, TaskName, TrainConfig};
 use crate::error::{Error, Result};
 use crate::rl::envs::Pendulum;
-use crate::rl::{Runner, checkpoint_summary};
+use crate::rl::{Runner, VecEnv, checkpoint_summary};
 use crate::task::LocoManip;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -57,9 +57,16 @@ pub struct BranchRecord {
     pub differences: Vec<String>,
 }
 
+/// The learner settings a branch may change besides `[env]`: schedules over the training, not
+/// the networks or the optimiser (the branch's value replaces the checkpoint's, and a resume of
+/// the branch keeps it).
+pub const BRANCHABLE_PREFIXES: [&str; 1] = ["policy.std_ceiling."];
+
 /// Whether a branch may change `path`.
 fn branchable(path: &str) -> bool {
-    path.starts_with("env.") || BRANCHABLE_FIELDS.contains(&path)
+    path.starts_with("env.")
+        || BRANCHABLE_PREFIXES.iter().any(|p| path.starts_with(p))
+        || BRANCHABLE_FIELDS.contains(&path)
 }
 
 fn refuse(what: impl Into<String>, message: impl Into<String>) -> Error {
@@ -147,7 +154,7 @@ pub fn prepare_branch(from: &Path, cfg: &TrainConfig) -> Result<BranchRecord> {
             "--branch-from",
             format!(
                 "a branch continues the source's learner, networks, task and seed; these fields \
-                 differ: {}. A branch may change [env] and {}",
+                 differ: {}. A branch may change [env], [policy.std_ceiling] and {}",
                 list.join("; "),
                 BRANCHABLE_FIELDS.join(", ")
             ),
@@ -191,8 +198,32 @@ pub fn prepare_branch(from: &Path, cfg: &TrainConfig) -> Result<BranchRecord> {
     let text =
         serde_json::to_string_pretty(&record).map_err(|e| refuse("branch.json", e.to_string()))?;
     super::report::write_atomically(&dest.join("branch.json"), text.as_bytes())?;
-    // The checkpoint JSON last: its presence makes the folder a run.
-    copy_atomically(&from.join("checkpoint.json"), &dest.join("checkpoint.json"))?;
+    // The checkpoint JSON last: its presence makes the folder a run. A changed std ceiling is
+    // written into it, so the branch (and any resume of it) learns under the new schedule.
+    if cfg.policy.std_ceiling == summary.policy.std_ceiling {
+        copy_atomically(&from.join("checkpoint.json"), &dest.join("checkpoint.json"))?;
+    } else {
+        let path = from.join("checkpoint.json");
+        let text = io(&path, std::fs::read_to_string(&path))?;
+        let mut meta: serde_json::Value = serde_json::from_str(&text)
+            .map_err(|e| refuse(path.display().to_string(), e.to_string()))?;
+        let ceiling = serde_json::to_value(&cfg.policy.std_ceiling)
+            .map_err(|e| refuse("policy.std_ceiling", e.to_string()))?;
+        match meta.get_mut("policy").and_then(|p| p.as_object_mut()) {
+            Some(policy) => {
+                policy.insert("std_ceiling".into(), ceiling);
+            }
+            None => {
+                return Err(refuse(
+                    path.display().to_string(),
+                    "no policy section to write the branch's std ceiling into",
+                ));
+            }
+        }
+        let text =
+            serde_json::to_string(&meta).map_err(|e| refuse("checkpoint.json", e.to_string()))?;
+        super::report::write_atomically(&dest.join("checkpoint.json"), text.as_bytes())?;
+    }
     Ok(record)
 }
 
@@ -206,14 +237,36 @@ pub fn train_branched(from: &Path, cfg: &TrainConfig) -> Result<Vec<super::Final
     train_task_on(&leg, true, None)
 }
 
-/// Loads the checkpoint in `from` into the env `cfg` builds, writing nothing.
+/// Loads the checkpoint in `from` into the env `cfg` builds, writing nothing; checks the
+/// branch's std ceiling against the env's actions.
 fn check_loads(from: &Path, cfg: &TrainConfig) -> Result<()> {
-    match cfg.task.name {
-        TaskName::Pendulum => Runner::resume(from, Pendulum::new(cfg.task.num_envs)).map(|_| ()),
+    let actions = match cfg.task.name {
+        TaskName::Pendulum => {
+            let env = Pendulum::new(cfg.task.num_envs);
+            let actions = env.spec().actions;
+            Runner::resume(from, env)?;
+            actions
+        }
         TaskName::LocoManip => {
             let env = LocoManip::for_robot(cfg.env.clone(), cfg.task.num_envs, &cfg.robot)?;
-            Runner::resume(from, env).map(|_| ())
+            let actions = env.spec().actions;
+            Runner::resume(from, env)?;
+            actions
         }
+    };
+    cfg.policy.validate()?;
+    match cfg
+        .policy
+        .std_ceiling
+        .actions
+        .iter()
+        .find(|&&j| j >= actions)
+    {
+        Some(j) => Err(refuse(
+            "policy.std_ceiling.actions",
+            format!("action {j} does not exist: the env has {actions} actions"),
+        )),
+        None => Ok(()),
     }
 }
 
@@ -265,6 +318,7 @@ mod tests {
     fn only_env_and_the_runner_s_reporting_may_differ() {
         assert!(branchable("env.rewards.weights.angular_velocity"));
         assert!(branchable("task.iterations"));
+        assert!(branchable("policy.std_ceiling.to_per_action"));
         for fixed in [
             "ppo.learning_rate",
             "policy.actor_hidden",

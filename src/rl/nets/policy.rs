@@ -48,7 +48,9 @@ pub struct PolicyConfig {
 /// they have). The std of a listed dim is `min(clamp(exp(log_std), min_std, max_std), c(t))`
 /// with
 ///
-/// `c(t) = from` for `t ≤ start_iteration`, `to` for `t ≥ end_iteration`, linear between,
+/// `c(t) = from` for `t ≤ start_iteration`, `to` for `t ≥ end_iteration`, linear between
+/// (`from_per_action[k]` and `to_per_action[k]` in place of `from` and `to` for the `k`-th
+/// listed dim when given, over the same window),
 ///
 /// `t` the number of updates done (so the rollout of iteration `t` and its update act and
 /// learn under the same `c(t)`; a resumed run continues the schedule exactly). Below the
@@ -63,8 +65,16 @@ pub struct StdCeiling {
     pub actions: Vec<usize>,
     /// The ceiling up to `start_iteration`. Default 1.0.
     pub from: NnReal,
+    /// The ceiling up to `start_iteration` of each listed dim, in `actions` order, in place of
+    /// `from`. Default empty: `from` for every dim.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub from_per_action: Vec<NnReal>,
     /// The ceiling from `end_iteration` on. Default 0.3.
     pub to: NnReal,
+    /// The ceiling from `end_iteration` on of each listed dim, in `actions` order, in place of
+    /// `to` (e.g. the legs at 0.5 and the arm at 0.3). Default empty: `to` for every dim.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub to_per_action: Vec<NnReal>,
     /// Where the ceiling starts to fall (updates). Default 0.
     pub start_iteration: u64,
     /// Where it reaches `to`. Default 0 (a step at `start_iteration`).
@@ -76,7 +86,9 @@ impl Default for StdCeiling {
         StdCeiling {
             actions: Vec::new(),
             from: 1.0,
+            from_per_action: Vec::new(),
             to: 0.3,
+            to_per_action: Vec::new(),
             start_iteration: 0,
             end_iteration: 0,
         }
@@ -84,17 +96,29 @@ impl Default for StdCeiling {
 }
 
 impl StdCeiling {
-    /// The ceiling `c(t)` after `iteration` updates (see [`StdCeiling`]).
+    /// The ceiling `c(t)` after `iteration` updates (see [`StdCeiling`]), of the dims that end
+    /// at `to`.
     pub fn at(&self, iteration: u64) -> NnReal {
+        self.between(self.from, self.to, iteration)
+    }
+
+    /// The ceiling after `iteration` updates of the `k`-th listed dim (`actions[k]`).
+    pub fn at_listed(&self, k: usize, iteration: u64) -> NnReal {
+        let from = self.from_per_action.get(k).copied().unwrap_or(self.from);
+        let to = self.to_per_action.get(k).copied().unwrap_or(self.to);
+        self.between(from, to, iteration)
+    }
+
+    fn between(&self, from: NnReal, to: NnReal, iteration: u64) -> NnReal {
         if iteration <= self.start_iteration {
-            return self.from;
+            return from;
         }
         if iteration >= self.end_iteration {
-            return self.to;
+            return to;
         }
         let p = (iteration - self.start_iteration) as f64
             / (self.end_iteration - self.start_iteration) as f64;
-        (self.from as f64 + (self.to as f64 - self.from as f64) * p) as NnReal
+        (from as f64 + (to as f64 - from as f64) * p) as NnReal
     }
 }
 
@@ -155,9 +179,27 @@ impl PolicyConfig {
             });
         }
         let c = &self.std_ceiling;
+        for (name, v) in [
+            ("from_per_action", &c.from_per_action),
+            ("to_per_action", &c.to_per_action),
+        ] {
+            if !v.is_empty() && v.len() != c.actions.len() {
+                return Err(Error::InvalidArgument {
+                    what: format!("policy.std_ceiling.{name}"),
+                    message: format!(
+                        "{} values for {} listed actions: give one per entry of actions, in \
+                         its order",
+                        v.len(),
+                        c.actions.len()
+                    ),
+                });
+            }
+        }
         if !c.actions.is_empty() {
             if let Some(s) = [c.from, c.to]
                 .into_iter()
+                .chain(c.from_per_action.iter().copied())
+                .chain(c.to_per_action.iter().copied())
                 .find(|s| !(*s >= self.min_std && *s <= self.max_std))
             {
                 return Err(Error::InvalidArgument {
@@ -346,10 +388,9 @@ impl ActorCritic {
         if self.ceiling.actions.is_empty() {
             return Ok(std);
         }
-        let c = self.ceiling.at(iteration) as f64;
         let mut caps = vec![self.max_std; self.log_std.dim(0)?];
-        for &j in &self.ceiling.actions {
-            caps[j] = c;
+        for (k, &j) in self.ceiling.actions.iter().enumerate() {
+            caps[j] = self.ceiling.at_listed(k, iteration) as f64;
         }
         let caps = Tensor::new(caps.as_slice(), self.log_std.device())?.to_dtype(std.dtype())?;
         Ok(std.minimum(&caps)?)
