@@ -78,8 +78,24 @@ impl RewardBlend {
         self.to_by_term.get(name).copied().unwrap_or(self.to)
     }
 
+    /// Sets the blended terms' weights in `rewards` for `iteration`: each `(index, configured
+    /// weight)` of `blended` times its [`RewardBlend::term_scale`]. Returns the scale of `to`
+    /// (the logged `reward_blend`).
+    pub(crate) fn apply(
+        &self,
+        rewards: &mut super::rewards::RewardSet,
+        blended: &[(usize, Real)],
+        iteration: usize,
+    ) -> Real {
+        for &(k, w) in blended {
+            let scale = self.term_scale(&rewards.terms()[k].name, iteration);
+            rewards.set_weight(k, w * scale);
+        }
+        self.scale(iteration)
+    }
+
     /// `from + (to − from) · h(x)` after `iteration` iterations (1 when off).
-    pub fn scale_towards(&self, to: Real, iteration: usize) -> Real {
+    fn scale_towards(&self, to: Real, iteration: usize) -> Real {
         if !self.enabled {
             return 1.0;
         }

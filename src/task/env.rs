@@ -53,9 +53,8 @@ pub struct LocoManip {
     pub(super) levels: DrawLevels,
     /// The gated command curriculum's level and tally ([`super::config::GatedCommandCurriculum`]).
     pub(super) gate: GateState,
-    /// The blended reward terms (`env.rewards.blend`): index, configured weight and scale
-    /// after the window.
-    pub(super) blend: Vec<(usize, Real, Real)>,
+    /// The blended reward terms (`env.rewards.blend`): index and configured weight.
+    pub(super) blend: Vec<(usize, Real)>,
     /// The blend's current scale (1 when off).
     pub(super) blend_scale: Real,
     /// Where training's EE targets come from ([`super::planner::PlannerOptions::targets`]).
@@ -270,18 +269,12 @@ impl LocoManip {
             let names: Vec<&str> = rewards.terms().iter().map(|t| t.name.as_str()).collect();
             let ks = cfg.rewards.blend.validate(&names)?;
             ks.into_iter()
-                .map(|k| {
-                    let t = &rewards.terms()[k];
-                    (k, t.weight, cfg.rewards.blend.term_to(&t.name))
-                })
+                .map(|k| (k, rewards.terms()[k].weight))
                 .collect()
         } else {
             Vec::new()
         };
-        let blend_scale = cfg.rewards.blend.scale(0);
-        for &(k, w, to) in &blend {
-            rewards.set_weight(k, w * cfg.rewards.blend.scale_towards(to, 0));
-        }
+        let blend_scale = cfg.rewards.blend.apply(&mut rewards, &blend, 0);
         let levels = DrawLevels::at(&cfg, 0, 1.0);
         let targets = TargetSampler::new(
             cfg.planner.targets,

@@ -71,11 +71,11 @@ impl VecEnv for LocoManip {
             self.levels.commands = gated_ranges(&self.cfg.commands, self.gate.level);
         }
         if !self.blend.is_empty() {
-            self.blend_scale = self.cfg.rewards.blend.scale(iteration);
-            for &(k, w, to) in &self.blend {
-                let scale = self.cfg.rewards.blend.scale_towards(to, iteration);
-                self.rewards.set_weight(k, w * scale);
-            }
+            self.blend_scale =
+                self.cfg
+                    .rewards
+                    .blend
+                    .apply(&mut self.rewards, &self.blend, iteration);
         }
     }
 

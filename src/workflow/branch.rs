@@ -238,36 +238,24 @@ pub fn train_branched(from: &Path, cfg: &TrainConfig) -> Result<Vec<super::Final
 }
 
 /// Loads the checkpoint in `from` into the env `cfg` builds, writing nothing; checks the
-/// branch's std ceiling against the env's actions.
+/// branch's policy settings (its std ceiling against the env's actions).
 fn check_loads(from: &Path, cfg: &TrainConfig) -> Result<()> {
     let actions = match cfg.task.name {
-        TaskName::Pendulum => {
-            let env = Pendulum::new(cfg.task.num_envs);
-            let actions = env.spec().actions;
-            Runner::resume(from, env)?;
-            actions
-        }
-        TaskName::LocoManip => {
-            let env = LocoManip::for_robot(cfg.env.clone(), cfg.task.num_envs, &cfg.robot)?;
-            let actions = env.spec().actions;
-            Runner::resume(from, env)?;
-            actions
-        }
+        TaskName::Pendulum => resumed_actions(from, Pendulum::new(cfg.task.num_envs))?,
+        TaskName::LocoManip => resumed_actions(
+            from,
+            LocoManip::for_robot(cfg.env.clone(), cfg.task.num_envs, &cfg.robot)?,
+        )?,
     };
     cfg.policy.validate()?;
-    match cfg
-        .policy
-        .std_ceiling
-        .actions
-        .iter()
-        .find(|&&j| j >= actions)
-    {
-        Some(j) => Err(refuse(
-            "policy.std_ceiling.actions",
-            format!("action {j} does not exist: the env has {actions} actions"),
-        )),
-        None => Ok(()),
-    }
+    cfg.policy.std_ceiling.check_actions(actions)
+}
+
+/// Resumes the checkpoint in `from` into `env`; returns the env's action count.
+fn resumed_actions<E: VecEnv>(from: &Path, env: E) -> Result<usize> {
+    let actions = env.spec().actions;
+    Runner::resume(from, env)?;
+    Ok(actions)
 }
 
 /// Copies `from` to `to` through `<to>.tmp` and a rename.

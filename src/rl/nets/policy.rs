@@ -109,6 +109,19 @@ impl StdCeiling {
         self.between(from, to, iteration)
     }
 
+    /// Checks that every listed dim is one of an env's `actions` dims.
+    pub fn check_actions(&self, actions: usize) -> Result<()> {
+        match self.actions.iter().find(|&&j| j >= actions) {
+            Some(j) => Err(Error::InvalidArgument {
+                what: "policy.std_ceiling.actions".into(),
+                message: format!(
+                    "action {j} does not exist: the environment has {actions} actions"
+                ),
+            }),
+            None => Ok(()),
+        }
+    }
+
     fn between(&self, from: NnReal, to: NnReal, iteration: u64) -> NnReal {
         if iteration <= self.start_iteration {
             return from;
@@ -346,12 +359,7 @@ impl ActorCritic {
                 ),
             });
         }
-        if let Some(j) = cfg.std_ceiling.actions.iter().find(|j| **j >= actions) {
-            return Err(Error::InvalidArgument {
-                what: "policy.std_ceiling.actions".into(),
-                message: format!("dim {j} is out of range: the environment has {actions} actions"),
-            });
-        }
+        cfg.std_ceiling.check_actions(actions)?;
         let log_std =
             vb.get_with_hints(actions, "log_std", Init::Const((cfg.init_std as f64).ln()))?;
         if !per_action.is_empty() {
