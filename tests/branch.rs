@@ -69,6 +69,17 @@ fn tensors(dir: &Path) -> Vec<u8> {
     std::fs::read(dir.join(s.tensors)).unwrap()
 }
 
+/// One column of `log.csv`, a value per iteration.
+fn log_column(dir: &Path, column: &str) -> Vec<f64> {
+    let text = std::fs::read_to_string(dir.join("log.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let c = header.iter().position(|h| *h == column).unwrap();
+    lines
+        .map(|l| l.split(',').nth(c).unwrap().parse().unwrap())
+        .collect()
+}
+
 /// The `column` of `terms.csv` in the row of `iteration`.
 fn term(dir: &Path, column: &str, iteration: usize) -> f64 {
     let text = std::fs::read_to_string(dir.join("terms.csv")).unwrap();
@@ -129,16 +140,7 @@ fn a_branch_under_a_new_std_ceiling_acts_and_resumes_under_it() {
     train_configured(&pendulum(&whole, 6, &ceiling), false).unwrap();
     assert_eq!(log_rows(&branch), log_rows(&whole));
     assert_eq!(tensors(&branch), tensors(&whole));
-    let std_column = |dir: &Path| -> Vec<f64> {
-        let text = std::fs::read_to_string(dir.join("log.csv")).unwrap();
-        let mut lines = text.lines();
-        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-        let c = header.iter().position(|h| *h == "std").unwrap();
-        lines
-            .map(|l| l.split(',').nth(c).unwrap().parse().unwrap())
-            .collect()
-    };
-    let s = std_column(&branch);
+    let s = log_column(&branch, "std");
     assert!(s[..3].iter().all(|&x| x > 0.2 + 1e-3), "{s:?}");
     assert!(s[3..].iter().all(|&x| (x - 0.2).abs() < 1e-6), "{s:?}");
     // The branch's checkpoint carries the ceiling, so a resume of it continues under it.
@@ -167,6 +169,43 @@ fn a_branch_under_a_new_std_ceiling_acts_and_resumes_under_it() {
         "{e}"
     );
     assert!(!bad.exists());
+    let _ = std::fs::remove_dir_all(&b);
+}
+
+#[test]
+fn a_branch_under_a_new_learning_rate_rule_learns_and_resumes_under_it() {
+    let b = base().join("schedule");
+    let (stage1, branch) = (b.join("stage1"), b.join("branch"));
+    let pendulum = |dir: &Path, n, extra: &[&str]| small("pendulum", dir, n, extra);
+    train_configured(&pendulum(&stage1, 3, &[]), false).unwrap();
+    // Under the source's rule (KL target 0.01) the rate rises on this task; under a KL target
+    // every update overshoots it falls at every iteration from the branch point on.
+    let rule = ["ppo.schedule.kind=adaptive", "ppo.schedule.kl_target=1e-12"];
+    train_branched(&stage1, &pendulum(&branch, 6, &rule)).unwrap();
+    let (source, lr) = (
+        log_column(&stage1, "learning_rate"),
+        log_column(&branch, "learning_rate"),
+    );
+    assert_eq!(lr[..3], source[..]);
+    assert!(source[1] > source[0] && source[2] > source[1], "{source:?}");
+    assert!(lr[4] < lr[3] && lr[5] < lr[4], "{lr:?}");
+    // The branch's checkpoint carries the rule, so a resume of it continues under it.
+    let summary = pfg::rl::checkpoint_summary(&branch).unwrap();
+    match summary.ppo.schedule {
+        pfg::rl::LrSchedule::Adaptive { kl_target, .. } => assert_eq!(kl_target, 1e-12),
+        other => panic!("{other:?}"),
+    }
+    let record: pfg::workflow::BranchRecord =
+        serde_json::from_str(&std::fs::read_to_string(branch.join("branch.json")).unwrap())
+            .unwrap();
+    assert!(
+        record
+            .differences
+            .iter()
+            .any(|d| d.starts_with("ppo.schedule.kl_target: 0.01 →")),
+        "{:?}",
+        record.differences
+    );
     let _ = std::fs::remove_dir_all(&b);
 }
 

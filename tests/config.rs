@@ -54,6 +54,51 @@ fn overrides_apply_and_are_validated() {
 /// Every file in configs/ (read from the directory) parses, round-trips through TOML, and
 /// builds its environment and learner (so e.g. advantage mixing names streams the env has).
 #[test]
+fn a_learning_rate_rule_needs_only_its_kind_and_what_differs() {
+    use pfg::rl::LrSchedule;
+    // An override of one field beside the kind: the others keep rsl_rl's values.
+    let sets = [
+        "ppo.schedule.kind=\"adaptive\"".to_string(),
+        "ppo.schedule.kl_target=0.02".to_string(),
+    ];
+    let cfg = TrainConfig::from_toml_str("", "lr.toml", &sets).unwrap();
+    assert_eq!(
+        cfg.ppo.schedule,
+        LrSchedule::Adaptive {
+            kl_target: 0.02,
+            factor: 1.5,
+            min: 1e-5,
+            max: 1e-2,
+            late: None
+        }
+    );
+    assert_eq!(
+        TrainConfig::default().ppo.schedule,
+        LrSchedule::Adaptive {
+            kl_target: 0.01,
+            factor: 1.5,
+            min: 1e-5,
+            max: 1e-2,
+            late: None
+        }
+    );
+    // Without the kind the error names it and the table.
+    let e = TrainConfig::from_toml_str("[ppo.schedule]\nkl_target = 0.02\n", "lr.toml", &[])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("kind") && e.contains("ppo.schedule"), "{e}");
+    // A fixed rate takes no adaptive field.
+    let e = TrainConfig::from_toml_str(
+        "[ppo.schedule]\nkind = \"fixed\"\nkl_target = 0.02\n",
+        "lr.toml",
+        &[],
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("kl_target"), "{e}");
+}
+
+#[test]
 fn a_command_curriculum_that_ends_before_it_starts_is_an_error() {
     let text =
         "[env.commands.curriculum]\nenabled = true\nstart_iteration = 300\nend_iteration = 100\n";

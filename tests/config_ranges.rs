@@ -111,6 +111,7 @@ fn every_range_refuses_a_value_outside_it() {
                 "curriculum_iterations",
                 "start_iteration",
                 "end_iteration",
+                "from_iteration",
                 "checkpoint_every",
                 // Action indices: bounded by the robot's action count, checked when the
                 // learner is built (`std_ceiling_caps_only_its_dims_and_stops_their_gradient`).

@@ -383,6 +383,7 @@ fn kl_adaptive_learning_rate_follows_the_rsl_rl_rule() {
         factor: 1.5,
         min: 2e-4,
         max: 3e-3,
+        late: None,
     };
     let mut ppo = learner(one_step_cfg(schedule, 1e-3));
     // (measured KL, learning rate after the update)
@@ -429,7 +430,7 @@ fn kl_adaptive_learning_rate_follows_the_rsl_rl_rule() {
         lr = got;
     }
     // The fixed schedule ignores the KL.
-    let mut fixed = learner(one_step_cfg(LrSchedule::Fixed, 1e-3));
+    let mut fixed = learner(one_step_cfg(LrSchedule::Fixed {}, 1e-3));
     for kl in [0.3, 0.0001] {
         fixed.update(&rollout_with_kl(&fixed, kl)).unwrap();
         assert_eq!(fixed.learning_rate(), 1e-3);
@@ -474,7 +475,7 @@ fn norm(v: &[f64]) -> f64 {
 fn gradients_are_clipped_to_the_global_norm() {
     let dir = temp_dir("clip");
     let with_clip = |c: f64| {
-        let mut cfg = one_step_cfg(LrSchedule::Fixed, 1e-3);
+        let mut cfg = one_step_cfg(LrSchedule::Fixed {}, 1e-3);
         cfg.max_grad_norm = c;
         learner(cfg)
     };

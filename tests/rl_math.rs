@@ -538,22 +538,47 @@ fn lr_schedule_rule_on_hand_computed_cases() {
         factor: 1.5,
         min: 1e-5,
         max: 1e-2,
+        late: None,
     };
     // Above 2·target: divided; below target/2 (and > 0): multiplied; in between: kept.
-    assert_eq!(s.next(1e-3, 0.021), 1e-3 / 1.5);
-    assert_eq!(s.next(1e-3, 0.004), 1e-3 * 1.5);
-    assert_eq!(s.next(1e-3, 0.01), 1e-3);
-    assert_eq!(s.next(1e-3, 0.02), 1e-3, "2·target exactly is not above it");
+    assert_eq!(s.next(1e-3, 0.021, 0), 1e-3 / 1.5);
+    assert_eq!(s.next(1e-3, 0.004, 0), 1e-3 * 1.5);
+    assert_eq!(s.next(1e-3, 0.01, 0), 1e-3);
     assert_eq!(
-        s.next(1e-3, 0.005),
+        s.next(1e-3, 0.02, 0),
+        1e-3,
+        "2·target exactly is not above it"
+    );
+    assert_eq!(
+        s.next(1e-3, 0.005, 0),
         1e-3,
         "target/2 exactly is not below it"
     );
-    assert_eq!(s.next(1e-3, 0.0), 1e-3, "a zero KL does not raise the rate");
+    assert_eq!(
+        s.next(1e-3, 0.0, 0),
+        1e-3,
+        "a zero KL does not raise the rate"
+    );
     // Clamped to [min, max].
-    assert_eq!(s.next(1.2e-5, 1.0), 1e-5);
-    assert_eq!(s.next(8e-3, 1e-4), 1e-2);
-    assert_eq!(LrSchedule::Fixed.next(3e-4, 10.0), 3e-4);
+    assert_eq!(s.next(1.2e-5, 1.0, 0), 1e-5);
+    assert_eq!(s.next(8e-3, 1e-4, 0), 1e-2);
+    assert_eq!(LrSchedule::Fixed {}.next(3e-4, 10.0, 0), 3e-4);
+    // A late target of 0.02 from iteration 100: a KL of 0.03 lowers the rate before it and
+    // keeps it after; 0.008 keeps it before and raises it after.
+    let staged = LrSchedule::Adaptive {
+        kl_target: 0.01,
+        factor: 1.5,
+        min: 1e-5,
+        max: 1e-2,
+        late: Some(pfg::rl::LateKlTarget {
+            from_iteration: 100,
+            kl_target: 0.02,
+        }),
+    };
+    assert_eq!(staged.next(1e-3, 0.03, 99), 1e-3 / 1.5);
+    assert_eq!(staged.next(1e-3, 0.03, 100), 1e-3);
+    assert_eq!(staged.next(1e-3, 0.008, 99), 1e-3);
+    assert_eq!(staged.next(1e-3, 0.008, 5000), 1e-3 * 1.5);
 }
 
 #[test]

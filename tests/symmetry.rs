@@ -34,7 +34,7 @@ fn maps() -> MirrorMaps {
 fn cfg(symmetry: Option<SymmetryConfig>) -> PpoConfig {
     PpoConfig {
         learning_rate: 3e-3,
-        schedule: LrSchedule::Fixed,
+        schedule: LrSchedule::Fixed {},
         epochs: 1,
         minibatches: 1,
         steps_per_env: 4,

@@ -463,6 +463,7 @@ fn command_curriculum_widens_the_ranges_on_its_schedule() {
         vx: [-1.4, 1.2],
         vy: [-1.3, 1.3],
         wz: [-2.0, 2.0],
+        zero_probability: None,
     };
     assert_eq!(command_ranges(&o, 99), base);
     assert_eq!(command_ranges(&o, 100), base);
@@ -496,6 +497,7 @@ fn command_curriculum_widens_the_ranges_on_its_schedule() {
             vx: [1.0, 1.0],
             vy: [-0.5, -0.5],
             wz: [0.4, 0.4],
+            zero_probability: None,
         },
         ..Default::default()
     };
@@ -521,6 +523,66 @@ fn command_curriculum_widens_the_ranges_on_its_schedule() {
     for c in drawn(&mut env) {
         assert_eq!((c.vx, c.vy, c.wz), (1.0, -0.5, 0.4));
     }
+}
+
+#[test]
+fn the_zero_command_share_moves_over_the_curriculum_window() {
+    use pfg::task::{CommandCurriculum, CommandOptions, zero_command_probability};
+    let mut o = CommandOptions::default();
+    // Without a final share, or with the curriculum off, the configured one throughout.
+    assert_eq!(zero_command_probability(&o, 0), 0.2);
+    o.curriculum.zero_probability = Some(0.6);
+    assert_eq!(zero_command_probability(&o, 10_000), 0.2);
+    o.curriculum = CommandCurriculum {
+        enabled: true,
+        start_iteration: 100,
+        end_iteration: 300,
+        zero_probability: Some(0.6),
+        ..Default::default()
+    };
+    assert_eq!(zero_command_probability(&o, 100), 0.2);
+    // Halfway: 0.2 + 0.5 (0.6 - 0.2).
+    assert!((zero_command_probability(&o, 200) - 0.4).abs() < 1e-12);
+    assert_eq!(zero_command_probability(&o, 300), 0.6);
+    assert_eq!(zero_command_probability(&o, 5_000), 0.6);
+
+    // In the env: from never zero to always zero over iterations 10-20, commands redrawn every
+    // control step, 32 envs.
+    let mut cfg = quiet_cfg();
+    cfg.commands = CommandOptions {
+        vx: [0.5, 1.0],
+        resample_s: 0.01,
+        zero_probability: 0.0,
+        curriculum: CommandCurriculum {
+            enabled: true,
+            start_iteration: 10,
+            end_iteration: 20,
+            zero_probability: Some(1.0),
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let n = 32;
+    let mut env = LocoManip::new(cfg, n).unwrap();
+    env.reset(3).unwrap();
+    let zeros = vec![0.0; n * env.spec().actions];
+    let zero_share = |env: &mut LocoManip, steps: usize| {
+        let mut zero = 0;
+        for _ in 0..steps {
+            env.step(&zeros).unwrap();
+            zero += (0..n)
+                .filter(|&i| env.command(i) == VelocityCommand::default())
+                .count();
+        }
+        zero as f64 / (steps * n) as f64
+    };
+    assert_eq!(zero_share(&mut env, 5), 0.0);
+    env.set_training_progress(15);
+    // 640 draws at p = 0.5: a share outside [0.4, 0.6] is 5 standard deviations off.
+    let half = zero_share(&mut env, 20);
+    assert!((0.4..=0.6).contains(&half), "zero share at λ = 0.5: {half}");
+    env.set_training_progress(20);
+    assert_eq!(zero_share(&mut env, 5), 1.0);
 }
 
 #[test]

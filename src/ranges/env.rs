@@ -79,6 +79,9 @@ pub(super) fn check_env(e: &crate::task::LocoManipConfig, c: &mut Checker) {
     c.real_pair("env.commands.curriculum.vx", cc.vx, I::FINITE);
     c.real_pair("env.commands.curriculum.vy", cc.vy, I::FINITE);
     c.real_pair("env.commands.curriculum.wz", cc.wz, I::FINITE);
+    if let Some(p) = cc.zero_probability {
+        c.real("env.commands.curriculum.zero_probability", p, I::UNIT);
+    }
     let g = &cm.gated;
     c.real(
         "env.commands.gated.threshold",

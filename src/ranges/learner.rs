@@ -59,9 +59,18 @@ pub fn check_train_config(cfg: &TrainConfig, c: &mut Checker) {
         factor,
         min,
         max,
+        late,
     } = p.schedule
     {
         c.real("ppo.schedule.kl_target", kl_target, I::POSITIVE);
+        if let Some(l) = late {
+            c.int(
+                "ppo.schedule.late.from_iteration",
+                l.from_iteration as u64,
+                I::NON_NEGATIVE,
+            );
+            c.real("ppo.schedule.late.kl_target", l.kl_target, I::POSITIVE);
+        }
         c.real("ppo.schedule.factor", factor, I::at_least(1.0));
         c.real("ppo.schedule.min", min, I::open_closed(0.0, 1.0));
         c.real("ppo.schedule.max", max, I::open_closed(0.0, 1.0));

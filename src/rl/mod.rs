@@ -47,7 +47,7 @@ pub use self::normalizer::{BatchMoments, RunningNormalizer, replace_bad_rows, ro
 pub use self::onnx::{OnnxOptions, OnnxSummary, export_onnx, onnx_bytes};
 pub use self::policy::{ActorCritic, Mlp, MlpKernels, PolicyConfig, StdCeiling};
 pub use self::ppo::{Ppo, UpdateStats};
-pub use self::ppo_config::{AdvantageMixing, LrSchedule, PpoConfig};
+pub use self::ppo_config::{AdvantageMixing, LateKlTarget, LrSchedule, PpoConfig};
 pub use self::roa::{HistoryBuffer, RoaConfig, RoaNets};
 pub use self::runner::{
     CheckpointSummary, IterationRecord, Runner, RunnerConfig, SavedRun, checkpoint_summary,

@@ -2,7 +2,7 @@
 //! reference trajectory (a cubic SE(3) path in {Proj}, drawn when the last one and its hold
 //! ended).
 
-use super::config::{CommandOptions, GatedCommandCurriculum, LocoManipConfig};
+use super::config::{CommandCurriculum, CommandOptions, GatedCommandCurriculum, LocoManipConfig};
 use super::planner::{EeTrajectory, PlannerOptions, TargetSampler, proj_frame, uniform_in};
 use super::rewards::VelocityCommand;
 use super::state::EnvTask;
@@ -34,6 +34,8 @@ pub struct DrawLevels {
     pub target: Real,
     /// Velocity-command ranges ([`command_ranges`]).
     pub commands: CommandRanges,
+    /// Probability that a command draw is the zero command ([`zero_command_probability`]).
+    pub zero_probability: Real,
 }
 
 impl DrawLevels {
@@ -43,7 +45,35 @@ impl DrawLevels {
         DrawLevels {
             target,
             commands: command_ranges(&cfg.commands, iteration),
+            zero_probability: zero_command_probability(&cfg.commands, iteration),
         }
+    }
+}
+
+/// The scheduled curriculum's level after `iteration` training iterations:
+/// `λ = (iteration − s) / (e − s)` clamped to \[0, 1\] (0 without a curriculum; 1 from
+/// `e = end_iteration` on, and at once where `e = s = start_iteration`).
+fn schedule_level(c: &CommandCurriculum, iteration: usize) -> Real {
+    if !c.enabled || iteration < c.start_iteration {
+        0.0
+    } else if iteration >= c.end_iteration {
+        1.0
+    } else {
+        (iteration - c.start_iteration) as Real / (c.end_iteration - c.start_iteration) as Real
+    }
+}
+
+/// The probability of the zero command after `iteration` training iterations: `options`'
+/// `zero_probability` `p₀`, or, where the scheduled curriculum sets a final `p₁`,
+/// `p₀ + λ (p₁ − p₀)` at the curriculum's level `λ` (the ranges' window).
+pub fn zero_command_probability(options: &CommandOptions, iteration: usize) -> Real {
+    let p0 = options.zero_probability;
+    match options.curriculum.zero_probability {
+        Some(p1) if options.curriculum.enabled => {
+            let l = schedule_level(&options.curriculum, iteration);
+            if l >= 1.0 { p1 } else { p0 + l * (p1 - p0) }
+        }
+        _ => p0,
     }
 }
 
@@ -61,11 +91,7 @@ pub fn command_ranges(options: &CommandOptions, iteration: usize) -> CommandRang
     if !c.enabled || iteration < c.start_iteration {
         return base;
     }
-    let l = if iteration >= c.end_iteration {
-        1.0
-    } else {
-        (iteration - c.start_iteration) as Real / (c.end_iteration - c.start_iteration) as Real
-    };
+    let l = schedule_level(c, iteration);
     let last = CommandRanges {
         vx: c.vx,
         vy: c.vy,
@@ -200,11 +226,7 @@ impl EnvTask {
     ) {
         self.command_timer -= cdt;
         if self.command_timer <= 0.0 {
-            self.command = sample_command(
-                &levels.commands,
-                cfg.commands.zero_probability,
-                &mut self.rng,
-            );
+            self.command = sample_command(&levels.commands, levels.zero_probability, &mut self.rng);
             self.command_timer = cfg.commands.resample_s;
         }
         self.trajectory_t += cdt;

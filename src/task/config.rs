@@ -95,7 +95,9 @@ impl Default for GatedCommandCurriculum {
 /// struct's ranges, reached at `end_iteration` and kept from then on
 /// ([`super::commands::command_ranges`]). `start_iteration == end_iteration` is a step. Only
 /// new draws use the widened ranges (a command runs until its `resample_s` is up). The level
-/// follows from the iterations done, so a resumed run continues the schedule exactly.
+/// follows from the iterations done, so a resumed run continues the schedule exactly. With
+/// `zero_probability` set, the share of zero (standing) commands moves over the same window,
+/// from [`CommandOptions::zero_probability`] to it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CommandCurriculum {
@@ -111,6 +113,10 @@ pub struct CommandCurriculum {
     pub vy: [Real; 2],
     /// Final yaw-rate range \[rad/s\] (default [−1.3, 1.3]).
     pub wz: [Real; 2],
+    /// Final probability of the zero command, in \[0, 1\] (default: none, the
+    /// `zero_probability` of [`CommandOptions`] throughout). A higher share late in training
+    /// spends more of it on the standing reach the pose evaluation scores.
+    pub zero_probability: Option<Real>,
 }
 
 impl Default for CommandCurriculum {
@@ -122,6 +128,7 @@ impl Default for CommandCurriculum {
             vx: [-1.3, 1.3],
             vy: [-1.3, 1.3],
             wz: [-1.3, 1.3],
+            zero_probability: None,
         }
     }
 }

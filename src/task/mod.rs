@@ -31,7 +31,7 @@ pub use actuation::{ActionMapSpec, delay_arm, invalid_action_rows};
 pub use blend::RewardBlend;
 pub use commands::{
     CommandRanges, DrawLevels, GateState, GateTally, HOLD_FOREVER, command_ranges, gated_level,
-    gated_ranges, ranges_at_level,
+    gated_ranges, ranges_at_level, zero_command_probability,
 };
 pub use config::{
     ArmAction, CommandCurriculum, CommandOptions, GatedCommandCurriculum, LocoManipConfig,

@@ -102,7 +102,7 @@ impl EnvTask {
         terms: usize,
         mut rng: ChaCha8Rng,
     ) -> EnvTask {
-        let command = sample_command(&levels.commands, cfg.commands.zero_probability, &mut rng);
+        let command = sample_command(&levels.commands, levels.zero_probability, &mut rng);
         let (trajectory, hold_s) =
             next_trajectory(r, &cfg.planner, targets, levels.target, &mut rng);
         let latency = if cfg.latency_steps[1] > cfg.latency_steps[0] {

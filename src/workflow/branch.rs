@@ -19,9 +19,11 @@
 //! command ranges, randomisation, the planner; checked by loading the checkpoint into the new
 //! env before anything is written), `task.iterations` (the branch ends at that many iterations *in total*, as the
 //! configuration trained from scratch would) and the runner's folder, checkpoint interval
-//! and progress bar. The learner (`[ppo]`), the networks (`[policy]`), the task, its env count,
-//! the robot and the seed are the checkpoint's, and a difference there is an error naming each
-//! field with both values.
+//! and progress bar, and the learner's schedules: the exploration-noise ceiling
+//! `[policy.std_ceiling]` and the learning-rate rule `[ppo.schedule]` (written into the branch's
+//! checkpoint). The rest of the learner (`[ppo]`), the networks (`[policy]`), the task, its env
+//! count, the robot and the seed are the checkpoint's, and a difference there is an error naming
+//! each field with both values.
 //!
 //! The branch folder gets the source's checkpoint, its `log.csv` and `terms.csv` rows up to the
 //! branch point (so the curves are the whole run's), the new `config.toml` and `branch.json`
@@ -57,10 +59,11 @@ pub struct BranchRecord {
     pub differences: Vec<String>,
 }
 
-/// The learner settings a branch may change besides `[env]`: schedules over the training, not
-/// the networks or the optimiser (the branch's value replaces the checkpoint's, and a resume of
-/// the branch keeps it).
-pub const BRANCHABLE_PREFIXES: [&str; 1] = ["policy.std_ceiling."];
+/// The learner settings a branch may change besides `[env]`: schedules over the training (the
+/// std ceiling, the learning-rate rule), not the networks or the optimiser's state (the
+/// branch's value replaces the checkpoint's, and a resume of the branch keeps it; the learning
+/// rate itself continues from the checkpoint's).
+pub const BRANCHABLE_PREFIXES: [&str; 2] = ["policy.std_ceiling.", "ppo.schedule."];
 
 /// Whether a branch may change `path`.
 fn branchable(path: &str) -> bool {
@@ -154,7 +157,7 @@ pub fn prepare_branch(from: &Path, cfg: &TrainConfig) -> Result<BranchRecord> {
             "--branch-from",
             format!(
                 "a branch continues the source's learner, networks, task and seed; these fields \
-                 differ: {}. A branch may change [env], [policy.std_ceiling] and {}",
+                 differ: {}. A branch may change [env], [policy.std_ceiling], [ppo.schedule] and {}",
                 list.join("; "),
                 BRANCHABLE_FIELDS.join(", ")
             ),
@@ -198,26 +201,29 @@ pub fn prepare_branch(from: &Path, cfg: &TrainConfig) -> Result<BranchRecord> {
     let text =
         serde_json::to_string_pretty(&record).map_err(|e| refuse("branch.json", e.to_string()))?;
     super::report::write_atomically(&dest.join("branch.json"), text.as_bytes())?;
-    // The checkpoint JSON last: its presence makes the folder a run. A changed std ceiling is
-    // written into it, so the branch (and any resume of it) learns under the new schedule.
-    if cfg.policy.std_ceiling == summary.policy.std_ceiling {
+    // The checkpoint JSON last: its presence makes the folder a run. A changed learner schedule
+    // is written into it, so the branch (and any resume of it) learns under the new one.
+    let changed = changed_schedules(cfg, &summary)?;
+    if changed.is_empty() {
         copy_atomically(&from.join("checkpoint.json"), &dest.join("checkpoint.json"))?;
     } else {
         let path = from.join("checkpoint.json");
         let text = io(&path, std::fs::read_to_string(&path))?;
         let mut meta: serde_json::Value = serde_json::from_str(&text)
             .map_err(|e| refuse(path.display().to_string(), e.to_string()))?;
-        let ceiling = serde_json::to_value(&cfg.policy.std_ceiling)
-            .map_err(|e| refuse("policy.std_ceiling", e.to_string()))?;
-        match meta.get_mut("policy").and_then(|p| p.as_object_mut()) {
-            Some(policy) => {
-                policy.insert("std_ceiling".into(), ceiling);
-            }
-            None => {
-                return Err(refuse(
-                    path.display().to_string(),
-                    "no policy section to write the branch's std ceiling into",
-                ));
+        for (section, field, value) in changed {
+            match meta.get_mut(section).and_then(|p| p.as_object_mut()) {
+                Some(s) => {
+                    s.insert(field.into(), value);
+                }
+                None => {
+                    return Err(refuse(
+                        path.display().to_string(),
+                        format!(
+                            "no {section} section to write the branch's {section}.{field} into"
+                        ),
+                    ));
+                }
             }
         }
         let text =
@@ -225,6 +231,30 @@ pub fn prepare_branch(from: &Path, cfg: &TrainConfig) -> Result<BranchRecord> {
         super::report::write_atomically(&dest.join("checkpoint.json"), text.as_bytes())?;
     }
     Ok(record)
+}
+
+/// The learner schedules (`BRANCHABLE_PREFIXES`) `cfg` sets otherwise than the checkpoint
+/// `summary` of: `(checkpoint section, field, the branch's value)`.
+fn changed_schedules(
+    cfg: &TrainConfig,
+    summary: &crate::rl::CheckpointSummary,
+) -> Result<Vec<(&'static str, &'static str, serde_json::Value)>> {
+    let json = |what: &str, v: std::result::Result<serde_json::Value, serde_json::Error>| {
+        v.map_err(|e| refuse(what, e.to_string()))
+    };
+    let mut changed = Vec::new();
+    if cfg.policy.std_ceiling != summary.policy.std_ceiling {
+        let v = json(
+            "policy.std_ceiling",
+            serde_json::to_value(&cfg.policy.std_ceiling),
+        )?;
+        changed.push(("policy", "std_ceiling", v));
+    }
+    if cfg.ppo.schedule != summary.ppo.schedule {
+        let v = json("ppo.schedule", serde_json::to_value(&cfg.ppo.schedule))?;
+        changed.push(("ppo", "schedule", v));
+    }
+    Ok(changed)
 }
 
 /// `pfg train --branch-from FROM`: [`prepare_branch`], then trains the branch to
@@ -307,6 +337,7 @@ mod tests {
         assert!(branchable("env.rewards.weights.angular_velocity"));
         assert!(branchable("task.iterations"));
         assert!(branchable("policy.std_ceiling.to_per_action"));
+        assert!(branchable("ppo.schedule.kl_target"));
         for fixed in [
             "ppo.learning_rate",
             "policy.actor_hidden",

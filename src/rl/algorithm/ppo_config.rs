@@ -11,38 +11,90 @@ use serde::{Deserialize, Serialize};
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum LrSchedule {
     /// Constant learning rate.
-    Fixed,
+    Fixed {},
     /// rsl_rl's rule after every minibatch: `lr /= factor` if `KL > 2·target`, `lr *= factor` if
-    /// `KL < target/2`, clamped to `[min, max]`.
+    /// `KL < target/2`, clamped to `[min, max]`. A field left out takes rsl_rl's value, so
+    /// `kind = "adaptive"` with the fields that differ is a whole rule.
     Adaptive {
         /// KL target. rsl_rl: 0.01.
+        #[serde(default = "LrSchedule::rsl_kl_target")]
         kl_target: f64,
         /// Multiplicative factor. rsl_rl: 1.5.
+        #[serde(default = "LrSchedule::rsl_factor")]
         factor: f64,
         /// Lower bound. rsl_rl: 1e-5.
+        #[serde(default = "LrSchedule::rsl_min")]
         min: f64,
         /// Upper bound. rsl_rl: 1e-2.
+        #[serde(default = "LrSchedule::rsl_max")]
         max: f64,
+        /// A second KL target from an iteration on (default: none), for a staged run whose
+        /// late stage changes what one update may move (e.g. the legs' noise capped, which
+        /// makes the same change of their means a larger KL).
+        #[serde(default)]
+        late: Option<LateKlTarget>,
     },
 }
 
+/// The KL target an adaptive learning-rate rule uses from `from_iteration` iterations done on.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LateKlTarget {
+    /// Iterations done when the target changes.
+    pub from_iteration: usize,
+    /// The KL target from then on.
+    pub kl_target: f64,
+}
+
+impl Default for LrSchedule {
+    /// rsl_rl's adaptive rule (KL target 0.01, ×/÷1.5, [1e-5, 1e-2]).
+    fn default() -> Self {
+        LrSchedule::Adaptive {
+            kl_target: Self::rsl_kl_target(),
+            factor: Self::rsl_factor(),
+            min: Self::rsl_min(),
+            max: Self::rsl_max(),
+            late: None,
+        }
+    }
+}
+
 impl LrSchedule {
-    /// The learning rate after a minibatch step that measured `kl` = KL(old ‖ new):
-    /// `Fixed` keeps `lr`; `Adaptive` gives `max(lr / factor, min)` if `kl > 2·target`,
-    /// `min(lr · factor, max)` if `0 < kl < target / 2`, else `lr` (rsl_rl's rule; a KL of
-    /// exactly 0, e.g. a step that changed nothing, does not raise the rate).
-    pub fn next(&self, lr: f64, kl: f64) -> f64 {
+    fn rsl_kl_target() -> f64 {
+        0.01
+    }
+    fn rsl_factor() -> f64 {
+        1.5
+    }
+    fn rsl_min() -> f64 {
+        1e-5
+    }
+    fn rsl_max() -> f64 {
+        1e-2
+    }
+
+    /// The learning rate after a minibatch step that measured `kl` = KL(old ‖ new), with
+    /// `iteration` iterations done: `Fixed` keeps `lr`; `Adaptive` gives `max(lr / factor, min)`
+    /// if `kl > 2·target`, `min(lr · factor, max)` if `0 < kl < target / 2`, else `lr` (rsl_rl's
+    /// rule; a KL of exactly 0, e.g. a step that changed nothing, does not raise the rate), the
+    /// target being `kl_target`, or the late one from its iteration on.
+    pub fn next(&self, lr: f64, kl: f64, iteration: usize) -> f64 {
         match *self {
-            LrSchedule::Fixed => lr,
+            LrSchedule::Fixed {} => lr,
             LrSchedule::Adaptive {
                 kl_target,
                 factor,
                 min,
                 max,
+                late,
             } => {
-                if kl > 2.0 * kl_target {
+                let target = match late {
+                    Some(l) if iteration >= l.from_iteration => l.kl_target,
+                    _ => kl_target,
+                };
+                if kl > 2.0 * target {
                     (lr / factor).max(min)
-                } else if kl < 0.5 * kl_target && kl > 0.0 {
+                } else if kl < 0.5 * target && kl > 0.0 {
                     (lr * factor).min(max)
                 } else {
                     lr
@@ -164,12 +216,7 @@ impl Default for PpoConfig {
             entropy_coef: 0.01,
             entropy_coef_per_action: Vec::new(),
             learning_rate: 1e-3,
-            schedule: LrSchedule::Adaptive {
-                kl_target: 0.01,
-                factor: 1.5,
-                min: 1e-5,
-                max: 1e-2,
-            },
+            schedule: LrSchedule::default(),
             epochs: 5,
             minibatches: 4,
             steps_per_env: 24,

@@ -309,7 +309,10 @@ impl Ppo {
                 stats.learning_rate += self.opt.lr;
                 self.opt.step(&grads)?;
                 if matches!(self.cfg.schedule, LrSchedule::Adaptive { .. }) {
-                    self.lr = self.cfg.schedule.next(self.lr, kl);
+                    self.lr = self
+                        .cfg
+                        .schedule
+                        .next(self.lr, kl, self.iterations as usize);
                     self.opt.lr = self.lr;
                 }
                 stats.surrogate += actor.surrogate.to_scalar::<NnReal>()? as f64;
