@@ -69,6 +69,11 @@ fn tensors(dir: &Path) -> Vec<u8> {
     std::fs::read(dir.join(s.tensors)).unwrap()
 }
 
+/// The branch folder's `branch.json`.
+fn branch_record(dir: &Path) -> pfg::workflow::BranchRecord {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("branch.json")).unwrap()).unwrap()
+}
+
 /// One column of `log.csv`, a value per iteration.
 fn log_column(dir: &Path, column: &str) -> Vec<f64> {
     let text = std::fs::read_to_string(dir.join("log.csv")).unwrap();
@@ -110,9 +115,7 @@ fn a_branch_with_the_source_configuration_is_the_uninterrupted_run() {
     );
     let s = pfg::rl::checkpoint_summary(&branch).unwrap();
     assert_eq!((s.iteration, s.env_steps), (6, 6 * 3 * 6));
-    let record: pfg::workflow::BranchRecord =
-        serde_json::from_str(&std::fs::read_to_string(branch.join("branch.json")).unwrap())
-            .unwrap();
+    let record = branch_record(&branch);
     assert_eq!(record.iteration, 3);
     assert_eq!(record.differences, ["task.iterations: 3 → 6"]);
     // The source is left as it was.
@@ -147,9 +150,7 @@ fn a_branch_under_a_new_std_ceiling_acts_and_resumes_under_it() {
     let summary = pfg::rl::checkpoint_summary(&branch).unwrap();
     assert_eq!(summary.policy.std_ceiling.to, 0.2);
     assert_eq!(summary.policy.std_ceiling.actions, vec![0]);
-    let record: pfg::workflow::BranchRecord =
-        serde_json::from_str(&std::fs::read_to_string(branch.join("branch.json")).unwrap())
-            .unwrap();
+    let record = branch_record(&branch);
     assert!(
         record
             .differences
@@ -195,9 +196,7 @@ fn a_branch_under_a_new_learning_rate_rule_learns_and_resumes_under_it() {
         pfg::rl::LrSchedule::Adaptive { kl_target, .. } => assert_eq!(kl_target, 1e-12),
         other => panic!("{other:?}"),
     }
-    let record: pfg::workflow::BranchRecord =
-        serde_json::from_str(&std::fs::read_to_string(branch.join("branch.json")).unwrap())
-            .unwrap();
+    let record = branch_record(&branch);
     assert!(
         record
             .differences
@@ -238,8 +237,7 @@ fn a_branch_under_a_changed_reward_weight_pays_that_term_more_on_the_same_rollou
     );
     // From the update on, the two train differently.
     assert_ne!(y[4], s[4]);
-    let record: pfg::workflow::BranchRecord =
-        serde_json::from_str(&std::fs::read_to_string(yaw.join("branch.json")).unwrap()).unwrap();
+    let record = branch_record(&yaw);
     assert!(
         record
             .differences
