@@ -235,8 +235,8 @@ impl Checker {
 
 /// The defaults with every optional section switched on (a rank count, advantage mixing, ROA,
 /// symmetry, per-action stds and entropy, a nominal stance, a per-joint gain override, a
-/// per-term blend target, a per-action std ceiling, a final zero-command share and a late KL target), so that a
-/// range table or check of it lists every field there is.
+/// per-term blend target, a per-action std ceiling, a final zero-command share and a late KL
+/// target), so that a range table or check of it lists every field there is.
 pub fn every_section_on() -> TrainConfig {
     let mut cfg = TrainConfig::default();
     cfg.task.ranks = Some(2);
@@ -257,16 +257,12 @@ pub fn every_section_on() -> TrainConfig {
     cfg.policy.std_ceiling.from_per_action = vec![1.0];
     cfg.policy.std_ceiling.to_per_action = vec![0.3];
     cfg.env.commands.curriculum.zero_probability = Some(0.5);
-    cfg.ppo.schedule = crate::rl::LrSchedule::Adaptive {
-        kl_target: 0.01,
-        factor: 1.5,
-        min: 1e-5,
-        max: 1e-2,
-        late: Some(crate::rl::LateKlTarget {
+    if let crate::rl::LrSchedule::Adaptive { late, .. } = &mut cfg.ppo.schedule {
+        *late = Some(crate::rl::LateKlTarget {
             from_iteration: 2000,
             kl_target: 0.02,
-        }),
-    };
+        });
+    }
     cfg
 }
 
